@@ -1,0 +1,82 @@
+"""Output feedback of the paper's form (feedback part of eq. 7) as a parameter object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .._checks import choice, finite_float, float_tuple
+
+FEEDBACK_MODES = ("model", "measured")
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """In-trial output feedback ``u_fb = Gamma * sum_i Ups_i (y_d^(i) - y^(i))`` (eqs. 7-8).
+
+    Parameters
+    ----------
+    gains : sequence of 3 floats
+        ``(Ups_0, Ups_1, Ups_2)`` on the position, velocity and acceleration errors
+        (Table I, "Feedback"). ``Ups_2 = 0`` gives a plain PD output feedback.
+    gamma : "dinv" or float or array_like (m, m)
+        ``"dinv"``: Theorem 2's ``Gamma_fb = D^{-1}(x)`` from the nominal model at the
+        measured state, times ``scale``. A number or matrix: a constant Gamma (Remark 4's
+        ``1/phi_2``, or a designed gain).
+    scale : float
+        Multiplies ``D^{-1}`` when ``gamma="dinv"`` (1 is Theorem 2; a negative value flips
+        the sign, which is what the non-minimum-phase tip output needs).
+    mode : {"model", "measured"}
+        ``"model"``: y' exact and y'' resolved through the algebraic loop with
+        ``P(x) = I + Gamma Ups_2 D(x)`` (eqs. 33-34). ``"measured"``: y, y', y'' estimated from
+        noisy positions by a causal filter with one sample of delay, as on hardware.
+    bandwidth : float
+        Corner frequency omega_f [rad/s] of the measured-mode filter ``omega_f^3 / (s + omega_f)^3``.
+    """
+
+    gains: tuple = (200.0, 40.0, 1.0)
+    gamma: object = "dinv"
+    scale: float = 1.0
+    mode: str = "model"
+    bandwidth: float = 40.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "gains", float_tuple("fb_gains", self.gains, length=3, nonnegative=True))
+        if isinstance(self.gamma, str):
+            choice("gamma", self.gamma, ("dinv",))
+        else:
+            g = np.atleast_2d(np.asarray(self.gamma, dtype=float))
+            if not np.all(np.isfinite(g)):
+                raise ValueError(f"gamma must be finite, got {self.gamma!r}")
+            object.__setattr__(self, "gamma", tuple(map(tuple, g)))
+        object.__setattr__(self, "scale", finite_float("scale", self.scale))
+        choice("mode", self.mode, FEEDBACK_MODES)
+        object.__setattr__(self, "bandwidth", finite_float("bandwidth", self.bandwidth, positive=True))
+
+    def gamma_matrix(self, m: int) -> np.ndarray:
+        """The constant Gamma as an (m, m) array (zeros when ``gamma="dinv"``)."""
+        if isinstance(self.gamma, str):
+            return np.zeros((m, m))
+        g = np.asarray(self.gamma, dtype=float)
+        if g.shape == (1, 1):
+            return np.eye(m) * g[0, 0]
+        if g.shape != (m, m):
+            raise ValueError(f"gamma must be a scalar or ({m}, {m}), got shape {g.shape}")
+        return g
+
+
+def derivative_filter(bandwidth: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretization ``(Ad (3, 3), Bd (3,))`` of the filter omega^3/(s+omega)^3.
+
+    The state is the estimate of (y, y', y''); ``z_{k+1} = Ad z_k + Bd y_k``.
+    """
+    w = bandwidth
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-w**3, -3 * w**2, -3 * w]])
+    B = np.array([0.0, 0.0, w**3])
+    aug = np.zeros((4, 4))
+    aug[:3, :3] = A * dt
+    aug[:3, 3] = B * dt
+    E = scipy.linalg.expm(aug)
+    return np.ascontiguousarray(E[:3, :3]), np.ascontiguousarray(E[:3, 3])
