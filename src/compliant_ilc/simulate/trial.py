@@ -136,10 +136,32 @@ def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, q
     z0 = np.zeros((3, plant.m))
     z0[0] = C @ q0
     z0[1] = C @ qd0
-    return dict(C=C, uff=np.ascontiguousarray(uff), t=t, yd=np.ascontiguousarray(yd), nominal=nominal,
+    yd_fb = yd
+    if meas == _k.MODE_MEASURED:
+        # The controller compares filtered measurements with the reference passed through the
+        # same causal filter (same delay), so the feedback acts on the filtered error F(y_d - y)
+        # and vanishes when the output tracks; comparing a lagged estimate with the raw
+        # reference would leave a bias that the learning update accumulates trial after trial.
+        yd_fb = filtered_reference(yd, Ad, Bd, z0)
+    return dict(C=C, uff=np.ascontiguousarray(uff), t=t, yd=np.ascontiguousarray(yd_fb), yd_true=yd,
+                nominal=nominal,
                 q0=q0, qd0=qd0, fb_mode=fb_mode, gconst=np.ascontiguousarray(gconst), scale=float(scale),
                 ups=ups, meas=meas, Ad=Ad, Bd=Bd, z0=z0, dt=dt,
                 qmax=finite_float("qmax", qmax, positive=True), qdmax=finite_float("qdmax", qdmax, positive=True))
+
+
+def filtered_reference(yd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """The reference as the measured-mode filter sees it: shape (K, 3, m), one sample of delay.
+
+    Row k holds the filter state after the samples 0..k-1 of ``yd[:, 0]``, starting from ``z0`` (3, m).
+    """
+    K, _, m = yd.shape
+    out = np.empty((K, 3, m))
+    z = z0.copy()
+    for k in range(K):
+        out[k] = z
+        z = Ad @ z + Bd[:, None] * yd[k, 0][None, :]
+    return out
 
 
 def _noise(rng, noise, K, n):
@@ -206,7 +228,7 @@ def simulate(plant: ArmParams, uff, *, dt: float = 1e-3, output="tip", reference
                                 c["yd"], c["fb_mode"], c["gconst"], c["scale"], c["ups"], c["meas"], W,
                                 c["Ad"], c["Bd"], c["z0"], c["qmax"], c["qdmax"], Q, QD, QDD, Y, YM, U, UFB)
     return _wrap(c["t"], Q, QD, QDD, Y, YM, U, UFB, status, last,
-                 meta=dict(C=c["C"], yd=c["yd"], noise=W))
+                 meta=dict(C=c["C"], yd=c["yd_true"], noise=W))
 
 
 def simulate_batch(plants, uff, *, dt: float = 1e-3, output="tip", reference=None,
@@ -266,4 +288,4 @@ def simulate_batch(plants, uff, *, dt: float = 1e-3, output="tip", reference=Non
                  stack("gconst"), c0["scale"], c0["ups"], c0["meas"], W, c0["Ad"], c0["Bd"], stack("z0"),
                  c0["qmax"], c0["qdmax"], Q, QD, QDD, Y, YM, U, UFB, status, last)
     return [_wrap(c0["t"], Q[b], QD[b], QDD[b], Y[b], YM[b], U[b], UFB[b], status[b], last[b],
-                  meta=dict(C=c0["C"], yd=c0["yd"], noise=W[b])) for b in range(B)]
+                  meta=dict(C=c0["C"], yd=c0["yd_true"], noise=W[b])) for b in range(B)]

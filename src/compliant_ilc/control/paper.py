@@ -1,0 +1,195 @@
+"""The paper's mixed feedforward/feedback ILC law (eqs. 7-8) with the gains of Theorem 2.
+
+Trial j applies ``u_j(t) = u_ff,j(t) + u_fb,j(t)``. Between trials the feedforward is
+
+    u_ff,j+1(t) = u_j(t) + Gamma_ff,j(t) e_j(t),      e_j = sum_i Ups_ff,i (y_d^(i) - y_j^(i)),
+
+with ``Gamma_ff,j = (1 - epsilon) D^{-1}(x_j(t)) / Ups_ff,2`` (Theorem 2, eq. 32) from the
+controller's nominal model along the recorded trial, and inside trial j+1 the feedback
+``u_fb,j+1 = Gamma_fb e_j+1`` with ``Gamma_fb = D^{-1}(x_j+1)`` (the :class:`Feedback`).
+The error of trial 0 is taken as zero, so the first trial applies the initial guess plus
+the feedback.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.signal
+
+from .._checks import choice, finite_float, float_tuple
+from ..model.kernels import decoupling_many, pack
+from .feedback import Feedback
+
+GAIN_RULES = ("theorem2", "remark4")
+
+
+def smoothed_derivatives(y: np.ndarray, dt: float, *, window: float = 0.05) -> np.ndarray:
+    """Zero-phase estimate of y, y', y'' from noisy samples, shape (K, 3, m).
+
+    A Savitzky-Golay fit (cubic, ``window`` seconds wide) applied offline to a whole recorded
+    trial; usable between trials because the learning update is not causal in time.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    K = y.shape[0]
+    w = max(5, int(round(window / dt)) | 1)
+    if w >= K:
+        w = K - 1 if (K - 1) % 2 == 1 else K - 2
+    out = np.empty((K, 3, y.shape[1]))
+    for d in range(3):
+        out[:, d, :] = scipy.signal.savgol_filter(y, w, 3, deriv=d, delta=dt, axis=0, mode="interp")
+    return out
+
+
+class PaperLearner:
+    """Between-trial update of the paper's law (eqs. 7-8, Theorem 2 or Remark 4 gains).
+
+    Holds the current feedforward; call :meth:`update` with each recorded trial. Usable with
+    a simulator (:func:`compliant_ilc.swing_up`) or with a real robot (see the README).
+
+    Parameters
+    ----------
+    nominal : ArmParams
+        The controller's model (gains and D^{-1}).
+    C : ndarray, shape (m, n)
+        Output matrix.
+    yd : ndarray, shape (K, 3, m)
+        Reference and derivatives at the trial's samples.
+    dt : float
+        Sample time [s].
+    u0 : ndarray, shape (K, m)
+        Initial guess.
+    ff_gains : sequence of 3 floats
+        ``(Ups_ff,0, Ups_ff,1, Ups_ff,2)`` (Table I, "Feedforward"); ``Ups_ff,2 > 0``.
+    epsilon : float
+        Theorem 2's epsilon in [0, 1): rho_ff = epsilon with a perfect model.
+    gains : {"theorem2", "remark4"}
+        ``"theorem2"``: Gamma_ff,j(t) = (1 - epsilon) D^{-1}(x_j(t)) / Ups_ff,2 along the trial.
+        ``"remark4"``: a constant Gamma_ff = (1 - epsilon) / (phi_2 Ups_ff,2) with phi_2 the
+        largest |D| of the nominal model along the reference (signed like D): needs only the
+        sign and a bound of the decoupling.
+    derivatives : {"recorded", "smoothed"}
+        Use the recorded y, y', y'' of each trial (simulation, "model" feedback mode), or
+        estimate them offline from the measured positions (hardware, "measured" mode).
+    q_filter : float, optional
+        Cut-off [Hz] of a zero-phase low-pass Q filter applied to each new feedforward,
+        ``u_ff,j+1 = Q(u_j + Gamma_ff,j e_j)``: the usual robustness filter of ILC practice, not
+        part of the paper's law. It keeps learning from amplifying frequencies where the
+        convergence condition (9) fails, e.g. around the corner of the measured-mode filter.
+        ``None`` (default) is the paper's law.
+    """
+
+    def __init__(self, nominal, C, yd, dt, u0, *, ff_gains=(50.0, 5.0, 1.0), epsilon=0.9,
+                 gains="theorem2", derivatives="recorded", q_filter: float | None = None):
+        self.nominal = nominal
+        self.C = np.ascontiguousarray(np.asarray(C, dtype=float))
+        self.yd = np.asarray(yd, dtype=float)
+        self.dt = finite_float("dt", dt, positive=True)
+        self.ff_gains = float_tuple("ff_gains", ff_gains, length=3, nonnegative=True)
+        if self.ff_gains[2] <= 0.0:
+            raise ValueError(f"ff_gains[2] (Ups_ff,r) must be positive, got {ff_gains!r}")
+        self.epsilon = finite_float("epsilon", epsilon)
+        if not 0.0 <= self.epsilon < 1.0:
+            raise ValueError(f"epsilon must be in [0, 1), got {epsilon!r}")
+        self.gains = choice("gains", gains, GAIN_RULES)
+        self.derivatives = choice("derivatives", derivatives, ("recorded", "smoothed"))
+        u0 = np.asarray(u0, dtype=float)
+        if u0.shape != (self.yd.shape[0], nominal.m):
+            raise ValueError(f"u0 must have shape ({self.yd.shape[0]}, {nominal.m}), got {u0.shape}")
+        self.q_filter = None if q_filter is None else finite_float("q_filter", q_filter, positive=True)
+        if self.q_filter is not None and self.q_filter >= 0.5 / self.dt:
+            raise ValueError(f"q_filter must be below the Nyquist frequency {0.5 / self.dt:g} Hz, got {q_filter!r}")
+        self.u_ff = u0.copy()
+        self.iteration = 0
+        self._phi2 = None
+
+    # ------------------------------------------------------------------ gains
+    def decoupling_along(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Nominal decoupling matrices D(x(t)), shape (K, m, m), along positions ``q`` (K, n), inputs ``u``."""
+        K = q.shape[0]
+        D = np.empty((K, self.C.shape[0], self.nominal.m))
+        ok = decoupling_many(np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(u, dtype=float),
+                             self.C, *pack(self.nominal), D)
+        if not ok:
+            raise ValueError("the nominal mass matrix is not positive definite along the trial")
+        return D
+
+    def phi2(self) -> float:
+        """Signed bound of the nominal decoupling along the reference (Remark 4)."""
+        if self._phi2 is None:
+            a = list(self.nominal.actuated)
+            qa = self.yd[:, 0, :] @ np.linalg.inv(self.C[:, a]).T
+            q = np.zeros((self.yd.shape[0], self.nominal.n))
+            q[:, a] = qa
+            D = self.decoupling_along(q, self.u_ff)
+            d = D.reshape(D.shape[0], -1)[:, 0] if D.shape[1] == 1 else np.linalg.det(D)
+            k = int(np.argmax(np.abs(d)))
+            self._phi2 = float(d[k])
+        return self._phi2
+
+    def gamma_ff(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Gamma_ff,j(t), shape (K, m, m), along the recorded positions ``q`` and inputs ``u``."""
+        m = self.nominal.m
+        scale = (1.0 - self.epsilon) / self.ff_gains[2]
+        if self.gains == "remark4":
+            return np.broadcast_to(np.eye(m) * scale / self.phi2(), (q.shape[0], m, m)).copy()
+        D = self.decoupling_along(q, u)
+        det = np.abs(np.linalg.det(D))
+        if np.any(~np.isfinite(det)) or np.any(det < 1e-12):
+            k = int(np.argmin(det))
+            raise ValueError(f"the decoupling matrix D(x) is singular at t = {k * self.dt:.3f} s "
+                             "(Assumption A2 fails)")
+        return np.linalg.inv(D) * scale
+
+    # ------------------------------------------------------------------ learning
+    def error(self, ym: np.ndarray) -> np.ndarray:
+        """e_j = sum_i Ups_ff,i (y_d^(i) - y^(i)), shape (K, m), from measured ``ym`` (K, 3, m) (eq. 8)."""
+        g = np.asarray(self.ff_gains)
+        return np.einsum("i,kim->km", g, self.yd - ym)
+
+    def update(self, trial, *, q_measured: np.ndarray | None = None) -> np.ndarray:
+        """Compute the next feedforward from a recorded trial and return it, shape (K, m).
+
+        Parameters
+        ----------
+        trial : Trial
+            The trial just run (simulated or recorded on hardware with the same samples).
+        q_measured : ndarray, shape (K, n), optional
+            Measured joint positions used for D(x_j) and, in "smoothed" mode, for the output
+            derivatives. Defaults to ``trial.q`` plus the simulated noise if any.
+        """
+        K = self.yd.shape[0]
+        if trial.t.shape[0] != K:
+            raise ValueError(f"trial has {trial.t.shape[0]} samples, expected {K}")
+        if q_measured is None:
+            q_measured = trial.q + trial.meta.get("noise", 0.0)
+        q_measured = np.asarray(q_measured, dtype=float)
+        if self.derivatives == "smoothed":
+            ym = smoothed_derivatives(q_measured @ self.C.T, self.dt)
+        else:
+            ym = trial.y_measured
+        e = self.error(ym)
+        G = self.gamma_ff(q_measured, trial.u)
+        u_next = trial.u + np.einsum("kij,kj->ki", G, e)
+        if self.q_filter is not None:
+            b, a = scipy.signal.butter(2, self.q_filter, fs=1.0 / self.dt)
+            u_next = scipy.signal.filtfilt(b, a, u_next, axis=0, padtype="odd", padlen=min(K - 1, 3 * int(1.0 / (self.q_filter * self.dt))))
+        self.u_ff = u_next
+        self.iteration += 1
+        return self.u_ff
+
+    def feedforward(self) -> np.ndarray:
+        """The feedforward input to apply in the next trial, shape (K, m)."""
+        return self.u_ff.copy()
+
+
+def paper_feedback(fb_gains=(200.0, 40.0, 1.0), *, mode="model", scale=1.0, gains="theorem2",
+                   phi2: float | None = None, bandwidth=40.0) -> Feedback:
+    """The in-trial feedback of eq. (7): Gamma_fb = D^{-1}(x) (Theorem 2) or 1/phi_2 (Remark 4)."""
+    choice("gains", gains, GAIN_RULES)
+    if gains == "remark4":
+        if phi2 is None or phi2 == 0.0:
+            raise ValueError("Remark 4 gains need a nonzero bound phi2 of the decoupling")
+        return Feedback(gains=fb_gains, gamma=scale / phi2, mode=mode, bandwidth=bandwidth)
+    return Feedback(gains=fb_gains, gamma="dinv", scale=scale, mode=mode, bandwidth=bandwidth)
