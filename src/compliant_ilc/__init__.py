@@ -1,7 +1,22 @@
-"""compliant-ilc: iterative learning control for the swing-up of underactuated compliant arms."""
+"""compliant-ilc: iterative learning control for the swing-up of underactuated compliant arms.
 
-from .model import ArmParams, QBMOVE_IOTA, QBMOVE_KAPPA, qbmove_preset, qbmove_stiffness
+The public API is re-exported here; submodules not listed are internal.
+"""
+
+from .control.feedback import Feedback
+from .control.guesses import initial_guess
+from .control.learning import LearningResult, default_output, run_learning, swing_up
+from .control.output import describe_output, output_matrix
+from .control.paper import PaperLearner, paper_feedback
+from .control.reference import MinimumJerk, SampledReference
+from .model import QBMOVE_IOTA, QBMOVE_KAPPA, ArmParams, qbmove_preset, qbmove_stiffness
+from .simulate import Trial, simulate, simulate_batch, time_grid
 
 __version__ = "0.1.0"
 
-__all__ = ["ArmParams", "QBMOVE_IOTA", "QBMOVE_KAPPA", "qbmove_preset", "qbmove_stiffness"]
+__all__ = [
+    "ArmParams", "QBMOVE_IOTA", "QBMOVE_KAPPA", "qbmove_preset", "qbmove_stiffness",
+    "Trial", "simulate", "simulate_batch", "time_grid",
+    "Feedback", "MinimumJerk", "SampledReference", "output_matrix", "describe_output", "initial_guess",
+    "PaperLearner", "paper_feedback", "LearningResult", "run_learning", "swing_up", "default_output",
+]
