@@ -138,7 +138,13 @@ def input_for_torque(p, q, tau):
 def forward_dynamics(p, q, qd, u):
     """Joint accelerations [rad/s^2], shape (n,): ``M(q)^{-1} (input_torque(q, u) - N(q, qd))`` (eq. 1)."""
     M = mass_matrix(p, q)
-    return np.linalg.solve(M, input_torque(p, q, u) - bias(p, q, qd))
+    if p.input == "torque":
+        return np.linalg.solve(M, input_torque(p, q, u) - bias(p, q, qd))
+    # Evaluate the springs at their true deflection q - S theta_e: adding T(q) - T(q - S u) to
+    # -T(q) cancels catastrophically for a qbMove far from q = 0 (T(pi) is ~1e8 N m).
+    qd = _vec("qd", qd, p.n)
+    rest = coriolis(p, q, qd) + gravity_torque(p, q) + np.asarray(p.damping) * qd
+    return np.linalg.solve(M, -(rest + elastic_torque(p, q, p.S @ _u(p, u))))
 
 
 def kinetic_energy(p, q, qd):
