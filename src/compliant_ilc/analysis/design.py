@@ -1,0 +1,705 @@
+"""Design of the output weights and of the output feedback (Sec. III-C, III-D as tools).
+
+Both searches are a vectorized grid followed by a local refinement: every candidate costs one
+small eigenvalue problem, so the grids are evaluated as stacked ``numpy.linalg.eigvals`` calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from .._checks import finite_float, float_tuple, positive_int
+from ..control.feedback import Feedback
+from ..control.output import describe_output
+from ..control.reference import MinimumJerk
+from ..model.params import ArmParams
+from .linear import STABILITY_TOL, ClosedLoop, Linearization, _check_arm, closed_loop, linearize, \
+    zero_dynamics
+from .conditions import decoupling_along
+
+
+def _max_real(mats: np.ndarray) -> np.ndarray:
+    """max Re(eig) of each matrix of a stack (N, k, k); -inf for k = 0."""
+    if mats.shape[-1] == 0:
+        return np.full(mats.shape[0], -np.inf)
+    return np.max(np.linalg.eigvals(mats).real, axis=-1)
+
+
+def straight_path(arm: ArmParams, C, y) -> np.ndarray:
+    """Configurations with the passive joints at 0 whose output is ``y``: shape (K, n).
+
+    ``q_p = 0`` and ``C[:, actuated] q_a = y`` (for the tip output of an arm driven at joint 1,
+    ``q = (y, 0, ..., 0)``), the path along which Sec. IV's reference is meant.
+
+    Parameters
+    ----------
+    arm : ArmParams
+    C : array_like, shape (m, n)
+        Output weights.
+    y : array_like, shape (K, m) or (K,)
+        Output values [rad].
+    """
+    C = np.atleast_2d(np.asarray(C, dtype=float))
+    y = np.asarray(y, dtype=float).reshape(-1, arm.m)
+    Ca = C[:, list(arm.actuated)]
+    if np.linalg.matrix_rank(Ca) < arm.m:
+        raise ValueError("output: its weights on the actuated joints are singular, so no configuration with the "
+                         "passive joints at 0 produces the reference")
+    q = np.zeros((y.shape[0], arm.n))
+    q[:, list(arm.actuated)] = np.linalg.solve(Ca, y.T).T
+    return q
+
+
+def _path_matrix(arm: ArmParams, yd: np.ndarray) -> np.ndarray:
+    """``M^{-1}(q) dF/du`` along the straight path of an output with c_1 = 1 (joint 1 actuated), (K, n, m).
+
+    The actuated springs are taken at zero deflection: their stiffness only scales D's columns
+    by a positive factor, so neither the sign nor the invertibility of D depends on it.
+    """
+    q = np.zeros((yd.shape[0], arm.n))
+    q[:, 0] = yd
+    out = np.empty((yd.shape[0], arm.n, arm.m))
+    for k in range(arm.n):  # D for the unit output e_k gives row k of M^{-1} dF/du
+        e = np.zeros((1, arm.n))
+        e[0, k] = 1.0
+        out[:, k, :] = decoupling_along(arm, e, q, q[:, list(arm.actuated)])[:, 0, :]
+    return out
+
+
+# ---------------------------------------------------------------------------- output design
+@dataclass(frozen=True, eq=False)
+class AlphaInterval:
+    """Admissible alpha for the output y = q_1 + alpha (q_2 + ... + q_n).
+
+    Attributes
+    ----------
+    intervals : tuple of (float, float)
+        Maximal alpha intervals (within the searched range) where D != 0 along the reference, the
+        zero dynamics at the upright are stable and Theorem 2's feedback stabilizes the upright.
+    within_beta : tuple of (float, float)
+        The sub-intervals where that feedback also keeps |S d tau_fb/dq| <= beta at the upright.
+    best_alpha : float
+        The alpha with the largest margin (NaN if none is admissible).
+    best_margin : float
+        That margin [1/s]: min of the closed-loop and zero-dynamics margins.
+    search_range : (float, float)
+        The alpha range searched.
+    alphas, margins, stiffness : ndarray, shape (G,)
+        The grid, its margins (-inf where D vanishes or changes sign) and Theorem 2's
+        stiffness change [N m/rad] (for plots).
+    """
+
+    intervals: tuple
+    within_beta: tuple
+    best_alpha: float
+    best_margin: float
+    search_range: tuple
+    alphas: np.ndarray
+    margins: np.ndarray
+    stiffness: np.ndarray
+
+    def contains(self, alpha: float) -> bool:
+        """True when ``alpha`` lies in one of :attr:`intervals`."""
+        return any(lo <= alpha <= hi for lo, hi in self.intervals)
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        return dict(intervals=[list(i) for i in self.intervals], within_beta=[list(i) for i in self.within_beta],
+                    best_alpha=self.best_alpha, best_margin=self.best_margin, search_range=list(self.search_range))
+
+
+@dataclass(frozen=True, eq=False)
+class OutputDesign:
+    """Designed output weights y = c q with c_1 = 1 (y_f = pi still means the upright).
+
+    Attributes
+    ----------
+    weights : ndarray, shape (n,)
+        The weights c with the largest margin.
+    margin : float
+        min(closed-loop margin, zero-dynamics margin) [1/s] at the upright.
+    closed_loop_eigenvalues : ndarray, shape (2n,)
+        Under Theorem 2's feedback (Gamma = D^{-1}, ``fb_gains``).
+    zero_dynamics_eigenvalues : ndarray, shape (2n - 2,)
+    decoupling : float
+        D at the upright.
+    decoupling_range : (float, float)
+        min and max of D along the reference with the passive joints at 0.
+    stiffness : float
+        |S d tau_fb/dq| of Theorem 2's feedback at the upright [N m/rad].
+    fb_gains : tuple
+    beta : float
+    alpha : AlphaInterval
+        The admissible interval of alpha for c = (1, alpha, ..., alpha).
+    evaluated : int
+        Number of candidate weight vectors evaluated.
+    """
+
+    weights: np.ndarray
+    margin: float
+    closed_loop_eigenvalues: np.ndarray
+    zero_dynamics_eigenvalues: np.ndarray
+    decoupling: float
+    decoupling_range: tuple
+    stiffness: float
+    fb_gains: tuple
+    beta: float
+    alpha: AlphaInterval
+    evaluated: int
+
+    @property
+    def admissible(self) -> bool:
+        """The designed output has D != 0, stable zero dynamics and a stable closed loop."""
+        return bool(self.margin > STABILITY_TOL)
+
+    @property
+    def description(self) -> str:
+        """``"y = q1 + 0.5 q2"``."""
+        return describe_output(np.round(self.weights, 4)[None, :])
+
+    def sentences(self) -> list[str]:
+        """Human-readable summary."""
+        n = self.weights.size
+        sym = "alpha q2" if n == 2 else f"alpha (q2 + ... + q{n})"
+        out = []
+        if self.alpha.intervals:
+            spans = " or ".join(f"[{lo:.3g}, {hi:.3g}]" for lo, hi in self.alpha.intervals)
+            out.append(f"Outputs y = q1 + {sym} with alpha in {spans} have D != 0 along the reference, stable "
+                       f"zero dynamics at the upright and are stabilized by Theorem 2's feedback "
+                       f"(Ups = {_fmt_gains(self.fb_gains)}); the best is alpha = {self.alpha.best_alpha:.3g} "
+                       f"(margin {self.alpha.best_margin:.3g} 1/s).")
+            if self.alpha.within_beta:
+                spans = " or ".join(f"[{lo:.3g}, {hi:.3g}]" for lo, hi in self.alpha.within_beta)
+                out.append(f"Within that, alpha in {spans} also keeps |S d tau_fb/dq| <= beta = {self.beta:g} "
+                           f"at the upright.")
+            else:
+                out.append(f"For none of them does Theorem 2's feedback with these gains keep |S d tau_fb/dq| "
+                           f"<= beta = {self.beta:g} at the upright (Proposition 1); lower the gains.")
+        else:
+            out.append(f"No output y = q1 + {sym} with alpha in [{self.alpha.search_range[0]:g}, "
+                       f"{self.alpha.search_range[1]:g}] is both minimum phase and stabilized by Theorem 2's "
+                       f"feedback (Ups = {_fmt_gains(self.fb_gains)}).")
+        if self.admissible:
+            out.append(f"Best weights found: {self.description} (margin {self.margin:.3g} 1/s, D = "
+                       f"{self.decoupling:.4g} at the upright, |S d tau_fb/dq| = {self.stiffness:.3g} N m/rad).")
+        else:
+            out.append("No admissible output weights were found.")
+        return out
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        return dict(weights=self.weights.tolist(), description=self.description, margin=_num(self.margin),
+                    admissible=self.admissible,
+                    closed_loop_eigenvalues=_pairs(self.closed_loop_eigenvalues),
+                    zero_dynamics_eigenvalues=_pairs(self.zero_dynamics_eigenvalues),
+                    decoupling=self.decoupling, decoupling_range=list(self.decoupling_range),
+                    stiffness=self.stiffness, fb_gains=list(self.fb_gains), beta=self.beta,
+                    alpha=self.alpha.to_dict(), evaluated=self.evaluated)
+
+
+def _num(x: float):
+    """A float for JSON: +-inf and NaN become None."""
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _pairs(ev) -> list:
+    return [[float(z.real), float(z.imag)] for z in np.asarray(ev, dtype=complex).ravel()]
+
+
+def _fmt_gains(g) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in g) + ")"
+
+
+class _OutputProblem:
+    """Vectorized evaluation of output weights c (N, n) for an arm with one input at joint 1."""
+
+    def __init__(self, arm: ArmParams, lin: Linearization, fb_gains, yd: np.ndarray):
+        self.n = arm.n
+        self.A = lin.A
+        self.B = lin.B
+        self.A21, self.A22, self.b = lin.A21, lin.A22, lin.B2[:, 0]
+        self.sig = float(lin.input_matrix.sum())
+        U0, U1, U2 = fb_gains
+        self.k = np.array([U0, U1, U2]) / (1.0 + U2)  # Theorem 2: P^{-1} Gamma = D^{-1} / (1 + Ups_2)
+        self.W = _path_matrix(arm, yd)[:, :, 0]  # (K, n)
+        self.count = 0
+
+    def evaluate(self, c: np.ndarray):
+        """``(score, cl_margin, zd_margin, D, Dmin, Dmax, stiffness)`` per candidate, each shape (N,)."""
+        c = np.atleast_2d(c)
+        N, n = c.shape
+        self.count += N
+        D = c @ self.b
+        Dp = c @ self.W.T  # (N, K)
+        Dmin, Dmax = Dp.min(axis=1), Dp.max(axis=1)
+        scale = np.abs(c) @ np.abs(self.b) + 1e-300
+        okD = (np.abs(D) > 1e-9 * scale) & (np.sign(Dmin) == np.sign(D)) & (np.sign(Dmax) == np.sign(D))
+        Ds = np.where(okD, D, 1.0)
+        k0, k1, k2 = self.k
+        cA21, cA22 = c @ self.A21, c @ self.A22
+        Kq = -(k0 * c - k2 * cA21) / Ds[:, None]
+        Kv = -(k1 * c - k2 * cA22) / Ds[:, None]
+        K = np.concatenate([Kq, Kv], axis=1)  # (N, 2n)
+        Acl = self.A[None] + self.B[None] * K[:, None, :]
+        cl = -_max_real(Acl)
+        # zero dynamics: q = N z with c N = 0; input keeping c q'' = 0
+        _, _, Vh = np.linalg.svd(c[:, None, :])
+        Nb = np.transpose(Vh[:, 1:, :], (0, 2, 1))  # (N, n, n-1)
+        Pi = np.eye(n)[None] - self.b[None, :, None] * c[:, None, :] / Ds[:, None, None]
+        Z21 = -np.transpose(Nb, (0, 2, 1)) @ Pi @ self.A21 @ Nb
+        Z22 = -np.transpose(Nb, (0, 2, 1)) @ Pi @ self.A22 @ Nb
+        r = n - 1
+        Z = np.zeros((N, 2 * r, 2 * r))
+        Z[:, :r, r:] = np.eye(r)
+        Z[:, r:, :r] = Z21
+        Z[:, r:, r:] = Z22
+        zd = -_max_real(Z)
+        score = np.where(okD, np.minimum(cl, zd), -np.inf)
+        stiff = self.sig * np.abs(Kq).sum(axis=1)
+        return score, cl, zd, D, Dmin, Dmax, stiff
+
+
+def _reference_samples(reference, samples: int = 101) -> np.ndarray:
+    ref = MinimumJerk() if reference is None else reference
+    if not callable(ref):
+        raise ValueError(f"reference must be a reference object such as MinimumJerk, got {reference!r}")
+    t = np.linspace(0.0, getattr(ref, "tf", 5.0), samples)
+    yd = np.asarray(ref(t, 0), dtype=float)[:, 0, :]
+    if yd.shape[1] != 1:
+        raise ValueError("reference must have a single output (m = 1) for output design")
+    return yd[:, 0]
+
+
+def _check_design_arm(arm: ArmParams, what: str):
+    _check_arm(arm)
+    if arm.m != 1 or arm.actuated != (0,):
+        raise ValueError(f"arm: {what} is for arms with a single input at joint 1 (m = 1, actuated=(0,)), got "
+                         f"actuated={arm.actuated}")
+    if arm.n < 2:
+        raise ValueError(f"arm: {what} needs at least one passive joint (n >= 2), got n={arm.n}")
+
+
+def _alpha_interval(prob: _OutputProblem, lo: float, hi: float, points: int, beta: float) -> AlphaInterval:
+    n = prob.n
+    alphas = np.linspace(lo, hi, points)
+
+    def weights(a):
+        a = np.atleast_1d(a)
+        c = np.repeat(a[:, None], n, axis=1)
+        c[:, 0] = 1.0
+        return c
+
+    score, _, _, _, _, _, stiff = prob.evaluate(weights(alphas))
+    ok = score > STABILITY_TOL
+    okb = ok & (stiff <= beta)
+
+    def edges(mask, test):
+        spans = []
+        k = 0
+        while k < points:
+            if not mask[k]:
+                k += 1
+                continue
+            j = k
+            while j + 1 < points and mask[j + 1]:
+                j += 1
+            a, b = alphas[k], alphas[j]
+            if k > 0:
+                a = _bisect(test, alphas[k - 1], alphas[k])
+            if j < points - 1:
+                b = _bisect(test, alphas[j + 1], alphas[j])
+            spans.append((float(a), float(b)))
+            k = j + 1
+        return tuple(spans)
+
+    def admissible(a):
+        s, *_ = prob.evaluate(weights(a))
+        return bool(s[0] > STABILITY_TOL)
+
+    def admissible_beta(a):
+        s, *_, st = prob.evaluate(weights(a))
+        return bool(s[0] > STABILITY_TOL and st[0] <= beta)
+
+    spans = edges(ok, admissible)
+    spans_b = edges(okb, admissible_beta)
+    if np.any(ok):
+        i = int(np.argmax(np.where(ok, score, -np.inf)))
+        a0, a1 = alphas[max(i - 1, 0)], alphas[min(i + 1, points - 1)]
+        res = scipy.optimize.minimize_scalar(lambda a: -prob.evaluate(weights(a))[0][0], bounds=(a0, a1),
+                                             method="bounded", options=dict(xatol=1e-6))
+        best_a, best = (float(res.x), float(-res.fun)) if -res.fun > score[i] else (float(alphas[i]), float(score[i]))
+    else:
+        best_a, best = float("nan"), float("-inf")
+    return AlphaInterval(intervals=spans, within_beta=spans_b, best_alpha=best_a, best_margin=best,
+                         search_range=(float(lo), float(hi)), alphas=alphas, margins=score, stiffness=stiff)
+
+
+def _bisect(test, outside: float, inside: float, iterations: int = 40) -> float:
+    """Boundary between a point where ``test`` fails and one where it holds."""
+    for _ in range(iterations):
+        mid = 0.5 * (outside + inside)
+        if test(mid):
+            inside = mid
+        else:
+            outside = mid
+    return inside
+
+
+def design_output(arm: ArmParams, *, fb_gains=(200.0, 40.0, 1.0), beta: float = 2.0, reference=None,
+                  bounds=(-3.0, 3.0), points: int = 601, samples: int = 2000,
+                  seed: int | np.random.Generator | None = 0) -> OutputDesign:
+    """Design output weights c (c_1 = 1) that make the paper's law applicable at the upright.
+
+    Parameters
+    ----------
+    arm : ArmParams
+        An arm with one input at joint 1 (m = 1) and n >= 2.
+    fb_gains : sequence of 3 floats
+        ``(Ups_0, Ups_1, Ups_2)`` of Theorem 2's feedback (Gamma_fb = D^{-1}).
+    beta : float
+        Bound of Proposition 1 [N m/rad], used to report where the feedback also preserves the
+        stiffness (not a constraint of the search).
+    reference : MinimumJerk, optional
+        The reference along which D must not vanish (default 0 -> pi in 5 s); the check uses
+        the straight path q = (y_d(t), 0, ..., 0).
+    bounds : (float, float)
+        Search range of each free weight c_2, ..., c_n and of alpha.
+    points : int
+        Grid points per free weight for alpha and n = 2 (the n = 3 grid uses ``points // 10``
+        per axis; n >= 4 uses ``samples`` random candidates).
+    samples : int
+        Number of random candidates for n >= 4.
+    seed : int or numpy.random.Generator
+        Seed of those candidates (``numpy.random.default_rng``).
+
+    Returns
+    -------
+    OutputDesign
+
+    Notes
+    -----
+    A candidate c is admissible when (i) D = c M^{-1} S (eq. 38) is nonzero with one sign along
+    the reference (Assumption A2; for torque input M does not depend on q_1, so D is constant
+    on the straight path), (ii) the zero dynamics at the upright are asymptotically stable
+    (Assumption A6, eq. 30) and (iii) Theorem 2's feedback (eq. 33 with Gamma = D^{-1})
+    makes the upright asymptotically stable. Its margin is min(-max Re(closed loop),
+    -max Re(zeros)); the search maximizes it: a grid (1-D for n = 2, 2-D for n = 3, random for
+    n >= 4), then a bounded scalar search (n = 2) or Nelder-Mead (n >= 3) from the best point.
+    """
+    _check_design_arm(arm, "output design")
+    fbg = float_tuple("fb_gains", fb_gains, length=3, nonnegative=True)
+    beta = finite_float("beta", beta, nonnegative=True)
+    lo, hi = float_tuple("bounds", bounds, length=2)
+    if not lo < hi:
+        raise ValueError(f"bounds must be (low, high) with low < high, got {bounds!r}")
+    points = positive_int("points", points, minimum=11)
+    samples = positive_int("samples", samples, minimum=10)
+    lin = linearize(arm, output=np.ones(arm.n))
+    prob = _OutputProblem(arm, lin, fbg, _reference_samples(reference))
+    alpha = _alpha_interval(prob, lo, hi, points, beta)
+    n = arm.n
+    if n == 2:
+        best = np.array([1.0, alpha.best_alpha]) if np.isfinite(alpha.best_margin) else np.array([1.0, 0.5])
+        best_score = alpha.best_margin
+    else:
+        if n == 3:
+            g = np.linspace(lo, hi, max(11, points // 10))
+            free = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+        else:
+            rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+            free = rng.uniform(lo, hi, (samples, n - 1))
+        # alpha's optimum is a candidate too
+        if np.isfinite(alpha.best_margin):
+            free = np.vstack([free, np.full((1, n - 1), alpha.best_alpha)])
+        cands = np.hstack([np.ones((free.shape[0], 1)), free])
+        score = prob.evaluate(cands)[0]
+        i = int(np.argmax(score))
+        best, best_score = cands[i], float(score[i])
+        if np.isfinite(best_score):
+            def f(x):
+                if np.any(x < lo) or np.any(x > hi):
+                    return np.inf
+                s = prob.evaluate(np.concatenate([[1.0], x]))[0][0]
+                return -s if np.isfinite(s) else np.inf
+
+            res = scipy.optimize.minimize(f, best[1:], method="Nelder-Mead",
+                                          options=dict(xatol=1e-5, fatol=1e-6, maxiter=400 * (n - 1)))
+            if np.isfinite(res.fun) and -res.fun > best_score:
+                best, best_score = np.concatenate([[1.0], res.x]), float(-res.fun)
+    _, cl, zd, D, Dmin, Dmax, stiff = prob.evaluate(best)
+    linb = lin.with_output(best)
+    try:
+        cle = closed_loop(linb, Feedback(gains=fbg)).eigenvalues
+    except ValueError:
+        cle = np.full(2 * n, np.nan + 0j)
+    zde = zero_dynamics(linb, method="normal_form" if abs(D[0]) > 0 else "pencil").eigenvalues
+    return OutputDesign(weights=np.asarray(best, dtype=float), margin=float(best_score), closed_loop_eigenvalues=cle,
+                        zero_dynamics_eigenvalues=zde, decoupling=float(D[0]),
+                        decoupling_range=(float(Dmin[0]), float(Dmax[0])), stiffness=float(stiff[0]),
+                        fb_gains=fbg, beta=beta, alpha=alpha, evaluated=prob.count)
+
+
+# ---------------------------------------------------------------------------- feedback design
+@dataclass(frozen=True, eq=False)
+class FeedbackDesign:
+    """A feedback of the paper's form designed for the upright of a given output.
+
+    Attributes
+    ----------
+    feedback : Feedback
+        ``Feedback(gains=(Ups_0, Ups_1, Ups_2), gamma="dinv", scale=s)``: Gamma_fb = s D^{-1}(x).
+    effective_gains : ndarray, shape (3,)
+        ``k_i = s Ups_i / (1 + s Ups_2)``: the closed loop depends on the gains only through
+        these (eq. 33 with Gamma = s D^{-1}).
+    closed_loop : ClosedLoop
+        The designed closed loop at the upright.
+    theorem2 : ClosedLoop
+        The closed loop with Theorem 2's choice (scale 1, the given ``fb_gains``).
+    beta : float
+        Bound on |S d tau_fb/dq| at the upright [N m/rad] (Proposition 1).
+    min_stabilizing_stiffness : float
+        Smallest |S d tau_fb/dq| among the stabilizing candidates searched [N m/rad] (NaN if none).
+    output_description : str
+    evaluated : int
+        Number of candidate gain sets evaluated.
+    """
+
+    feedback: Feedback
+    effective_gains: np.ndarray
+    closed_loop: ClosedLoop
+    theorem2: ClosedLoop
+    beta: float
+    min_stabilizing_stiffness: float
+    output_description: str
+    evaluated: int
+
+    @property
+    def stable(self) -> bool:
+        """The designed feedback makes the upright asymptotically stable."""
+        return self.closed_loop.stable
+
+    @property
+    def margin(self) -> float:
+        """Its stability margin -max Re(eig) [1/s]."""
+        return self.closed_loop.margin
+
+    @property
+    def stiffness(self) -> float:
+        """Its |S d tau_fb/dq| at the upright [N m/rad]."""
+        return self.closed_loop.stiffness_norm
+
+    @property
+    def within_beta(self) -> bool:
+        """Its stiffness change is within beta."""
+        return bool(self.stiffness <= self.beta * (1 + 1e-9))
+
+    @property
+    def theorem2_ok(self) -> bool:
+        """Theorem 2's choice stabilizes the upright within beta."""
+        return bool(self.theorem2.stable and self.theorem2.stiffness_norm <= self.beta)
+
+    def sentences(self) -> list[str]:
+        """Human-readable summary."""
+        t2 = self.theorem2
+        g = _fmt_gains(t2.feedback.gains)
+        out = []
+        if t2.stable:
+            s = (f"Theorem 2's feedback (Gamma = D^-1, Ups = {g}) stabilizes the upright of {self.output_description} "
+                 f"(margin {t2.margin:.3g} 1/s)")
+            if t2.stiffness_norm <= self.beta:
+                out.append(s + f" within beta = {self.beta:g} (|S d tau_fb/dq| = {t2.stiffness_norm:.3g} N m/rad).")
+            else:
+                out.append(s + f" but changes the stiffness by |S d tau_fb/dq| = {t2.stiffness_norm:.3g} N m/rad "
+                           f"> beta = {self.beta:g} (Proposition 1).")
+        else:
+            out.append(f"Theorem 2's feedback (Gamma = D^-1, Ups = {g}) does not stabilize the upright of "
+                       f"{self.output_description}: closed-loop eigenvalue {_fmt_ev(t2.eigenvalues[0])} "
+                       f"(claim C1 fails).")
+        fb = self.feedback
+        desc = (f"Ups = {_fmt_gains(fb.gains)} with Gamma = {fb.scale:.4g} D^-1 "
+                f"(effective gains k = {_fmt_gains(self.effective_gains)})")
+        if self.stable and self.within_beta:
+            sign = " of the opposite sign" if fb.scale < 0 else ""
+            out.append(f"A feedback of the paper's form{sign} stabilizes it instead: {desc}; margin "
+                       f"{self.margin:.3g} 1/s, |S d tau_fb/dq| = {self.stiffness:.3g} <= beta = {self.beta:g} "
+                       f"N m/rad.")
+            rho = self.closed_loop.rho_fb
+            if rho >= 1.0:
+                out.append(f"With it the feedback part of condition (9) is not met at the upright (|P^-1| = "
+                           f"{rho:.3g} >= 1); (9) is sufficient, not necessary, for convergence.")
+        else:
+            need = (f"; stabilizing gains found need |S d tau_fb/dq| >= {self.min_stabilizing_stiffness:.3g} N m/rad"
+                    if np.isfinite(self.min_stabilizing_stiffness) else "; none of the gains searched stabilizes it")
+            out.append(f"No feedback of the paper's form within beta = {self.beta:g} stabilizes the upright of "
+                       f"{self.output_description}; the best found is {desc} with closed-loop eigenvalue "
+                       f"{_fmt_ev(self.closed_loop.eigenvalues[0])}{need}.")
+        return out
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        cl, t2 = self.closed_loop, self.theorem2
+        return dict(gains=list(self.feedback.gains), gamma="dinv", scale=self.feedback.scale,
+                    effective_gains=self.effective_gains.tolist(), stable=self.stable, margin=_num(self.margin),
+                    stiffness=self.stiffness, beta=self.beta, within_beta=self.within_beta,
+                    rho_fb=cl.rho_fb, closed_loop_eigenvalues=_pairs(cl.eigenvalues),
+                    theorem2=dict(gains=list(t2.feedback.gains), stable=t2.stable, margin=_num(t2.margin),
+                                  stiffness=t2.stiffness_norm, closed_loop_eigenvalues=_pairs(t2.eigenvalues)),
+                    theorem2_ok=self.theorem2_ok, min_stabilizing_stiffness=_num(self.min_stabilizing_stiffness),
+                    evaluated=self.evaluated)
+
+
+def _fmt_ev(z) -> str:
+    z = complex(z)
+    if abs(z.imag) < 1e-9:
+        return f"{z.real:+.3g}"
+    return f"{z.real:+.3g} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.3g}i"
+
+
+def paper_form(k, *, ups0: float = 200.0) -> Feedback:
+    """The Feedback of the paper's form with effective gains ``k = (k_0, k_1, k_2)``.
+
+    Keeps ``Ups_0 = ups0`` and solves ``k_i = s Ups_i / (1 + s Ups_2)`` for the scale s of
+    Gamma = s D^{-1} and Ups_1, Ups_2: with ``rho = k_0 / Ups_0``, ``Ups_i = k_i / rho`` and
+    ``s = rho / (1 - k_2)``. The k_i must share one sign (Ups_i >= 0), k_0 != 0 and k_2 != 1.
+    """
+    k = np.asarray(float_tuple("k", k, length=3), dtype=float)
+    ups0 = finite_float("ups0", ups0, positive=True)
+    if k[0] == 0.0 or k[2] == 1.0 or np.any(k * np.sign(k[0]) < 0.0):
+        raise ValueError(f"k must share one sign with k_0 != 0 and k_2 != 1, got {k.tolist()!r}")
+    rho = k[0] / ups0
+    return Feedback(gains=(ups0, abs(k[1] / rho), abs(k[2] / rho)), gamma="dinv", scale=rho / (1.0 - k[2]))
+
+
+def design_feedback(arm: ArmParams, *, output="tip", fb_gains=(200.0, 40.0, 1.0), beta: float = 2.0,
+                    q_bar=None) -> FeedbackDesign:
+    """Design an output feedback of the paper's form that stabilizes the equilibrium within beta.
+
+    Parameters
+    ----------
+    arm : ArmParams
+    output : "tip" or array_like
+        Output weights.
+    fb_gains : sequence of 3 floats
+        Theorem 2's ``(Ups_0, Ups_1, Ups_2)`` to check; the design keeps its Ups_0 (> 0) as the
+        normalization of the result.
+    beta : float
+        Bound on |S d tau_fb/dq| at the equilibrium [N m/rad] (Proposition 1, eq. 6).
+    q_bar : array_like, shape (n,), optional
+        Equilibrium (default the upright).
+
+    Returns
+    -------
+    FeedbackDesign
+
+    Notes
+    -----
+    With Gamma = s D^{-1} and P = I + s Ups_2 I, eq. (33) reads
+    ``omega = -D^{-1} (k_0 C + k_1 C A + k_2 C A^2) xi`` with ``k_i = s Ups_i / (1 + s Ups_2)``,
+    so the search runs over k: a grid over both signs (k_0 in [1e-3, 1e3], k_1 in {0} and
+    [1e-3, 1e2], k_2 in [0, 0.9] for positive and [-3, 0] for negative gains), keeping the
+    candidates with ``|S d tau_fb/dq| <= beta`` at the equilibrium, maximizing the margin
+    -max Re(eig(A + B K)), then Nelder-Mead in log-gains from the best one (the beta bound as
+    a penalty). The result is expressed in the paper's form by :func:`paper_form`.
+    """
+    _check_arm(arm)
+    fbg = float_tuple("fb_gains", fb_gains, length=3, nonnegative=True)
+    beta = finite_float("beta", beta, nonnegative=True)
+    lin = linearize(arm, q_bar, output=output)
+    theorem2 = closed_loop(lin, Feedback(gains=fbg))
+    A, B, C = lin.A, lin.B, lin.C
+    n, m = lin.n, lin.m
+    D = lin.decoupling
+    Dinv = np.linalg.inv(D)
+    X = np.stack([-Dinv @ C @ np.linalg.matrix_power(A, i) for i in range(3)])  # (3, m, 2n)
+    sig = np.sum(lin.input_matrix, axis=0)
+
+    def evaluate(k):
+        k = np.atleast_2d(k)
+        K = np.einsum("ki,irc->krc", k, X)  # (N, m, 2n)
+        mr = _max_real(A[None] + B[None] @ K)
+        st = np.max(np.sum(np.abs(sig[None, :, None] * K[:, :, :n]), axis=2), axis=1)
+        return -mr, st
+
+    k0 = np.logspace(-3, 3, 31)
+    k1 = np.concatenate([[0.0], np.logspace(-3, 2, 16)])
+    cands = []
+    for sgn, k2 in ((1.0, np.array([0.0, 0.01, 0.03, 0.1, 0.3, 0.6, 0.9])),
+                    (-1.0, np.array([0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0]))):
+        g = np.stack(np.meshgrid(k0, k1, k2, indexing="ij"), axis=-1).reshape(-1, 3)
+        cands.append(sgn * g)
+    cands = np.vstack(cands)
+    margin, stiff = evaluate(cands)
+    evaluated = cands.shape[0]
+    stabilizing = margin > STABILITY_TOL
+    min_stab = float(np.min(stiff[stabilizing])) if np.any(stabilizing) else float("nan")
+    feasible = stiff <= beta
+    if np.any(feasible):
+        i = int(np.argmax(np.where(feasible, margin, -np.inf)))
+    else:
+        i = int(np.argmin(stiff))
+    best_k, best_m = cands[i], float(margin[i])
+    sgn = 1.0 if best_k[0] > 0 else -1.0
+    # search box of the refinement (log |k_i|); k_2 < 0.95 for positive gains keeps P > 0
+    lo = np.log([1e-3, 1e-4, 1e-4])
+    hi = np.log([1e3, 1e2, 0.95 if sgn > 0 else 3.0])
+
+    def unpack(x, free):
+        k = np.zeros(3)
+        k[list(free)] = sgn * np.exp(x)
+        return k
+
+    def refine(free, cost):
+        x0 = np.clip(np.log(np.maximum(np.abs(best_k[list(free)]), 1e-4)), lo[list(free)], hi[list(free)])
+
+        def f(x):
+            if np.any(x < lo[list(free)]) or np.any(x > hi[list(free)]):
+                return np.inf
+            return cost(unpack(x, free))
+
+        res = scipy.optimize.minimize(f, x0, method="Nelder-Mead",
+                                      options=dict(xatol=1e-4, fatol=1e-7, maxiter=300 * len(free)))
+        return unpack(res.x, free), res.nfev
+
+    def widest(k):
+        mr_, st_ = evaluate(k)
+        return -mr_[0] + 1e3 * max(0.0, st_[0] - beta)
+
+    # candidates: the grid's best and refinements with (k0), (k0, k1), (k0, k1, k2) free; the simplest
+    # within 0.1% of the best margin wins (tiny gains are round-off of the refinement)
+    found = [(best_m, int(np.count_nonzero(best_k)), best_k)] if stiff[i] <= beta else []
+    for free in ((0,), (0, 1), (0, 1, 2)):
+        k, nfev = refine(free, widest)
+        evaluated += nfev
+        mr, st = evaluate(k)
+        if st[0] <= beta and np.isfinite(mr[0]):
+            found.append((float(mr[0]), len(free), k))
+    if found:
+        top = max(f[0] for f in found)
+        tol = 1e-3 * max(1.0, abs(top))
+        best_m, _, best_k = min((f for f in found if f[0] >= top - tol), key=lambda f: (f[1], -f[0]))
+    if not best_m > STABILITY_TOL and np.any(stabilizing):
+        # how much stiffness change a stabilizing feedback needs: refine the least one found
+        j = int(np.argmin(np.where(stabilizing, stiff, np.inf)))
+        keep_k, keep_s = best_k, sgn
+        best_k, sgn = cands[j], (1.0 if cands[j][0] > 0 else -1.0)
+        hi[2] = np.log(0.95 if sgn > 0 else 3.0)
+
+        def need(k):
+            mr_, st_ = evaluate(k)
+            return st_[0] + 1e3 * max(0.0, 1e-3 - mr_[0])
+
+        k, nfev = refine((0, 1, 2), need)
+        evaluated += nfev
+        mr, st = evaluate(k)
+        if mr[0] > 0 and st[0] < min_stab:
+            min_stab = float(st[0])
+        best_k, sgn = keep_k, keep_s
+    fb = paper_form(best_k, ups0=fbg[0] if fbg[0] > 0 else 1.0)
+    cl = closed_loop(lin, fb)
+    return FeedbackDesign(feedback=fb, effective_gains=np.asarray(best_k, dtype=float), closed_loop=cl,
+                          theorem2=theorem2, beta=beta, min_stabilizing_stiffness=min_stab,
+                          output_description=lin.output_description, evaluated=evaluated)

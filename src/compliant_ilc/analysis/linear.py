@@ -1,0 +1,658 @@
+"""Linearization at an equilibrium and its spectra (Sec. III-C, eqs. 27-30 and 33).
+
+Everything here is a pure function of an :class:`~compliant_ilc.model.ArmParams` (or of the
+:class:`Linearization` it gives) returning a frozen result object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+import scipy.linalg
+
+from .._checks import choice
+from ..control.feedback import Feedback
+from ..control.output import describe_output, output_matrix
+from ..model import dynamics as _dyn
+from ..model import elastic as _el
+from ..model.params import ArmParams
+
+#: Real parts above this [1/s] count as unstable (a marginal eigenvalue at 0 is not stable).
+STABILITY_TOL = 1e-9
+
+LINEARIZATION_METHODS = ("analytic", "numeric")
+ZERO_METHODS = ("normal_form", "pencil")
+
+
+def _sorted(ev) -> np.ndarray:
+    """Eigenvalues sorted by decreasing real part, then by imaginary part (deterministic order)."""
+    ev = np.asarray(ev, dtype=complex).ravel()
+    ev = np.where(np.abs(ev.imag) < 1e-12 * np.maximum(1.0, np.abs(ev)), ev.real + 0j, ev)
+    return ev[np.lexsort((ev.imag, -ev.real))]
+
+
+def _margin(ev) -> float:
+    """Stability margin -max Re(ev) [1/s]; +inf for an empty spectrum."""
+    ev = np.asarray(ev)
+    return float(-np.max(ev.real)) if ev.size else float("inf")
+
+
+def _inf_norm(X) -> float:
+    """Induced infinity norm (largest absolute row sum); the paper's matrix norm."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    return float(np.max(np.sum(np.abs(X), axis=1))) if X.size else 0.0
+
+
+def _check_arm(arm, name: str = "arm") -> ArmParams:
+    if not isinstance(arm, ArmParams):
+        raise ValueError(f"{name} must be an ArmParams, got {type(arm).__name__}")
+    return arm
+
+
+@dataclass(frozen=True, eq=False)
+class Linearization:
+    """The linear model (27)-(28) of an arm at an equilibrium ``(q_bar, u_bar)``.
+
+    State ``xi = x - x_bar`` with ``x = (q, qd)``, input ``omega = u - u_bar``, output
+    ``zeta = y - C x_bar``: ``xi' = A xi + B omega``, ``zeta = C xi``.
+
+    Attributes
+    ----------
+    A : ndarray, shape (2n, 2n)
+        ``[[0, I], [-A21, -A22]]`` [1/s^2 and 1/s blocks].
+    B : ndarray, shape (2n, m)
+        ``[[0], [B2]]``.
+    C : ndarray, shape (m, 2n)
+        ``[C1, 0]``: the output weights on q (y = C1 q).
+    q_bar : ndarray, shape (n,)
+        Equilibrium configuration [rad].
+    u_bar : ndarray, shape (m,)
+        Equilibrium input (N m for torque input, rad for a motor-equilibrium input).
+    mass_matrix : ndarray, shape (n, n)
+        M(q_bar) [kg m^2].
+    gravity_jacobian : ndarray, shape (n, n)
+        dG/dq at q_bar [N m/rad] (symmetric).
+    stiffness : ndarray, shape (n, n)
+        Elastic stiffness K at the equilibrium [N m/rad] (diagonal): dT/dq at the springs'
+        deflection ``q_bar - S u_bar`` for a motor-equilibrium input, at ``q_bar`` for torque input.
+    input_matrix : ndarray, shape (n, m)
+        Derivative of the generalized input force with respect to u: ``S`` for torque input,
+        ``S diag(sigma_a(q_a - u))`` [N m/rad] for a motor-equilibrium input.
+    damping : ndarray, shape (n, n)
+        F [N m s/rad] (diagonal).
+    input_kind : str
+        ``"torque"`` or ``"equilibrium"`` (the arm's ``input``).
+    method : str
+        ``"analytic"`` (eq. 28) or ``"numeric"`` (central differences of eq. 1).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    q_bar: np.ndarray
+    u_bar: np.ndarray
+    mass_matrix: np.ndarray
+    gravity_jacobian: np.ndarray
+    stiffness: np.ndarray
+    input_matrix: np.ndarray
+    damping: np.ndarray
+    input_kind: str
+    method: str = "analytic"
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.q_bar.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of inputs (= outputs, Assumption A1)."""
+        return self.B.shape[1]
+
+    @property
+    def A21(self) -> np.ndarray:
+        """``M^{-1} (dG/dq + K)`` at the equilibrium, shape (n, n) (eq. 28)."""
+        return -self.A[self.n:, :self.n]
+
+    @property
+    def A22(self) -> np.ndarray:
+        """``M^{-1} F``, shape (n, n) (eq. 28)."""
+        return -self.A[self.n:, self.n:]
+
+    @property
+    def B2(self) -> np.ndarray:
+        """``M^{-1} S`` (times the actuated springs' stiffness for a motor-equilibrium input), (n, m)."""
+        return self.B[self.n:]
+
+    @property
+    def C1(self) -> np.ndarray:
+        """Output weights dh/dq, shape (m, n) (eq. 28)."""
+        return self.C[:, :self.n]
+
+    @property
+    def decoupling(self) -> np.ndarray:
+        """Decoupling matrix ``D = C A B = C1 B2`` at the equilibrium, shape (m, m) (eq. 38)."""
+        return self.C @ self.A @ self.B
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        """Open-loop eigenvalues of A [1/s], shape (2n,), by decreasing real part."""
+        return _sorted(np.linalg.eigvals(self.A))
+
+    @property
+    def output_description(self) -> str:
+        """``"y = q1 + q2"`` etc."""
+        return describe_output(self.C1)
+
+    def with_output(self, output) -> "Linearization":
+        """The same linearization with another output (weights or ``"tip"``)."""
+        C1 = output_matrix(SimpleNamespace(n=self.n, m=self.m), output)
+        return dataclasses.replace(self, C=np.hstack([C1, np.zeros((self.m, self.n))]))
+
+
+def _input_jacobian(arm: ArmParams, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """d(generalized input force)/du at (q, u), shape (n, m)."""
+    S = arm.S
+    if arm.input == "torque":
+        return S
+    coeff, kappa = arm.elastic_coefficients
+    a = list(arm.actuated)
+    sig = _el.elastic_stiffness(q[a] - u, coeff[a], kappa[a])
+    return S * sig[None, :]
+
+
+def _effective_stiffness(arm: ArmParams, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """dT/dq at the springs' actual deflection, shape (n, n)."""
+    if arm.input == "torque":
+        return arm.elastic_stiffness(q)
+    return arm.elastic_stiffness(q, arm.S @ u)
+
+
+def _residual(arm: ArmParams, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``M qdd`` at rest: input force minus gravity and springs, shape (n,)."""
+    if arm.input == "torque":
+        return arm.S @ u - arm.gravity_torque(q) - arm.elastic_torque(q)
+    return -(arm.gravity_torque(q) + arm.elastic_torque(q, arm.S @ u))
+
+
+def equilibrium(arm: ArmParams, q_bar=None, *, u_bar=None, atol: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
+    """Check and complete an equilibrium: ``(q_bar (n,), u_bar (m,))``.
+
+    Parameters
+    ----------
+    arm : ArmParams
+    q_bar : array_like, shape (n,), optional
+        Configuration [rad]; default the upright (pi, 0, ..., 0).
+    u_bar : array_like, shape (m,), optional
+        Input holding it; default ``arm.equilibrium_input(q_bar)``.
+    atol : float
+        Tolerance [N m] on the unbalanced generalized torque.
+
+    Raises
+    ------
+    ValueError
+        Naming ``q_bar`` if no input holds ``q_bar`` at rest (a passive joint is unbalanced),
+        or ``u_bar`` if the given input does not.
+    """
+    _check_arm(arm)
+    n, m = arm.n, arm.m
+    q = arm.upright() if q_bar is None else np.asarray(q_bar, dtype=float)
+    if q.shape != (n,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q_bar must be a finite array of shape ({n},), got {q_bar!r}")
+    if u_bar is None:
+        try:
+            u = np.asarray(arm.equilibrium_input(q, atol=atol), dtype=float).reshape(m)
+        except ValueError as exc:
+            raise ValueError(f"q_bar is not an equilibrium of the arm: {exc}") from None
+    else:
+        u = np.asarray(u_bar, dtype=float).reshape(-1)
+        if u.shape != (m,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u_bar must be a finite array of shape ({m},), got {u_bar!r}")
+    res = _residual(arm, q, u)
+    # round-off of the balance grows with the torques involved (a qbMove at q = pi: ~1e7 N m)
+    scale = 1.0 + float(np.max(np.abs(arm.gravity_torque(q))) + np.max(np.abs(arm.elastic_torque(q))))
+    if not np.max(np.abs(res)) <= 10.0 * atol + 1e-9 * scale:
+        who = "q_bar" if u_bar is None else "u_bar"
+        raise ValueError(f"{who}: (q_bar={np.array2string(q, precision=4)}, u_bar="
+                         f"{np.array2string(u, precision=4)}) is not an equilibrium; unbalanced "
+                         f"torque {np.max(np.abs(res)):.3g} N m")
+    return q, u
+
+
+def linearize(arm: ArmParams, q_bar=None, *, output="tip", u_bar=None, method: str = "analytic",
+              atol: float = 1e-8) -> Linearization:
+    """Linearize the arm (eq. 1) at the equilibrium ``(q_bar, u_bar)`` (eqs. 27-28).
+
+    Parameters
+    ----------
+    arm : ArmParams
+        Either elastic law and either input kind.
+    q_bar : array_like, shape (n,), optional
+        Equilibrium configuration [rad]; default the upright (pi, 0, ..., 0).
+    output : "tip" or array_like, shape (n,) or (m, n)
+        Output weights y = C1 q (see :func:`~compliant_ilc.control.output.output_matrix`).
+    u_bar : array_like, shape (m,), optional
+        Equilibrium input; default from the model, ``arm.equilibrium_input(q_bar)``.
+    method : {"analytic", "numeric"}
+        ``"analytic"``: eq. (28) generalized to both input kinds (below).
+        ``"numeric"``: central differences of the reference dynamics (a cross-check).
+    atol : float
+        Equilibrium tolerance [N m].
+
+    Returns
+    -------
+    Linearization
+
+    Raises
+    ------
+    ValueError
+        If ``(q_bar, u_bar)`` is not an equilibrium, or the output is malformed or not
+        square (Assumption A1).
+
+    Notes
+    -----
+    With ``M q'' = F(q, u) - C(q, q') q' - G(q) - F q' - T(q)`` and ``F(q, u)`` the generalized
+    force of the input (``S u`` for torque, ``T(q) - T(q - S u)`` for a motor equilibrium), the
+    Coriolis term is quadratic in q' and the right-hand side vanishes at the equilibrium, so
+    dM^{-1}/dq does not enter:
+
+    .. math:: A_{21} = M^{-1}(\\partial G/\\partial q + K),\\quad A_{22} = M^{-1} F,\\quad
+              B_2 = M^{-1}\\,\\partial F/\\partial u,\\quad C_1 = \\partial h/\\partial q,
+
+    where K is dT/dq at the springs' deflection (q - S u for a motor-equilibrium input) and
+    dF/du = S diag(sigma_a(q_a - u)) for that input (S for torque). For linear springs and
+    torque input this is eq. (28) verbatim.
+    """
+    _check_arm(arm)
+    choice("method", method, LINEARIZATION_METHODS)
+    n, m = arm.n, arm.m
+    C1 = output_matrix(arm, output)
+    q, u = equilibrium(arm, q_bar, u_bar=u_bar, atol=atol)
+    M = arm.mass_matrix(q)
+    dG = arm.gravity_jacobian(q)
+    Kq = _effective_stiffness(arm, q, u)
+    Bu = _input_jacobian(arm, q, u)
+    F = np.diag(np.asarray(arm.damping, dtype=float))
+    if method == "analytic":
+        Minv = np.linalg.inv(M)
+        A21 = Minv @ (dG + Kq)
+        A22 = Minv @ F
+        B2 = Minv @ Bu
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-A21, -A22]])
+        B = np.vstack([np.zeros((n, m)), B2])
+    else:
+        A, B = _numeric_jacobians(arm, q, u)
+    C = np.hstack([C1, np.zeros((m, n))])
+    return Linearization(A=A, B=B, C=C, q_bar=q, u_bar=u, mass_matrix=M, gravity_jacobian=dG,
+                         stiffness=Kq, input_matrix=Bu, damping=F, input_kind=arm.input, method=method)
+
+
+def _numeric_jacobians(arm: ArmParams, q: np.ndarray, u: np.ndarray):
+    """Central differences of x' = (qd, qdd(q, qd, u)) at (q, 0, u): ``(A (2n, 2n), B (2n, m))``."""
+    n, m = arm.n, arm.m
+
+    def f(x, w):
+        return np.concatenate([x[n:], _dyn.forward_dynamics(arm, x[:n], x[n:], w)])
+
+    x0 = np.concatenate([q, np.zeros(n)])
+    A = np.empty((2 * n, 2 * n))
+    B = np.empty((2 * n, m))
+    for j in range(2 * n):
+        h = 1e-6 * max(1.0, abs(x0[j]))
+        e = np.zeros(2 * n)
+        e[j] = h
+        A[:, j] = (f(x0 + e, u) - f(x0 - e, u)) / (2 * h)
+    for j in range(m):
+        h = 1e-6 * max(1.0, abs(u[j]))
+        e = np.zeros(m)
+        e[j] = h
+        B[:, j] = (f(x0, u + e) - f(x0, u - e)) / (2 * h)
+    return A, B
+
+
+# ---------------------------------------------------------------------------- zero dynamics
+@dataclass(frozen=True, eq=False)
+class ZeroDynamics:
+    """Zero dynamics of ``(A, B, C)`` at the equilibrium (eq. 30).
+
+    Attributes
+    ----------
+    eigenvalues : ndarray, shape (2n - r m,)
+        Transmission zeros [1/s], by decreasing real part (empty when r m = 2n).
+    relative_degree : int
+        r: the first i with ``C A^{i-1} B`` invertible (0 if there is none).
+    matrix : ndarray, shape (2n - r m, 2n - r m)
+        The zero-dynamics matrix (the block acting on alpha in eq. 30 when zeta = 0), in the
+        coordinates ``alpha = E_1 xi`` with ``E_1 = basis.T`` (normal-form method only; empty
+        for the pencil method).
+    basis : ndarray, shape (2n, 2n - r m)
+        Orthonormal basis of ker [C; C A; ...; C A^{r-1}] (rows of E_1 transposed).
+    method : str
+        ``"normal_form"`` or ``"pencil"``.
+    """
+
+    eigenvalues: np.ndarray
+    relative_degree: int
+    matrix: np.ndarray
+    basis: np.ndarray
+    method: str
+
+    @property
+    def margin(self) -> float:
+        """-max Re(zeros) [1/s]; +inf when there are no zero dynamics."""
+        return _margin(self.eigenvalues)
+
+    @property
+    def minimum_phase(self) -> bool:
+        """True when every zero has a negative real part (the zero dynamics are asymptotically stable)."""
+        return bool(self.margin > STABILITY_TOL)
+
+
+def relative_degree(lin: Linearization, *, rtol: float = 1e-9) -> int:
+    """Uniform relative degree r of the linearization: first i with C A^{i-1} B invertible (0: none)."""
+    A, B, C = lin.A, lin.B, lin.C
+    scale = 1.0
+    X = B
+    for r in range(1, A.shape[0] + 1):
+        CX = C @ X
+        s = np.linalg.svd(CX, compute_uv=False)
+        scale = max(scale, np.linalg.norm(C) * np.linalg.norm(X))
+        if s.size and s.min() > rtol * scale:
+            return r
+        X = A @ X
+    return 0
+
+
+def zero_dynamics(lin: Linearization, *, method: str = "normal_form") -> ZeroDynamics:
+    """Transmission zeros of the linearization: the spectrum of its zero dynamics (eq. 30).
+
+    Parameters
+    ----------
+    lin : Linearization
+    method : {"normal_form", "pencil"}
+        ``"normal_form"``: with r the relative degree and ``D_r = C A^{r-1} B`` invertible,
+        the input ``omega = -D_r^{-1} C A^r xi`` keeps zeta = 0 and leaves the subspace
+        ``ker [C; ...; C A^{r-1}]`` invariant; E_1 is an orthonormal basis of it and the zero
+        dynamics matrix is ``E_1 (A - B D_r^{-1} C A^r) E_1^T``.
+        ``"pencil"``: finite generalized eigenvalues of the Rosenbrock pencil
+        ``[[A, B], [C, 0]] - s [[I, 0], [0, 0]]`` (``scipy.linalg.eig``); eigenvalues with
+        ``|beta| <= 1e-6 |alpha|`` are taken as infinite. Works when no uniform relative
+        degree exists.
+
+    Returns
+    -------
+    ZeroDynamics
+
+    Raises
+    ------
+    ValueError
+        If ``method="normal_form"`` and no ``C A^{i-1} B`` is invertible (Assumption A2 fails
+        at the equilibrium); use ``method="pencil"`` then.
+    """
+    choice("method", method, ZERO_METHODS)
+    A, B, C = lin.A, lin.B, lin.C
+    N, m = A.shape[0], B.shape[1]
+    r = relative_degree(lin)
+    if method == "pencil":
+        a = np.block([[A, B], [C, np.zeros((m, m))]])
+        b = np.zeros_like(a)
+        b[:N, :N] = np.eye(N)
+        alpha, beta = scipy.linalg.eig(a, b, right=False, homogeneous_eigvals=True)
+        finite = np.abs(beta) > 1e-6 * np.abs(alpha)
+        z = alpha[finite] / beta[finite]
+        return ZeroDynamics(eigenvalues=_sorted(z), relative_degree=r, matrix=np.zeros((0, 0)),
+                            basis=np.zeros((N, 0)), method=method)
+    if r == 0:
+        raise ValueError("lin: no C A^(i-1) B is invertible at this equilibrium, so there is no uniform "
+                         "relative degree (Assumption A2 fails); use method='pencil'")
+    O = np.vstack([C @ np.linalg.matrix_power(A, i) for i in range(r)])
+    E1t = scipy.linalg.null_space(O)
+    Dr = C @ np.linalg.matrix_power(A, r - 1) @ B
+    Astar = A - B @ np.linalg.solve(Dr, C @ np.linalg.matrix_power(A, r))
+    Z = E1t.T @ Astar @ E1t
+    ev = np.linalg.eigvals(Z) if Z.size else np.zeros(0, dtype=complex)
+    return ZeroDynamics(eigenvalues=_sorted(ev), relative_degree=r, matrix=Z, basis=E1t, method=method)
+
+
+# ---------------------------------------------------------------------------- closed loop
+@dataclass(frozen=True, eq=False)
+class ClosedLoop:
+    """The linearization under the output feedback of eq. (33).
+
+    Attributes
+    ----------
+    A : ndarray, shape (2n, 2n)
+        Closed-loop matrix ``A + B K``.
+    K : ndarray, shape (m, 2n)
+        State gain of the linear feedback, ``omega = K xi`` (eq. 33).
+    gamma : ndarray, shape (m, m)
+        Gamma_fb at the equilibrium.
+    P : ndarray, shape (m, m)
+        ``I + Gamma Ups_2 C A B`` (eq. 33).
+    eigenvalues : ndarray, shape (2n,)
+        Closed-loop eigenvalues [1/s], by decreasing real part.
+    stiffness : ndarray, shape (m, n)
+        Torque-equivalent ``d tau_fb / dq`` at the equilibrium [N m/rad] (Proposition 1): the
+        q-block of K, times the actuated springs' stiffness for a motor-equilibrium input.
+    feedback : Feedback
+        The feedback analysed.
+    """
+
+    A: np.ndarray
+    K: np.ndarray
+    gamma: np.ndarray
+    P: np.ndarray
+    eigenvalues: np.ndarray
+    stiffness: np.ndarray
+    feedback: Feedback
+
+    @property
+    def margin(self) -> float:
+        """Stability margin -max Re(eig) [1/s]; positive when the equilibrium is asymptotically stable."""
+        return _margin(self.eigenvalues)
+
+    @property
+    def stable(self) -> bool:
+        """True when every closed-loop eigenvalue has a negative real part."""
+        return bool(self.margin > STABILITY_TOL)
+
+    @property
+    def stiffness_norm(self) -> float:
+        """``|S d tau_fb/dq|`` (infinity norm) [N m/rad]: the stiffness change |K' - K| of eq. (5)."""
+        return _inf_norm(self.stiffness)
+
+    @property
+    def rho_fb(self) -> float:
+        """``|P^{-1}|`` at the equilibrium: the feedback part of condition (9) for a perfect model."""
+        return _inf_norm(np.linalg.inv(self.P))
+
+
+def _as_feedback(feedback, fb_gains=None) -> Feedback:
+    if feedback is None:
+        return Feedback(gains=(200.0, 40.0, 1.0) if fb_gains is None else fb_gains)
+    if not isinstance(feedback, Feedback):
+        raise ValueError(f"feedback must be a Feedback, got {type(feedback).__name__}")
+    return feedback
+
+
+def feedback_gamma(lin: Linearization, feedback: Feedback, *, nominal: ArmParams | None = None) -> np.ndarray:
+    """Gamma_fb (m, m) at the equilibrium: ``scale * D_nom^{-1}`` (Theorem 2) or the constant gamma.
+
+    ``D_nom`` is the nominal model's decoupling matrix at ``(q_bar, u_bar)`` (the plant's
+    equilibrium), as the simulator evaluates it; without a nominal model it is ``C A B``.
+    """
+    m = lin.m
+    if not isinstance(feedback.gamma, str):
+        return feedback.gamma_matrix(m)
+    if nominal is None:
+        D = lin.decoupling
+    else:
+        _check_arm(nominal, "nominal")
+        if nominal.n != lin.n or nominal.m != m or nominal.input != lin.input_kind:
+            raise ValueError("nominal must have the same joints, actuation and input kind as the plant")
+        D = lin.C1 @ np.linalg.solve(nominal.mass_matrix(lin.q_bar),
+                                      _input_jacobian(nominal, lin.q_bar, lin.u_bar))
+    scale = np.linalg.norm(lin.C1) * np.linalg.norm(np.linalg.solve(lin.mass_matrix, lin.input_matrix))
+    if np.linalg.svd(D, compute_uv=False).min() <= 1e-9 * scale:
+        raise ValueError(f"feedback: the decoupling matrix D = {np.array2string(D, precision=4)} is singular "
+                         f"at the equilibrium, so Gamma = D^-1 does not exist (Assumption A2 fails)")
+    return feedback.scale * np.linalg.inv(D)
+
+
+def closed_loop(lin: Linearization, feedback: Feedback | None = None, *,
+                nominal: ArmParams | None = None) -> ClosedLoop:
+    """Close the loop of the linearization with the output feedback of the paper's form (eq. 33).
+
+    Parameters
+    ----------
+    lin : Linearization
+        The plant's linearization.
+    feedback : Feedback, optional
+        Gains ``(Ups_0, Ups_1, Ups_2)`` and Gamma (``"dinv"`` times ``scale``, or a constant);
+        default ``Feedback()`` = Theorem 2 with Table I's (200, 40, 1).
+    nominal : ArmParams, optional
+        The controller's model for Gamma = D^{-1}; default the plant.
+
+    Returns
+    -------
+    ClosedLoop
+
+    Raises
+    ------
+    ValueError
+        If Gamma = D^{-1} does not exist or ``P`` is singular.
+
+    Notes
+    -----
+    With ``y^(i) = C A^i xi`` for i < 2 and ``y'' = C A^2 xi + C A B omega``, the law
+    ``omega = -Gamma (Ups_0 C xi + Ups_1 C A xi + Ups_2 y'')`` is implicit in omega; solved,
+
+    .. math:: \\omega = -P^{-1} \\Gamma \\sum_{i=0}^{2} \\Upsilon_i C A^i \\xi,\\qquad
+              P = I + \\Gamma \\Upsilon_2 C A B \\qquad (33)
+
+    (``C A B = D`` at the equilibrium). The state dependence of Gamma(x) = D^{-1}(x) does not
+    enter: it multiplies an error that vanishes at the equilibrium. This is the "model" mode
+    law; the measured-mode filter and its delay are not part of this linear analysis.
+    """
+    feedback = _as_feedback(feedback)
+    A, B, C = lin.A, lin.B, lin.C
+    m = lin.m
+    U0, U1, U2 = feedback.gains
+    G = feedback_gamma(lin, feedback, nominal=nominal)
+    P = np.eye(m) + U2 * G @ (C @ A @ B)
+    if np.linalg.matrix_rank(P) < m or np.linalg.cond(P) > 1e12:
+        raise ValueError(f"feedback: P = I + Gamma Ups_2 D = {np.array2string(P, precision=4)} is singular, so "
+                         f"the implicit feedback (eq. 33) has no unique solution")
+    K = -np.linalg.solve(P, G @ (U0 * C + U1 * C @ A + U2 * C @ A @ A))
+    Acl = A + B @ K
+    return ClosedLoop(A=Acl, K=K, gamma=G, P=P, eigenvalues=_sorted(np.linalg.eigvals(Acl)),
+                      stiffness=torque_equivalent(lin, K[:, :lin.n]), feedback=feedback)
+
+
+def torque_equivalent(lin: Linearization, du_dq: np.ndarray) -> np.ndarray:
+    """Turn ``d u_fb / dq`` (m, n) into ``d tau_fb / dq`` [N m/rad] (Proposition 1).
+
+    For torque input they are equal; for a motor-equilibrium input a change du of theta_e adds
+    ``sigma_a(q_a - u) du`` to the actuated joint's torque.
+    """
+    scale = np.sum(lin.input_matrix, axis=0)  # one nonzero entry per column
+    return scale[:, None] * np.asarray(du_dq, dtype=float)
+
+
+# ---------------------------------------------------------------------------- Assumption 6, eq. 29
+@dataclass(frozen=True, eq=False)
+class Assumption6:
+    """Assumption A6 at the equilibrium: at most r m unstable eigenvalues, stable zero dynamics.
+
+    Attributes
+    ----------
+    unstable_eigenvalues : ndarray
+        Open-loop eigenvalues with a non-negative real part [1/s].
+    allowed : int
+        r m, the number of eigenvalues the output feedback (7) can move.
+    zero_dynamics : ZeroDynamics
+    holds : bool
+        ``len(unstable_eigenvalues) <= allowed`` and the zero dynamics are asymptotically stable.
+    """
+
+    unstable_eigenvalues: np.ndarray
+    allowed: int
+    zero_dynamics: ZeroDynamics
+
+    @property
+    def minimum_phase(self) -> bool:
+        """The zero dynamics are asymptotically stable."""
+        return self.zero_dynamics.minimum_phase
+
+    @property
+    def holds(self) -> bool:
+        """A6 holds."""
+        return bool(len(self.unstable_eigenvalues) <= self.allowed and self.minimum_phase)
+
+
+def check_assumption6(lin: Linearization, zd: ZeroDynamics | None = None) -> Assumption6:
+    """Check Assumption A6 (Sec. III-C) on the linearization; ``zd`` defaults to :func:`zero_dynamics`."""
+    zd = zero_dynamics(lin) if zd is None else zd
+    ev = lin.eigenvalues
+    unstable = ev[ev.real >= -STABILITY_TOL]
+    r = zd.relative_degree if zd.relative_degree > 0 else 2
+    return Assumption6(unstable_eigenvalues=unstable, allowed=r * lin.m, zero_dynamics=zd)
+
+
+@dataclass(frozen=True, eq=False)
+class Gershgorin:
+    """The stiffness conditions of Remark 3 at the equilibrium.
+
+    Attributes
+    ----------
+    diagonal : ndarray, shape (n,)
+        ``K_ii + dG_i/dq_i`` [N m/rad].
+    off_diagonal : ndarray, shape (n,)
+        ``sum_{s != i} |dG_i/dq_s|`` [N m/rad].
+    stiffness_eigenvalues : ndarray, shape (n,)
+        Eigenvalues of the symmetric matrix ``dG/dq + K`` [N m/rad], ascending.
+    """
+
+    diagonal: np.ndarray
+    off_diagonal: np.ndarray
+    stiffness_eigenvalues: np.ndarray
+
+    @property
+    def margin(self) -> np.ndarray:
+        """``diagonal - off_diagonal`` per joint [N m/rad]; positive where (29) holds."""
+        return self.diagonal - self.off_diagonal
+
+    @property
+    def holds(self) -> np.ndarray:
+        """Eq. (29) per joint, shape (n,) bool."""
+        return self.margin > 0.0
+
+    @property
+    def all_hold(self) -> bool:
+        """Eq. (29) for every joint: the open-loop equilibrium is then stable."""
+        return bool(np.all(self.holds))
+
+    @property
+    def remark3(self) -> bool:
+        """``dG/dq + K`` positive definite, hence A21 has positive eigenvalues and A is Hurwitz (Remark 3)."""
+        return bool(self.stiffness_eigenvalues[0] > 0.0)
+
+
+def gershgorin(lin: Linearization) -> Gershgorin:
+    """Gershgorin condition (29) per joint and the definiteness of Remark 3.
+
+    Notes
+    -----
+    Eq. (29): ``K_ii + dG_i/dq_i > sum_{s != i} |dG_i/dq_s|`` for every joint i, with K the
+    spring stiffness at the equilibrium. It makes ``dG/dq + K`` (symmetric) positive definite;
+    then ``A21 = M^{-1}(dG/dq + K)`` is similar to a symmetric positive definite matrix and, with
+    F > 0, A is Hurwitz (Remark 3).
+    """
+    X = lin.gravity_jacobian + lin.stiffness
+    Xs = 0.5 * (X + X.T)
+    diag = np.diag(Xs).copy()
+    off = np.sum(np.abs(Xs), axis=1) - np.abs(diag)
+    return Gershgorin(diagonal=diag, off_diagonal=off, stiffness_eigenvalues=np.linalg.eigvalsh(Xs))
