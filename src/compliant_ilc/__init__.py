@@ -11,6 +11,9 @@ from .control.paper import PaperLearner, paper_feedback
 from .control.reference import MinimumJerk, SampledReference
 from .model import QBMOVE_IOTA, QBMOVE_KAPPA, ArmParams, qbmove_preset, qbmove_stiffness
 from .simulate import Trial, simulate, simulate_batch, time_grid
+from .analysis import (analyze, check_assumption6, closed_loop, convergence_condition, design_feedback,
+                       design_output, diagnose, gershgorin, linearize, stiffness_change, zero_dynamics)
+from .plots import animate_swing_up, compare_runs, plot_learning, save_figures
 
 __version__ = "0.1.0"
 
@@ -19,4 +22,7 @@ __all__ = [
     "Trial", "simulate", "simulate_batch", "time_grid",
     "Feedback", "MinimumJerk", "SampledReference", "output_matrix", "describe_output", "initial_guess",
     "PaperLearner", "paper_feedback", "LearningResult", "run_learning", "swing_up", "default_output",
+    "analyze", "check_assumption6", "closed_loop", "convergence_condition", "design_feedback", "design_output",
+    "diagnose", "gershgorin", "linearize", "stiffness_change", "zero_dynamics",
+    "animate_swing_up", "compare_runs", "plot_learning", "save_figures",
 ]

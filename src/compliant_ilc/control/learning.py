@@ -56,6 +56,8 @@ class LearningResult:
         The run's configuration (JSON-ready).
     elapsed : float
         Wall time of the run [s].
+    feedback : Feedback or None
+        The in-trial feedback used in every trial.
     """
 
     rms: np.ndarray
@@ -78,6 +80,7 @@ class LearningResult:
     plant: ArmParams = field(repr=False)
     nominal: ArmParams = field(repr=False)
     elapsed: float = 0.0
+    feedback: Feedback | None = field(default=None, repr=False)
 
     @property
     def iterations(self) -> int:
@@ -296,7 +299,7 @@ def run_learning(plant: ArmParams, learner, feedback: Feedback | None, *, C, ref
         rms=np.asarray(rms), rms_hold=np.asarray(rms_hold), max_u=np.asarray(max_u), fb_share=np.asarray(share),
         final_q=np.asarray(fq).reshape(-1, n), final_qd=np.asarray(fqd).reshape(-1, n), trials=trials,
         diverged=diverged, stop_reason=reason, diagnostics=diag, continuation=cont, t=t, yd=yd, C=np.asarray(C),
-        tf=tf, hold=hold, config=dict(config or {}), plant=plant, nominal=nominal)
+        tf=tf, hold=hold, config=dict(config or {}), plant=plant, nominal=nominal, feedback=feedback)
     if diverged:
         res.diagnostics.append(f"Learning stopped: {reason}.")
     elif cont is not None and not cont.ok:

@@ -1,0 +1,429 @@
+"""Figures and ``REPRODUCTION.md`` from the results of :func:`reproduce`."""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+from collections import defaultdict
+
+import numpy as np
+
+from .scenarios import CONFIGS, ENCODER_NOISE, PAPER_CLAIMS, SIM_NOISE, TABLE_I
+
+LABEL = {
+    "paper": "paper: tip output, paper's law",
+    "ours-output": "ours: designed output, paper's law",
+    "ours-tip": "ours: tip output, norm-optimal",
+}
+COLOR = {"paper": "tab:red", "ours-output": "tab:blue", "ours-tip": "tab:green"}
+
+
+def _fmt(x, spec=".2e"):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return format(x, spec)
+
+
+def _group(results):
+    g = defaultdict(list)
+    for r in results:
+        g[(r["figure"], r["case"], r["config"])].append(r)
+    for v in g.values():
+        v.sort(key=lambda r: r["draw"])
+    return g
+
+
+def _final(r):
+    return r["rms"][-1] if r.get("rms") else None
+
+
+def _status(r):
+    if r.get("diverged"):
+        return "diverged"
+    return "swung up" if r.get("swung_up") else "not upright"
+
+
+# ----------------------------------------------------------------------------- figures
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _legend(ax, **kw):
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
+def _rms_axes(ax, runs, label, color, band=False):
+    rms = [r["rms"] for r in runs if r.get("rms")]
+    if not rms:
+        ax.plot([], [], color=color, label=f"{label} (no complete trial)")
+        return
+    if band and len(rms) > 1:
+        L = max(len(x) for x in rms)
+        A = np.full((len(rms), L), np.nan)
+        for i, x in enumerate(rms):
+            A[i, : len(x)] = x
+        it = np.arange(1, L + 1)
+        ax.fill_between(it, np.nanmin(A, 0), np.nanmax(A, 0), color=color, alpha=0.2)
+        ax.semilogy(it, np.nanmedian(A, 0), "o-", ms=3, color=color, label=f"{label} (median, {len(rms)} draws)")
+    else:
+        x = rms[0]
+        ax.semilogy(np.arange(1, len(x) + 1), x, "o-", ms=3, color=color, label=label)
+        if runs[0].get("diverged"):
+            ax.semilogy([len(x)], [x[-1]], "x", ms=9, color=color)
+
+
+def _fig_rms(plt, g, figure, cases, path, title):
+    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
+    cmap = plt.get_cmap("tab10")
+    for ax, config in zip(axes, CONFIGS):
+        for i, case in enumerate(cases):
+            runs = g.get((figure, case, config), [])
+            if runs:
+                _rms_axes(ax, runs, case, cmap(i % 10), band=len(runs) > 1)
+        ax.set_title(LABEL[config], fontsize=9)
+        ax.set_xlabel("iteration")
+        ax.grid(True, which="both", alpha=0.3)
+        _legend(ax, fontsize=6, loc="upper right")
+    axes[0].set_ylabel("RMS of y_d - y over [0, t_f] [rad]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_tracking(plt, g, figure, cases, path, title):
+    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
+    cmap = plt.get_cmap("tab10")
+    for ax, config in zip(axes, CONFIGS):
+        drew_ref = False
+        for i, case in enumerate(cases):
+            runs = g.get((figure, case, config), [])
+            tr = runs[0].get("trace") if runs else None
+            if not tr:
+                continue
+            if not drew_ref:
+                ax.plot(tr["t"], tr["yd"], "k--", lw=1, label="y_d")
+                drew_ref = True
+            ax.plot(tr["t"], tr["y"], color=cmap(i % 10), lw=1.2,
+                    label=case + ("" if tr["complete"] else " (stopped)"))
+        ax.set_title(LABEL[config], fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.grid(True, alpha=0.3)
+        _legend(ax, fontsize=6, loc="lower right")
+    axes[0].set_ylabel("output y at the last iteration [rad]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_joints(plt, g, figure, case, path, title):
+    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
+    for ax, config in zip(axes, CONFIGS):
+        runs = g.get((figure, case, config), [])
+        tr = runs[0].get("trace") if runs else None
+        if tr:
+            q = np.asarray(tr["q"])
+            for i in range(q.shape[1]):
+                ax.plot(tr["t"], q[:, i], label=f"q{i + 1}")
+            if "cont_t" in tr:
+                cq = np.asarray(tr["cont_q"])
+                for i in range(cq.shape[1]):
+                    ax.plot(tr["cont_t"], cq[:, i], color=f"C{i}", lw=1, alpha=0.6)
+                ax.axvspan(tr["cont_t"][0], tr["cont_t"][-1], color="0.9", label="continuation")
+        ax.axhline(np.pi, color="k", lw=0.6, ls=":")
+        ax.axhline(0.0, color="k", lw=0.6, ls=":")
+        ax.set_title(LABEL[config], fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.grid(True, alpha=0.3)
+        _legend(ax, fontsize=6)
+    axes[0].set_ylabel("joint angle at the last iteration [rad]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_guesses(plt, g, figure, cases, path, title, config="ours-output"):
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for i, case in enumerate(cases):
+        runs = g.get((figure, case, config), [])
+        tr = runs[0].get("trace") if runs else None
+        if tr:
+            ax.plot(tr["t0"], tr["u0"], label=case)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("initial guess u_0 [N m]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    _legend(ax, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _fig_input(plt, g, figure, cases, path, title):
+    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
+    cmap = plt.get_cmap("tab10")
+    for ax, config in zip(axes, CONFIGS):
+        for i, case in enumerate(cases):
+            runs = g.get((figure, case, config), [])
+            tr = runs[0].get("trace") if runs else None
+            if not tr:
+                continue
+            u = np.asarray(tr["u"])
+            ufb = np.asarray(tr["u_fb"])
+            ax.plot(tr["t"], u - ufb, color=cmap(i % 10), lw=1.2, label=f"{case}: feedforward")
+            ax.plot(tr["t"], ufb, color=cmap(i % 10), lw=0.8, ls="--", label=f"{case}: feedback")
+        ax.set_title(LABEL[config], fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.grid(True, alpha=0.3)
+        _legend(ax, fontsize=5, ncol=2)
+    axes[0].set_ylabel("input at the last iteration [N m]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _animation(g, outdir):
+    """GIFs of the last iteration: the 3-DoF designed-output run and the 2-DoF tip run."""
+    from ..model import ArmParams
+    from ..simulate.trial import Trial
+    try:
+        from ..plots import animate_swing_up  # type: ignore[attr-defined]
+    except ImportError:
+        return []
+    made = []
+    for key, dofs, fname in ((("fig2", "zero", "ours-output"), 3, "swingup_3dof.gif"),
+                             (("fig3", "zero", "ours-tip"), 2, "swingup_2dof_tip.gif"),
+                             (("fig3", "zero", "ours-output"), 2, "swingup_2dof.gif")):
+        runs = g.get(key, [])
+        if not runs or "anim" not in runs[0] or not runs[0].get("swung_up"):
+            continue
+        q = np.asarray(runs[0]["anim"]["q"])
+        dt = runs[0]["anim"]["dt"]
+        K = q.shape[0]
+        z = np.zeros((K, 3, 1))
+        tr = Trial(t=np.arange(K) * dt, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), y=z, y_measured=z,
+                   u=np.zeros((K, 1)), u_fb=np.zeros((K, 1)))
+        path = os.path.join(outdir, fname)
+        try:
+            animate_swing_up(ArmParams.paper(dofs), tr, path, fps=25)
+            made.append(fname)
+        except (ValueError, TypeError, OSError):
+            pass
+    return made
+
+
+def _eigen_section():
+    """Sec. IV-A's eigenvalues beside ours (tip output, Table I feedback)."""
+    lines = []
+    try:
+        from .. import analysis
+        from ..model import ArmParams
+    except ImportError:
+        return ["(the analysis package is not available)"]
+
+    def fmt(ev):
+        ev = sorted(ev, key=lambda z: (round(z[0], 6), z[1]))
+        return ", ".join(f"{a:.3g}{'+' if b >= 0 else '-'}{abs(b):.3g}i" if abs(b) > 1e-9 else f"{a:.3g}"
+                         for a, b in ev)
+
+    lines.append("| arm | quantity | paper (Sec. IV-A) | ours |")
+    lines.append("|---|---|---|---|")
+    for n in (2, 3):
+        try:
+            rep = analysis.analyze(ArmParams.paper(n), output="tip", fb_gains=(200, 40, 1)).to_dict()
+        except Exception as exc:  # noqa: BLE001 - the report must not die on one analysis
+            lines.append(f"| {n}-DoF | – | – | analysis failed: {exc} |")
+            continue
+        lines.append(f"| {n}-DoF | open loop | {PAPER_CLAIMS[f'eig_open_{n}dof']} | "
+                     f"{fmt(rep['open_loop_eigenvalues'])} |")
+        lines.append(f"| {n}-DoF | closed loop, tip output, Υ_fb = [200, 40, 1], Γ = D⁻¹ | "
+                     f"{PAPER_CLAIMS[f'eig_closed_{n}dof']} | {fmt(rep['closed_loop_eigenvalues'])} |")
+        lines.append(f"| {n}-DoF | zero dynamics, tip output | (not given) | "
+                     f"{fmt(rep['zero_dynamics_eigenvalues'])} |")
+    return lines
+
+
+def write_report(outdir, scs, results, *, elapsed, quick, jobs):
+    """Write the figures and ``REPRODUCTION.md``; return the report's path."""
+    plt = _plt()
+    g = _group(results)
+    fig3_cases = ["zero", "zero-noise", "r-like", "r-like-noise", "ct-like", "ct-like-noise",
+                  "ct-uncertain", "ct-uncertain-noise"]
+    exp_cases = {f: ["simulation"] + sorted({s.case for s in scs if s.figure == f and s.case != "simulation"})
+                 for f in ("fig4", "fig5")}
+    figs = []
+
+    def have(fig):
+        return any(k[0] == fig for k in g)
+
+    if have("fig2"):
+        _fig_rms(plt, g, "fig2", ["zero"], os.path.join(outdir, "fig2_rms.png"), "Fig. 2(a): 3-DoF, error per iteration")
+        _fig_tracking(plt, g, "fig2", ["zero"], os.path.join(outdir, "fig2_tracking.png"),
+                      "Fig. 2(b): 3-DoF, tracking at the last iteration")
+        _fig_joints(plt, g, "fig2", "zero", os.path.join(outdir, "fig2_joints.png"),
+                    "Fig. 2(c): 3-DoF, joints at the last iteration")
+        figs += ["fig2_rms.png", "fig2_tracking.png", "fig2_joints.png"]
+    if have("fig3"):
+        _fig_rms(plt, g, "fig3", fig3_cases, os.path.join(outdir, "fig3_rms.png"),
+                 "Fig. 3(a): 2-DoF, error per iteration")
+        _fig_tracking(plt, g, "fig3", fig3_cases[:6], os.path.join(outdir, "fig3_tracking.png"),
+                      "Fig. 3(b): 2-DoF, tracking at the last iteration")
+        _fig_guesses(plt, g, "fig3", ["zero", "r-like", "ct-like", "ct-uncertain"],
+                     os.path.join(outdir, "fig3_guesses.png"), "Fig. 3(c): initial guesses (nominal model)")
+        _fig_input(plt, g, "fig3", ["zero", "ct-like"], os.path.join(outdir, "fig3_input.png"),
+                   "Fig. 3(d): input at the last iteration")
+        _fig_joints(plt, g, "fig3", "zero", os.path.join(outdir, "fig3_joints.png"),
+                    "2-DoF, zero guess: joints at the last iteration")
+        figs += ["fig3_rms.png", "fig3_tracking.png", "fig3_guesses.png", "fig3_input.png", "fig3_joints.png"]
+    for f, tf in (("fig4", 5), ("fig5", 3)):
+        if have(f):
+            _fig_rms(plt, g, f, exp_cases[f], os.path.join(outdir, f"{f}_rms.png"),
+                     f"Fig. {f[-1]}(a): t_f = {tf} s, simulation and emulated experiments")
+            _fig_tracking(plt, g, f, exp_cases[f], os.path.join(outdir, f"{f}_tracking.png"),
+                          f"Fig. {f[-1]}(b): t_f = {tf} s, tracking at the last iteration")
+            figs += [f"{f}_rms.png", f"{f}_tracking.png"]
+    gifs = _animation(g, outdir)
+
+    L = []
+    L.append("# Reproduction of Sec. IV\n")
+    L.append("Pierallini, Angelini, Bicchi, Garabini, *Swing-Up of Underactuated Compliant Arms via Iterative "
+             "Learning Control*: every simulation and emulated experiment of Sec. IV, in the paper's "
+             "configuration and in ours.\n")
+    L.append(f"Generated by `compliant-ilc reproduce{' --quick' if quick else ''}` on {platform.node() or 'this machine'} "
+             f"({os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python "
+             f"{platform.python_version()}), {jobs} worker processes, {elapsed:.0f} s in all."
+             + (" **Quick run: fewer iterations and uncertainty draws than the paper.**" if quick else "") + "\n")
+    L.append("Three configurations are run for every scenario:\n")
+    for c in CONFIGS:
+        L.append(f"- **{c}** — {LABEL[c]}.")
+    L.append("")
+    L.append("## Summary: the paper's claims beside ours\n")
+    sim = [r for r in results if r["figure"] in ("fig2", "fig3") or r["case"] == "simulation"]
+    exp = [r for r in results if r["figure"] in ("fig4", "fig5") and r["case"] != "simulation"]
+    L.append("| claim | the paper says | " + " | ".join(f"{c}" for c in CONFIGS) + " |")
+    L.append("|---|---|" + "---|" * len(CONFIGS))
+
+    def avg(rs, key):
+        vals = [key(r) for r in rs]
+        vals = [v for v in vals if v is not None and math.isfinite(v)]
+        return (float(np.mean(vals)), len(vals)) if vals else (None, 0)
+
+    def cell(rs, key, spec=".2e"):
+        if not rs:
+            return "–"
+        good = [r for r in rs if not r.get("diverged")]
+        if not good:
+            return f"all {len(rs)} runs diverged"
+        v, k = avg(good, key)
+        note = "" if len(good) == len(rs) else f" ({len(rs) - len(good)} of {len(rs)} runs diverged)"
+        return f"{_fmt(v, spec)}{note}"
+
+    row = lambda claim, paper, rs, key, spec=".2e": L.append(  # noqa: E731
+        f"| {claim} | {paper} | " + " | ".join(cell([r for r in rs if r['config'] == c], key, spec)
+                                                for c in CONFIGS) + " |")
+    row("final RMS in simulation, averaged [rad]", f"~{PAPER_CLAIMS['sim_rms']}", sim, _final)
+    row("final RMS in the (emulated) experiments, averaged [rad]", f"~{PAPER_CLAIMS['exp_rms']}", exp, _final)
+    row("iterations to reach 1e-3 rad in simulation", f"~{PAPER_CLAIMS['sim_iterations']} to converge", sim,
+        lambda r: r.get("iterations_to_1e3"), ".1f")
+    row("stiffness variation (Prop. 1), mean over the last trial, averaged over experiments [N m/rad]",
+        f"~{PAPER_CLAIMS['stiffness_variation']}", exp, lambda r: (r.get("stiffness") or [None])[0], ".3f")
+    L.append("")
+    L.append("Averages are over the runs that did not diverge; a diverged run stops at the trial where it blew "
+             "up or where its error grew tenfold. Iterations to 1e-3 rad average the runs that reached it.\n")
+
+    L.append("## Eigenvalues of Sec. IV-A\n")
+    L += _eigen_section()
+    L.append("")
+    L.append("The paper's lists do not follow from its stated parameters: our linearization (eqs. 27-28) is "
+             "cross-checked against python-control and finite differences of the dynamics in the tests, and no "
+             "2-DoF arm of this form matches both of the paper's open- and closed-loop lists. What matters for "
+             "the method is the zero dynamics: with the tip output the upright has a zero in the right half "
+             "plane (Assumption A6 fails), so the feedback Γ_fb = D⁻¹ of Theorem 2 cannot stabilize it and the "
+             "paper's causal update follows the sign of D, which is opposite to the low-frequency gain.\n")
+
+    L.append("## Table I, as read\n")
+    L.append("The table is garbled in the reference text (merged header cells). Each line of numbers was read "
+             "as one row, in order:\n")
+    L.append("| row | reads | taken as |")
+    L.append("|---|---|---|")
+    for i, r in enumerate(TABLE_I):
+        what = (f"{r.kind}, {r.dofs}-DoF, t_f = {', '.join(f'{x:g} s' for x in r.tf)}"
+                + (f", m_2 = {r.payload} kg, θ_s = {r.theta_s_deg:g}° (qbMove, θ_e input)" if r.payload else "")
+                + f", Υ_fb = {list(r.fb_gains)}, Υ_ff = {list(r.ff_gains)}")
+        L.append(f"| {i + 1} | `{r.raw}` | {what} |")
+    L.append("")
+    L.append(f"The emulated experiments run the 2-DoF arm with qbMove Advanced joints (θ_e input at joint 1, a "
+             f"passive qbMove at joint 2) as the plant, while the controller's model has linear springs of the "
+             f"zero-deflection stiffness (20° → 1.58 N m/rad, 16° → 1.00 N m/rad), and its feedback runs in "
+             f"`measured` mode: Gaussian encoder noise of {ENCODER_NOISE} rad on the joint positions, output "
+             f"derivatives from a causal filter with one sample of delay, the update's derivatives from "
+             f"zero-phase smoothing of the recorded positions. The noisy simulations of Fig. 3 use σ = "
+             f"{SIM_NOISE} rad, as the paper.\n")
+
+    for f, title in (("fig2", "Fig. 2: 3-DoF simulation, t_f = 5 s"), ("fig3", "Fig. 3: 2-DoF simulations, t_f = 5 s"),
+                     ("fig4", "Fig. 4: t_f = 5 s, simulation and emulated experiments"),
+                     ("fig5", "Fig. 5: t_f = 3 s, simulation and emulated experiments")):
+        if not have(f):
+            continue
+        L.append(f"## {title}\n")
+        for p in figs:
+            if p.startswith(f):
+                L.append(f"![{p}]({p})\n")
+        L.append("| case | " + " | ".join(CONFIGS) + " |")
+        L.append("|---|" + "---|" * len(CONFIGS))
+        cases = sorted({k[1] for k in g if k[0] == f}, key=lambda c: (c != "simulation", c))
+        for case in cases:
+            cells = []
+            for c in CONFIGS:
+                runs = g.get((f, case, c), [])
+                if not runs:
+                    cells.append("–")
+                elif len(runs) == 1:
+                    r = runs[0]
+                    its = r.get("iterations_to_1e3")
+                    cells.append(f"{_status(r)}, final RMS {_fmt(_final(r))} rad"
+                                 + (f", ≤1e-3 at it. {its}" if its else "")
+                                 + (f" — {r['stop_reason']}" if r.get("diverged") else ""))
+                else:
+                    fin = [_final(r) for r in runs if _final(r) is not None]
+                    ok = sum(1 for r in runs if not r.get("diverged"))
+                    hit2 = sum(1 for r in runs if (_final(r) or 1) <= 1e-2)
+                    cells.append(f"{len(runs)} draws: {ok} did not diverge, {hit2} ≤ 1e-2 rad, median final RMS "
+                                 f"{_fmt(float(np.median(fin)) if fin else None)} rad")
+            L.append(f"| {case} | " + " | ".join(cells) + " |")
+        L.append("")
+    if gifs:
+        L.append("## Animation\n")
+        for gname in gifs:
+            L.append(f"![{gname}]({gname})\n")
+
+    L.append("## Why our numbers differ from the paper's\n")
+    L.append("- **The paper's configuration diverges.** With the tip output the arm is non-minimum phase at the "
+             "upright. Theorem 2's feedback Γ_fb = D⁻¹ (D < 0) has the wrong sign for the low-frequency gain, so "
+             "the first trial already blows up or the error grows trial after trial. The paper reports "
+             "convergence; its assumption A6 does not hold for its own model, so we cannot reproduce that.")
+    L.append("- **With a minimum-phase output the paper's law works better than reported.** In noise-free "
+             "simulation the final RMS is far below the paper's ~0.003 rad and reached in a few iterations; the "
+             "residual is the O(dt) mismatch between the sampled error and the held input.")
+    L.append("- **The tip angle can still be learned** with a stabilizing low-gain feedback of the opposite sign "
+             "and a non-causal, model-based (norm-optimal) update on the linearization along the last trial.")
+    L.append("- **Experiments are emulated, not run.** The gap to hardware is modelled by a nonlinear qbMove "
+             "plant under a linear-spring nominal model, encoder noise and filtered derivatives; unmodelled motor "
+             "dynamics, friction and backlash of the real testbed are absent, so our experimental errors need not "
+             "match the paper's ~0.03 rad. Some experimental gain rows make the feedback unstable on the "
+             "nonlinear plant in the first trial; they are reported as they are.")
+    L.append("- **Noise.** σ = 0.03 rad on positions is large for an arm of 9 cm links; with it the error converges "
+             "to a bounded value (Theorem 1) rather than to zero, as in the paper.")
+    L.append("")
+    path = os.path.join(outdir, "REPRODUCTION.md")
+    with open(path, "w") as fh:
+        fh.write("\n".join(L) + "\n")
+    return path
