@@ -1,0 +1,57 @@
+"""A reduced run of the Sec. IV reproduction: scenarios as data, runner, figures and report."""
+
+import json
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import pytest  # noqa: E402
+
+from compliant_ilc.experiments import TABLE_I, reproduce, run_scenario, scenarios  # noqa: E402
+
+
+def test_table_i_rows_and_scenarios():
+    assert len(TABLE_I) == 8
+    assert sum(r.kind == "experiment" for r in TABLE_I) == 6
+    scs = scenarios()
+    names = [s.name for s in scs]
+    assert len(names) == len(set(names))
+    for config in ("paper", "ours-output", "ours-tip"):
+        assert f"fig2/zero/{config}" in names
+        assert sum(1 for s in scs if s.config == config and s.figure in ("fig4", "fig5")
+                   and s.case != "simulation") == 6
+    unc = [s for s in scs if s.case == "ct-uncertain" and s.config == "ours-output"][0]
+    assert unc.draws == 50 and unc.kwargs["uncertainty"] == 0.25
+    exp = [s for s in scs if s.figure == "fig4" and s.case.startswith("exp")][0]
+    assert exp.nominal == "linear-springs" and exp.kwargs["mode"] == "measured"
+
+
+def test_paper_configuration_diverges_and_ours_converges():
+    scs = {s.name: s for s in scenarios(quick=True)}
+    paper = run_scenario(scs["fig3/zero/paper"])
+    ours = run_scenario(scs["fig3/zero/ours-output"])
+    assert paper["diverged"] and "trial 1" in paper["stop_reason"]
+    assert not ours["diverged"] and ours["rms"][-1] < 1e-3 and ours["swung_up"]
+    assert ours["stiffness"] is not None and ours["stiffness"][0] > 0
+
+
+def test_reduced_reproduce_writes_report(tmp_path):
+    path = reproduce(str(tmp_path), only="fig3/zero/", quick=True, jobs=1, stream=open(tmp_path / "log", "w"))
+    text = open(path).read()
+    for heading in ("Summary", "Eigenvalues of Sec. IV-A", "Table I, as read", "Fig. 3", "Why our numbers differ"):
+        assert heading in text
+    data = json.loads((tmp_path / "results.json").read_text())
+    res = {r["config"]: r for r in data["results"]}
+    assert set(res) == {"paper", "ours-output", "ours-tip"}
+    # the report quotes the measured final RMS of our run
+    fin = res["ours-output"]["rms"][-1]
+    assert f"{fin:.2e}" in text
+    assert (tmp_path / "fig3_rms.png").stat().st_size > 1000
+    assert math.isfinite(data["elapsed_s"])
+
+
+def test_reproduce_rejects_unknown_selection(tmp_path):
+    with pytest.raises(ValueError, match="only"):
+        reproduce(str(tmp_path), only="no-such-scenario", quick=True, jobs=1)
