@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from compliant_ilc import ArmParams, MinimumJerk, PaperLearner, initial_guess, output_matrix, swing_up
+from compliant_ilc.control.learning import AssumptionWarning
 from compliant_ilc.control.paper import smoothed_derivatives
 
 
@@ -145,11 +146,15 @@ def test_three_dof_minimum_phase_output_converges():
 
 
 def test_tip_output_stops_cleanly_with_diagnostics():
-    res = swing_up(2, output="tip", iterations=5)
+    with pytest.warns(AssumptionWarning, match="non-minimum phase"):
+        res = swing_up(2, output="tip", iterations=5)
     assert res.diverged
     assert "trial 1" in res.stop_reason
     text = " ".join(res.diagnostics).lower()
     assert "stopped" in text
+    # before: the zero dynamics named; after: why and what works
+    assert "zero-dynamics eigenvalue +31.6" in text
+    assert "why:" in text and "norm-optimal" in text
     for tr in res.trials:
         assert np.all(np.isfinite(tr.q)) and np.all(np.isfinite(tr.u))
     d = res.to_dict()

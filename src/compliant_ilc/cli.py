@@ -99,7 +99,13 @@ def _arm(args):
 def _progress_bar(stream):
     start = time.perf_counter()
 
+    tty = hasattr(stream, "isatty") and stream.isatty()
+
     def show(j, J, rms):
+        if not tty:
+            stream.write(f"iteration {j}/{J}: RMS {rms:.3e} rad ({time.perf_counter() - start:.1f} s)\n")
+            stream.flush()
+            return
         width = 24
         filled = int(round(width * j / J))
         bar = "#" * filled + "." * (width - filled)
@@ -196,22 +202,38 @@ def _write_run(res, outdir, *, plots=True):
 
 
 def _cmd_swingup(args, out, err):
-    from .control.learning import swing_up
+    import warnings
+
+    from .control.learning import AssumptionWarning, swing_up
     _validate_swingup(args)
     arm = _arm(args)
     progress = None if args.quiet else _progress_bar(err)
-    res = swing_up(arm, output=args.output, iterations=args.iterations, tf=args.tf, hold=args.hold, dt=args.dt,
-                   fb_gains=args.fb_gains, ff_gains=args.ff_gains, epsilon=args.epsilon,
-                   initial_guess=args.initial_guess, noise=args.noise, uncertainty=args.uncertainty,
-                   seed=args.seed, method=args.method, mode=args.mode, gains=args.gains, settle=args.settle,
-                   progress=progress)
-    if progress is not None and res.diverged:
-        err.write("\n")
     out.write(f"compliant-ilc swing-up: {arm.n}-DoF arm ({arm.elastic} springs, {arm.input} input), "
               f"method {args.method}, t_f = {args.tf:g} s" + (f" + {args.hold:g} s hold" if args.hold else "") + "\n")
-    for d in res.diagnostics:
-        out.write(f"  - {d}\n")
+    seen = []
+
+    def before(diags):
+        seen.extend(diags)
+        out.write("Before learning:\n")
+        for d in diags:
+            out.write(f"  - {d}\n")
+        out.flush()
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AssumptionWarning)  # printed above instead
+        res = swing_up(arm, output=args.output, iterations=args.iterations, tf=args.tf, hold=args.hold, dt=args.dt,
+                       fb_gains=args.fb_gains, ff_gains=args.ff_gains, epsilon=args.epsilon,
+                       initial_guess=args.initial_guess, noise=args.noise, uncertainty=args.uncertainty,
+                       seed=args.seed, method=args.method, mode=args.mode, gains=args.gains, settle=args.settle,
+                       progress=progress, on_start=before)
+    if progress is not None and res.diverged:
+        err.write("\n")
     out.write("\n" + res.table() + "\n\n")
+    after = res.diagnostics[len(seen):]
+    if after:
+        out.write("After learning:\n")
+        for d in after:
+            out.write(f"  - {d}\n")
     if res.diverged:
         out.write(f"DIVERGED: {res.stop_reason}\n")
     else:

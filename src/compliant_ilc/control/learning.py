@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -19,6 +20,10 @@ from .paper import PaperLearner, paper_feedback
 from .reference import MinimumJerk
 
 METHODS = ("paper", "norm-optimal")
+
+
+class AssumptionWarning(UserWarning):
+    """An assumption of the paper (A2, A6, a stabilizing feedback) fails for this run."""
 
 
 @dataclass
@@ -176,54 +181,70 @@ def _rms(err):
     return float(np.sqrt(np.mean(err**2))) if err.size else math.nan
 
 
-def default_output(arm: ArmParams, fb_gains=(200.0, 40.0, 1.0)):
-    """The output used by ``output="auto"``: the analysis's designed minimum-phase output.
+def default_output(arm: ArmParams, fb_gains=(200.0, 40.0, 1.0)) -> np.ndarray:
+    """The weights used by ``output="auto"``: the analysis's designed minimum-phase output.
 
-    Falls back to ``(1, 0.5, ..., 0.5)`` when the design is not available for this arm.
+    :func:`~compliant_ilc.analysis.design_output` picks c = (1, alpha, ..., alpha) with stable
+    zero dynamics at the upright and the largest closed-loop margin under Theorem 2's feedback.
+    Falls back to ``(1, 0.5, ..., 0.5)`` when no admissible output is found or the design does
+    not cover the arm (it needs a single input at joint 1).
     """
+    from ..analysis import design_output
     try:
-        from ..analysis import design_output  # type: ignore[attr-defined]
-    except ImportError:
-        design_output = None
-    if design_output is not None:
-        try:
-            d = design_output(arm, fb_gains=fb_gains)
-            w = getattr(d, "weights", None)
-            if w is not None:
-                return np.asarray(w, dtype=float)
-        except ValueError:
-            pass
+        d = design_output(arm, fb_gains=fb_gains)
+        if d.admissible:
+            return np.asarray(d.weights, dtype=float).ravel()
+    except ValueError:
+        pass
     w = np.full(arm.n, 0.5)
     w[0] = 1.0
     return w
 
 
-def pre_run_checks(nominal: ArmParams, C: np.ndarray, yd: np.ndarray, fb_gains) -> list[str]:
-    """Assumption checks printed before learning: A2 along the reference and A6 at the upright."""
+def pre_run_checks(nominal: ArmParams, C: np.ndarray, yd: np.ndarray, fb_gains,
+                   feedback: Feedback | None = None) -> list[str]:
+    """Assumption checks reported before learning: A2 along the reference, A6 and the closed loop.
+
+    See :func:`compliant_ilc.analysis.diagnose`; computed on the controller's nominal model.
+    """
+    from ..analysis import diagnose
+    try:
+        return list(diagnose(nominal, output=C, fb_gains=fb_gains, feedback=feedback, yd=yd, suggest=False))
+    except ValueError as exc:
+        return [f"The assumption checks could not be made: {exc}"]
+
+
+def explain_stop(nominal: ArmParams, C: np.ndarray, feedback: Feedback | None) -> list[str]:
+    """Why learning can fail for this output and feedback, from the linearization at the upright."""
+    from ..analysis import closed_loop, design_output, linearize, zero_dynamics
     out = []
     try:
-        from ..analysis import diagnose  # type: ignore[attr-defined]
-    except ImportError:
-        diagnose = None
-    if diagnose is not None:
+        lin = linearize(nominal, output=C)
+        zd = zero_dynamics(lin)
+    except ValueError:
+        return out
+    if not zd.minimum_phase:
+        worst = max(zd.eigenvalues, key=lambda z: z.real)
+        out.append(f"Why: {describe_output(C)} is non-minimum phase at the upright (zero-dynamics eigenvalue "
+                   f"{worst.real:+.3g}, Assumption A6 fails). The paper's causal update follows the sign of D, "
+                   "opposite to the low-frequency gain, and cannot converge.")
+    if feedback is not None:
         try:
-            out.extend(diagnose(nominal, output=C, fb_gains=fb_gains, yd=yd))
-            return out
-        except (ValueError, TypeError):
+            cl = closed_loop(lin, feedback)
+            if not cl.stable:
+                worst = max(cl.eigenvalues, key=lambda z: z.real)
+                out.append(f"The in-trial feedback does not stabilize the upright (closed-loop eigenvalue "
+                           f"{worst.real:+.3g}).")
+        except ValueError:
             pass
-    # minimal A2 check: D along the reference with passive joints straight
-    a = list(nominal.actuated)
-    if C.shape[0] == 1:
-        K = yd.shape[0]
-        q = np.zeros((K, nominal.n))
-        q[:, a] = yd[:, 0, :] / C[0, a]
-        lr = PaperLearner(nominal, C, yd, 1.0, np.zeros((K, nominal.m)))
-        D = lr.decoupling_along(q, np.zeros((K, nominal.m)))[:, 0, 0]
-        if np.all(D > 0) or np.all(D < 0):
-            out.append(f"A2: D = C M^-1 S keeps sign {'+' if D[0] > 0 else '-'} along the reference "
-                       f"(|D| in [{np.min(np.abs(D)):.3g}, {np.max(np.abs(D)):.3g}]).")
-        else:
-            out.append("A2 fails: D = C M^-1 S changes sign along the reference.")
+    if out and C.shape[0] == 1:
+        try:
+            d = design_output(nominal)
+            if d.admissible:
+                out.append(f"What works: a minimum-phase output such as {d.description} (output='auto'), or the "
+                           "tip output with method='norm-optimal'.")
+        except ValueError:
+            pass
     return out
 
 
@@ -319,7 +340,8 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
              gains: str = "theorem2", fb_scale: float = 1.0, nominal: ArmParams | None = None,
              settle: float = 2.0, divergence_factor: float = 10.0, bandwidth: float = 40.0,
              q_filter: float | str | None = "auto",
-             progress: Callable[[int, int, float], None] | None = None, **method_options) -> LearningResult:
+             progress: Callable[[int, int, float], None] | None = None,
+             on_start: Callable[[list], None] | None = None, **method_options) -> LearningResult:
     """Learn the swing-up of ``arm`` from hanging (q = 0) to the upright by iterative learning.
 
     Parameters
@@ -374,12 +396,20 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
         condition (9) fail around the filter's corner and the unfiltered law drifts away.
     progress : callable, optional
         ``progress(j, J, rms)`` after every trial.
+    on_start : callable, optional
+        ``on_start(diagnostics)`` with the pre-run assumption checks, before the first trial.
     **method_options
         Options of the norm-optimal method (see :func:`compliant_ilc.control.norm_optimal`).
 
     Returns
     -------
     LearningResult
+
+    Warns
+    -----
+    AssumptionWarning
+        With the paper's method, when the output is non-minimum phase at the upright or the
+        feedback does not stabilize it (the run then usually stops early, and says why).
     """
     if isinstance(arm, (int, np.integer)) and not isinstance(arm, bool):
         arm = ArmParams.paper(int(arm))
@@ -433,7 +463,6 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
                   input=arm.input,
                   settle=settle)
     diagnostics = [f"Output: {describe_output(C)}."]
-    diagnostics += pre_run_checks(nom, C, yd, fb_gains)
     u0 = initial_guess_fn(initial_guess, nom, C, yd)
     if method == "paper":
         learner = PaperLearner(nom, C, yd, dt, u0, ff_gains=ff_gains, epsilon=epsilon, gains=gains,
@@ -446,16 +475,23 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
         learner, feedback = make_norm_optimal(arm=arm, nominal=nom, C=C, yd=yd, dt=dt, u0=u0, tf=tf,
                                               fb_gains=fb_gains, fb_scale=fb_scale, mode=mode,
                                               bandwidth=bandwidth, **method_options)
+        diagnostics.extend(getattr(learner, "notes", []))
+        if hasattr(learner, "config"):
+            config["norm_optimal"] = learner.config()
+    checks = pre_run_checks(nom, C, yd, fb_gains, feedback)
+    diagnostics += checks
+    if method == "paper":
+        bad = [c for c in checks if "non-minimum phase" in c or "is unstable" in c]
+        if bad:
+            warnings.warn(" ".join(bad), AssumptionWarning, stacklevel=2)
+    if on_start is not None:
+        on_start(list(diagnostics))
     res = run_learning(arm, learner, feedback, C=C, reference=reference, dt=dt, iterations=iterations,
                        noise=noise, rng=np.random.default_rng(s_noise), nominal=nom, settle=settle,
                        divergence_factor=divergence_factor, diagnostics=diagnostics, config=config,
                        progress=progress)
     if res.diverged:
-        try:
-            from ..analysis import explain_divergence  # type: ignore[attr-defined]
-            res.diagnostics.extend(explain_divergence(nom, output=C, fb_gains=fb_gains))
-        except (ImportError, ValueError, TypeError):
-            pass
+        res.diagnostics.extend(explain_stop(nom, C, feedback))
     return res
 
 
