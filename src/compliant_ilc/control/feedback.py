@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,12 @@ def derivative_filter(bandwidth: float, dt: float) -> tuple[np.ndarray, np.ndarr
 
     The state is the estimate of (y, y', y''); ``z_{k+1} = Ad z_k + Bd y_k``.
     """
+    Ad, Bd = _derivative_filter(float(bandwidth), float(dt))
+    return Ad.copy(), Bd.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _derivative_filter(bandwidth: float, dt: float):
     w = bandwidth
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-w**3, -3 * w**2, -3 * w]])
     B = np.array([0.0, 0.0, w**3])

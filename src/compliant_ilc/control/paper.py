@@ -135,11 +135,14 @@ class PaperLearner:
         if self.gains == "remark4":
             return np.broadcast_to(np.eye(m) * scale / self.phi2(), (q.shape[0], m, m)).copy()
         D = self.decoupling_along(q, u)
-        det = np.abs(np.linalg.det(D))
-        if np.any(~np.isfinite(det)) or np.any(det < 1e-12):
-            k = int(np.argmin(det))
+        det = np.abs(D[:, 0, 0]) if m == 1 else np.abs(np.linalg.det(D))
+        bad = ~np.isfinite(det) | (det < 1e-12)
+        if np.any(bad):
+            k = int(np.argmax(bad))
             raise ValueError(f"the decoupling matrix D(x) is singular at t = {k * self.dt:.3f} s "
                              "(Assumption A2 fails)")
+        if m == 1:
+            return scale / D
         return np.linalg.inv(D) * scale
 
     # ------------------------------------------------------------------ learning
