@@ -13,6 +13,24 @@ An arm is passed to the kernels as a *packed model*, the tuple returned by :func
 ``M = T^T H T`` is formed by suffix sums (``T`` lower-triangular ones), the solve is a
 Cholesky factorization; ``cos(phi_k - phi_s)`` uses the addition theorem so that only
 O(n) trigonometric calls are made per evaluation.
+
+Performance notes
+-----------------
+The public kernels that need scratch (:func:`accel`, :func:`rk4_step`, :func:`decoupling`,
+...) allocate it on each call, which is convenient but for small n costs more than the
+arithmetic. The private ``_*_ws`` variants take their scratch from the caller; the trial loop
+of :mod:`compliant_ilc.simulate.kernels` allocates it once per trial. Both paths run the same
+floating-point operations in the same order, so they agree bit for bit.
+
+Allocation-free kernels are compiled without numba's reference-counting runtime
+(``_nrt=False``) and inlined into their callers (``inline="always"``). A call between
+compiled functions otherwise increments and decrements the reference count of every array
+argument (two atomic operations each) and passes each array as a seven-word struct; in the
+trial loop that overhead was several times the arithmetic.
+
+``M`` and ``N`` come from one pass over the rows (:func:`_mass_bias`), and the arithmetic of
+every entry is the same as in the separate loops this module used before, so results did
+not change.
 """
 
 from __future__ import annotations
@@ -20,7 +38,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-_JIT = dict(cache=True, nogil=True)
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_LEAF = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see the performance notes
 
 
 def pack(p):
@@ -60,43 +79,59 @@ def spring_stiffness(delta, A, kap):
     return A * kap * np.cosh(kap * delta)
 
 
-@nb.njit(**_JIT)
-def mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N):
-    """Fill ``M`` (n, n) with M(q) and ``N`` (n,) with C qd + G + F qd + T(q) (theta_e = 0)."""
-    n = q.shape[0]
-    c = np.empty(n)
-    s = np.empty(n)
-    w2 = np.empty(n)
+# ---------------------------------------------------------------- building blocks (no allocation)
+
+
+@nb.njit(**_LEAF)
+def _angles(q, c, s):
+    """``c``, ``s`` (n,): cos and sin of the absolute link angles phi = cumsum(q)."""
     phi = 0.0
-    w = 0.0
-    for k in range(n):
+    for k in range(q.shape[0]):
         phi += q[k]
-        w += qd[k]
         c[k] = np.cos(phi)
         s[k] = np.sin(phi)
+
+
+@nb.njit(**_LEAF)
+def _speeds(qd, w2):
+    """``w2`` (n,): squared absolute link speeds, cumsum(qd)**2."""
+    w = 0.0
+    for k in range(qd.shape[0]):
+        w += qd[k]
         w2[k] = w * w
-    # R[k, j] = sum_{s >= j} H[k, s]; then M[i, j] = sum_{k >= i} R[k, j]
-    R = np.empty((n, n))
-    cab = np.empty(n)
-    for k in range(n):
+
+
+@nb.njit(**_LEAF)
+def _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, with_bias):
+    """M(q) into ``M`` (n, n) and, when ``with_bias``, N(q, qd) into ``N`` (n,).
+
+    ``c``, ``s`` from :func:`_angles`, ``w2`` from :func:`_speeds` (read only with the bias).
+    One pass over the rows from the last: with ``R[k, j] = sum_{s >= j} H[k, s]``, row k of
+    M is row k + 1 plus row k of R (M = T^T H T), and the Coriolis, gravity and spring terms
+    of joint k are suffix sums over the same rows (C qd = T^T c, G = T^T g mu sin phi).
+    """
+    n = q.shape[0]
+    acc_n = 0.0
+    for kk in range(n):
+        k = n - 1 - kk
+        ck = c[k]
+        sk = s[k]
         acc = 0.0
         cor = 0.0
-        for j in range(n - 1, -1, -1):
+        for jj in range(n):
+            j = n - 1 - jj
             hk = h[k, j]
-            acc += hk * (c[k] * c[j] + s[k] * s[j])
-            R[k, j] = acc
-            cor += hk * (s[k] * c[j] - c[k] * s[j]) * w2[j]
-        cab[k] = cor + gmu[k] * s[k]
-    for j in range(n):
-        acc = 0.0
-        for i in range(n - 1, -1, -1):
-            acc += R[i, j]
-            M[i, j] = acc
-    acc = 0.0
-    for i in range(n - 1, -1, -1):
-        acc += cab[i]
-        N[i] = acc + damp[i] * qd[i] + spring_torque(q[i], coeff[i], kappa[i])
-    # symmetrize the round-off of the two summation orders
+            acc += hk * (ck * c[j] + sk * s[j])
+            if with_bias:
+                cor += hk * (sk * c[j] - ck * s[j]) * w2[j]
+            if kk == 0:
+                M[k, j] = acc
+            else:
+                M[k, j] = M[k + 1, j] + acc
+        if with_bias:
+            acc_n += cor + gmu[k] * sk
+            N[k] = acc_n + damp[k] * qd[k] + spring_torque(q[k], coeff[k], kappa[k])
+    # the upper triangle is the same sum in another order: average the round-off
     for i in range(n):
         for j in range(i):
             v = 0.5 * (M[i, j] + M[j, i])
@@ -104,10 +139,104 @@ def mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N):
             M[j, i] = v
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_LEAF)
+def _net_force(q, u, N, coeff, kappa, act, eq, f):
+    """``f`` (n,) = input_force(q, u) - N, without a separate zero fill."""
+    for i in range(q.shape[0]):
+        f[i] = -N[i]
+    for a in range(act.shape[0]):
+        i = act[a]
+        if eq == 0:
+            f[i] += u[a]
+        else:
+            f[i] += spring_torque(q[i], coeff[i], kappa[i]) - spring_torque(q[i] - u[a], coeff[i], kappa[i])
+
+
+@nb.njit(**_LEAF)
+def _accel_ws(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd, M, L, c, s, w2, N, f):
+    """:func:`accel` with caller-owned scratch ``M``, ``L`` (n, n) and ``c, s, w2, N, f`` (n,).
+
+    On return ``M`` holds M(q), ``L`` its Cholesky factor and ``N`` the bias.
+    """
+    _angles(q, c, s)
+    _speeds(qd, w2)
+    _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, True)
+    _net_force(q, u, N, coeff, kappa, act, eq, f)
+    if not cholesky(M, L):
+        return False
+    cho_solve(L, f, qdd)
+    return True
+
+
+@nb.njit(**_LEAF)
+def _rk4_ws(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn,
+            qt, Vs, As, M, L, c, s, w2, N, f):
+    """RK4 step from ``(q, qd)`` whose first-stage acceleration ``a1`` is already known.
+
+    Scratch: ``qt`` (n,), stage velocities ``Vs`` and accelerations ``As`` (3, n), the rest as
+    in :func:`_accel_ws`. The three remaining stages run as one loop so that the dynamics are
+    compiled (inlined) once, not three times.
+    """
+    n = q.shape[0]
+    ok = True
+    for st in range(3):
+        cst = dt if st == 2 else 0.5 * dt
+        for i in range(n):
+            if st == 0:
+                qt[i] = q[i] + cst * qd[i]
+                Vs[st, i] = qd[i] + cst * a1[i]
+            else:
+                qt[i] = q[i] + cst * Vs[st - 1, i]
+                Vs[st, i] = qd[i] + cst * As[st - 1, i]
+        ok &= _accel_ws(qt, Vs[st], u, h, gmu, damp, coeff, kappa, act, eq, As[st], M, L, c, s, w2, N, f)
+    for i in range(n):
+        qn[i] = q[i] + dt / 6.0 * (qd[i] + 2.0 * Vs[0, i] + 2.0 * Vs[1, i] + Vs[2, i])
+        qdn[i] = qd[i] + dt / 6.0 * (a1[i] + 2.0 * As[0, i] + 2.0 * As[1, i] + As[2, i])
+    return ok
+
+
+@nb.njit(**_LEAF)
+def _decoupling_from_factor(L, q, u, C, coeff, kappa, act, eq, D, x):
+    """D = C M^{-1} dF/du (m, m) into ``D`` given the Cholesky factor ``L`` of M(q).
+
+    ``x`` (n,) is scratch.
+    """
+    n = q.shape[0]
+    for a in range(act.shape[0]):
+        i = act[a]
+        for k in range(n):
+            x[k] = 0.0
+        if eq == 0:
+            x[i] = 1.0
+        else:
+            x[i] = spring_stiffness(q[i] - u[a], coeff[i], kappa[i])
+        cho_solve(L, x, x)
+        for r in range(C.shape[0]):
+            v = 0.0
+            for k in range(n):
+                v += C[r, k] * x[k]
+            D[r, a] = v
+
+
+@nb.njit(**_LEAF)
+def _decoupling_ws(q, u, C, h, coeff, kappa, act, eq, D, M, L, c, s, x):
+    """:func:`decoupling` with caller-owned scratch ``M``, ``L`` (n, n) and ``c, s, x`` (n,)."""
+    _angles(q, c, s)
+    _mass_bias(q, q, h, coeff, coeff, coeff, kappa, c, s, c, M, c, False)  # bias arguments unused
+    if not cholesky(M, L):
+        return False
+    _decoupling_from_factor(L, q, u, C, coeff, kappa, act, eq, D, x)
+    return True
+
+
+# ---------------------------------------------------------------- public kernels
+
+
+@nb.njit(**_LEAF)
 def input_force(q, u, coeff, kappa, act, eq, out):
     """Fill ``out`` (n,) with the generalized torque of input ``u`` (m,) at ``q``."""
-    out[:] = 0.0
+    for i in range(q.shape[0]):
+        out[i] = 0.0
     for a in range(act.shape[0]):
         i = act[a]
         if eq == 0:
@@ -116,7 +245,21 @@ def input_force(q, u, coeff, kappa, act, eq, out):
             out[i] = spring_torque(q[i], coeff[i], kappa[i]) - spring_torque(q[i] - u[a], coeff[i], kappa[i])
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_LEAF)
+def input_jacobian_columns(q, u, coeff, kappa, act, eq, Bu):
+    """Fill ``Bu`` (n, m) with d(input_force)/du at ``(q, u)``."""
+    for i in range(Bu.shape[0]):
+        for a in range(Bu.shape[1]):
+            Bu[i, a] = 0.0
+    for a in range(act.shape[0]):
+        i = act[a]
+        if eq == 0:
+            Bu[i, a] = 1.0
+        else:
+            Bu[i, a] = spring_stiffness(q[i] - u[a], coeff[i], kappa[i])
+
+
+@nb.njit(**_LEAF)
 def cholesky(M, L):
     """Lower Cholesky factor of SPD ``M`` into ``L``; returns False if not positive definite."""
     n = M.shape[0]
@@ -138,9 +281,9 @@ def cholesky(M, L):
     return True
 
 
-@nb.njit(**_JIT)
+@nb.njit(**_LEAF)
 def cho_solve(L, b, x):
-    """Solve ``L L^T x = b`` in place into ``x``."""
+    """Solve ``L L^T x = b`` into ``x`` (``x`` may be ``b``)."""
     n = L.shape[0]
     for i in range(n):
         v = b[i]
@@ -155,66 +298,36 @@ def cho_solve(L, b, x):
 
 
 @nb.njit(**_JIT)
+def mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N):
+    """Fill ``M`` (n, n) with M(q) and ``N`` (n,) with C qd + G + F qd + T(q) (theta_e = 0)."""
+    n = q.shape[0]
+    V = np.empty((3, n))
+    _angles(q, V[0], V[1])
+    _speeds(qd, V[2])
+    _mass_bias(q, qd, h, gmu, damp, coeff, kappa, V[0], V[1], V[2], M, N, True)
+
+
+@nb.njit(**_JIT)
 def accel(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd):
     """Joint accelerations into ``qdd``; returns False if M is not positive definite."""
     n = q.shape[0]
-    M = np.empty((n, n))
-    L = np.empty((n, n))
-    N = np.empty(n)
-    f = np.empty(n)
-    mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N)
-    input_force(q, u, coeff, kappa, act, eq, f)
-    for i in range(n):
-        f[i] -= N[i]
-    if not cholesky(M, L):
-        return False
-    cho_solve(L, f, qdd)
-    return True
+    MM = np.empty((2, n, n))
+    V = np.empty((5, n))
+    return _accel_ws(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd, MM[0], MM[1], V[0], V[1], V[2], V[3], V[4])
 
 
 @nb.njit(**_JIT)
 def rk4_step(q, qd, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn):
     """One classical RK4 step of length ``dt`` with ``u`` held constant; writes ``qn``, ``qdn``."""
     n = q.shape[0]
-    a1 = np.empty(n)
-    a2 = np.empty(n)
-    a3 = np.empty(n)
-    a4 = np.empty(n)
-    qt = np.empty(n)
-    vt = np.empty(n)
-    v2 = np.empty(n)
-    v3 = np.empty(n)
-    ok = accel(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, a1)
-    for i in range(n):
-        qt[i] = q[i] + 0.5 * dt * qd[i]
-        vt[i] = qd[i] + 0.5 * dt * a1[i]
-    v2[:] = vt
-    ok &= accel(qt, vt, u, h, gmu, damp, coeff, kappa, act, eq, a2)
-    for i in range(n):
-        qt[i] = q[i] + 0.5 * dt * v2[i]
-        vt[i] = qd[i] + 0.5 * dt * a2[i]
-    v3[:] = vt
-    ok &= accel(qt, vt, u, h, gmu, damp, coeff, kappa, act, eq, a3)
-    for i in range(n):
-        qt[i] = q[i] + dt * v3[i]
-        vt[i] = qd[i] + dt * a3[i]
-    ok &= accel(qt, vt, u, h, gmu, damp, coeff, kappa, act, eq, a4)
-    for i in range(n):
-        qn[i] = q[i] + dt / 6.0 * (qd[i] + 2.0 * v2[i] + 2.0 * v3[i] + vt[i])
-        qdn[i] = qd[i] + dt / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
+    MM = np.empty((2, n, n))
+    V = np.empty((7, n))
+    ST = np.empty((2, 3, n))
+    a1 = V[5]
+    ok = _accel_ws(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, a1, MM[0], MM[1], V[0], V[1], V[2], V[3], V[4])
+    ok &= _rk4_ws(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn,
+                  V[6], ST[0], ST[1], MM[0], MM[1], V[0], V[1], V[2], V[3], V[4])
     return ok
-
-
-@nb.njit(**_JIT)
-def input_jacobian_columns(q, u, coeff, kappa, act, eq, Bu):
-    """Fill ``Bu`` (n, m) with d(input_force)/du at ``(q, u)``."""
-    Bu[:, :] = 0.0
-    for a in range(act.shape[0]):
-        i = act[a]
-        if eq == 0:
-            Bu[i, a] = 1.0
-        else:
-            Bu[i, a] = spring_stiffness(q[i] - u[a], coeff[i], kappa[i])
 
 
 @nb.njit(**_JIT)
@@ -225,45 +338,33 @@ def decoupling(q, u, C, h, gmu, damp, coeff, kappa, act, eq, D):
     columns of S are scaled by the actuated springs' stiffness.
     """
     n = q.shape[0]
-    m = act.shape[0]
-    M = np.empty((n, n))
-    L = np.empty((n, n))
-    N = np.empty(n)
-    qd0 = np.zeros(n)
-    mass_and_bias(q, qd0, h, gmu, damp, coeff, kappa, M, N)
-    if not cholesky(M, L):
-        return False
-    Bu = np.empty((n, m))
-    input_jacobian_columns(q, u, coeff, kappa, act, eq, Bu)
-    col = np.empty(n)
-    x = np.empty(n)
-    for a in range(m):
-        for i in range(n):
-            col[i] = Bu[i, a]
-        cho_solve(L, col, x)
-        for r in range(C.shape[0]):
-            v = 0.0
-            for i in range(n):
-                v += C[r, i] * x[i]
-            D[r, a] = v
-    return True
+    MM = np.empty((2, n, n))
+    V = np.empty((3, n))
+    return _decoupling_ws(q, u, C, h, coeff, kappa, act, eq, D, MM[0], MM[1], V[0], V[1], V[2])
 
 
 @nb.njit(**_JIT)
 def accel_many(Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out):
     """Accelerations for many states: ``Q``, ``QD`` (K, n), ``U`` (K, m) into ``out`` (K, n)."""
+    n = Q.shape[1]
+    MM = np.empty((2, n, n))
+    V = np.empty((5, n))
     ok = True
     for k in range(Q.shape[0]):
-        ok &= accel(Q[k], QD[k], U[k], h, gmu, damp, coeff, kappa, act, eq, out[k])
+        ok &= _accel_ws(Q[k], QD[k], U[k], h, gmu, damp, coeff, kappa, act, eq, out[k], MM[0], MM[1],
+                        V[0], V[1], V[2], V[3], V[4])
     return ok
 
 
 @nb.njit(**_JIT)
 def decoupling_many(Q, U, C, h, gmu, damp, coeff, kappa, act, eq, out):
     """Decoupling matrices along a trajectory: ``Q`` (K, n), ``U`` (K, m) into ``out`` (K, m, m)."""
+    n = Q.shape[1]
+    MM = np.empty((2, n, n))
+    V = np.empty((3, n))
     ok = True
     for k in range(Q.shape[0]):
-        ok &= decoupling(Q[k], U[k], C, h, gmu, damp, coeff, kappa, act, eq, out[k])
+        ok &= _decoupling_ws(Q[k], U[k], C, h, coeff, kappa, act, eq, out[k], MM[0], MM[1], V[0], V[1], V[2])
     return ok
 
 

@@ -22,10 +22,14 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..model.kernels import cho_solve, cholesky, decoupling, input_force, input_jacobian_columns, \
-    mass_and_bias, rk4_step
+from ..model.kernels import _angles, _decoupling_from_factor, _mass_bias, _net_force, _rk4_ws, _speeds, cho_solve, \
+    cholesky
 
-_JIT = dict(cache=True, nogil=True)
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_LEAF = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see compliant_ilc.model.kernels
+# the time loop: allocation-free too, but a function of its own, not inlined into the
+# reference-counted _run_trial (where every use of a workspace view would be counted)
+_LOOP = dict(_JIT, _nrt=False)
 
 FB_NONE = 0
 FB_DINV = 1
@@ -43,12 +47,23 @@ STATUS_MESSAGES = {
 }
 
 
-@nb.njit(**_JIT)
-def _solve_small(A, b, x):
-    """Solve the small dense system A x = b by Gaussian elimination with partial pivoting."""
+@nb.njit(**_LEAF)
+def _solve_small_ws(A, b, x, W, r):
+    """Solve the small dense system A x = b by Gaussian elimination with partial pivoting.
+
+    ``W`` (m, m) and ``r`` (m,) are scratch; ``A`` and ``b`` are not modified.
+    """
     m = A.shape[0]
-    W = A.copy()
-    r = b.copy()
+    if m == 1:  # the usual single-input arm: the same arithmetic without the loops
+        a = A[0, 0]
+        if abs(a) == 0.0 or not np.isfinite(abs(a)):
+            return False
+        x[0] = b[0] / a
+        return True
+    for i in range(m):
+        r[i] = b[i]
+        for j in range(m):
+            W[i, j] = A[i, j]
     for c in range(m):
         piv = c
         best = abs(W[c, c])
@@ -80,14 +95,27 @@ def _solve_small(A, b, x):
 
 
 @nb.njit(**_JIT)
-def _invert_small(A, Ainv):
+def _solve_small(A, b, x):
+    """Solve the small dense system A x = b (allocating its own scratch)."""
     m = A.shape[0]
-    e = np.zeros(m)
-    x = np.empty(m)
+    return _solve_small_ws(A, b, x, np.empty((m, m)), np.empty(m))
+
+
+@nb.njit(**_LEAF)
+def _invert_small_ws(A, Ainv, W, e, x, r):
+    """Inverse of the small matrix ``A`` into ``Ainv``; scratch ``W`` (m, m), ``e, x, r`` (m,)."""
+    m = A.shape[0]
+    if m == 1:
+        a = A[0, 0]
+        if abs(a) == 0.0 or not np.isfinite(abs(a)):
+            return False
+        Ainv[0, 0] = 1.0 / a
+        return True
     for j in range(m):
-        e[:] = 0.0
+        for i in range(m):
+            e[i] = 0.0
         e[j] = 1.0
-        if not _solve_small(A, e, x):
+        if not _solve_small_ws(A, e, x, W, r):
             return False
         for i in range(m):
             Ainv[i, j] = x[i]
@@ -95,6 +123,38 @@ def _invert_small(A, Ainv):
 
 
 @nb.njit(**_JIT)
+def _invert_small(A, Ainv):
+    m = A.shape[0]
+    return _invert_small_ws(A, Ainv, np.empty((m, m)), np.empty(m), np.empty(m), np.empty(m))
+
+
+@nb.njit(**_LEAF)
+def _dinv_gain(D, scale, G, W, e, x, r):
+    """Gamma = scale * D^{-1} into ``G`` (m, m); False if D is singular. Scratch as :func:`_invert_small_ws`."""
+    if not _invert_small_ws(D, G, W, e, x, r):
+        return False
+    m = D.shape[0]
+    for i in range(m):
+        for j in range(m):
+            G[i, j] *= scale
+    return True
+
+
+@nb.njit(**_LEAF)
+def _same_model(ph, pg, pd, pc, pk, pe, nh, ng, nd, nc, nk, ne):
+    """True when the nominal packed model equals the plant's (the controller knows the plant)."""
+    if pe != ne:
+        return False
+    n = pg.shape[0]
+    for i in range(n):
+        if pg[i] != ng[i] or pd[i] != nd[i] or pc[i] != nc[i] or pk[i] != nk[i]:
+            return False
+        for j in range(n):
+            if ph[i, j] != nh[i, j]:
+                return False
+    return True
+
+
 def run_trial(ph, pg, pd, pc, pk, pa, pe,
               nh, ng, nd, nc, nk, na, ne,
               C, q0, qd0, dt, uff, yd, fb_mode, gamma_const, gamma_scale, ups,
@@ -106,71 +166,194 @@ def run_trial(ph, pg, pd, pc, pk, pa, pe,
     ``noise`` (K, n) position noise [rad]; outputs ``Q``, ``QD``, ``QDD`` (K, n), ``Y`` (K, 3, m)
     true output and derivatives, ``YM`` (K, 3, m) what the controller used, ``U``, ``UFB`` (K, m).
     ``last`` is the index of the last valid sample.
+
+    Notes
+    -----
+    The workspace is allocated once per trial; the time loop (:func:`_trial_loop`) allocates
+    nothing. Per sample the plant's M(q) is factored once and serves the implicit feedback, the
+    recorded acceleration and the first RK4 stage; when the nominal model is the plant and the
+    measurement is exact, the same factor also gives Gamma = D^{-1}. So a sample costs four
+    evaluations of M (the RK4 minimum), five when the controller's model differs from the plant
+    or the measurement is noisy.
+
+    The sizes in :data:`PINNED_SIZES` (the paper's arms) run a copy of the loop compiled with
+    n and m known, which lets the compiler unroll the small loops.
     """
-    K = uff.shape[0]
+    entry = _TRIAL_ENTRIES[pinned_sizes(q0.shape[0], uff.shape[1])]
+    return entry((ph, pg, pd, pc, pk, pa, pe), (nh, ng, nd, nc, nk, na, ne), C, q0, qd0, dt, uff, yd,
+                 (fb_mode, gamma_const, gamma_scale, ups), (meas_mode, noise, Ad, Bd, z0), (qmax, qdmax),
+                 (Q, QD, QDD, Y, YM, U, UFB))
+
+
+#: ``(n, m)`` pairs with a size-specialized compiled trial loop: the paper's 2- and 3-link arms
+#: driven at one joint. Any other size runs the general loop. Each specialization is compiled
+#: (and cached) on first use.
+PINNED_SIZES = ((2, 1), (3, 1))
+
+
+def pinned_sizes(n, m):
+    """``(n, m)`` when that size has a specialized loop, else ``(0, 0)`` (the general loop)."""
+    return (int(n), int(m)) if (n, m) in PINNED_SIZES else (0, 0)
+
+
+# One compiled entry point per pinned size, called from Python. Each passes its sizes as
+# constants, so that only the sizes actually used get compiled; a single entry taking the sizes
+# as arguments would make numba retype every call from Python to find the constants.
+@nb.njit(**_JIT)
+def _trial_any(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs):
+    return _run_trial(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, 0, 0)
+
+
+@nb.njit(**_JIT)
+def _trial_21(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs):
+    return _run_trial(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, 2, 1)
+
+
+@nb.njit(**_JIT)
+def _trial_31(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs):
+    return _run_trial(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, 3, 1)
+
+
+@nb.njit(**_JIT)
+def _batch_any(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last):
+    _run_batch(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last, 0, 0)
+
+
+@nb.njit(**_JIT)
+def _batch_21(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last):
+    _run_batch(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last, 2, 1)
+
+
+@nb.njit(**_JIT)
+def _batch_31(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last):
+    _run_batch(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last, 3, 1)
+
+
+_TRIAL_ENTRIES = {(0, 0): _trial_any, (2, 1): _trial_21, (3, 1): _trial_31}
+_BATCH_ENTRIES = {(0, 0): _batch_any, (2, 1): _batch_21, (3, 1): _batch_31}
+
+
+# Compiled functions below take their many arrays in tuples: a call with more than 30
+# arguments compiles to a star-args call, through which numba cannot pass literal sizes.
+
+
+@nb.njit(**_JIT)
+def _run_trial(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, npin, mpin):
+    """:func:`run_trial` with grouped arguments: allocate the workspace, run :func:`_trial_loop`.
+
+    ``npin``, ``mpin`` are compiled in as constants (one compiled version per pinned size).
+    """
+    nb.literally(npin)  # first, so that the attempt without constants stops before any work
+    nb.literally(mpin)
+    ph, pg, pd, pc, pk, pa, pe = plant
+    nh, ng, nd, nc, nk, na, ne = nominal
+    z0 = meas[4]
     n = q0.shape[0]
     m = uff.shape[1]
-    q = q0.copy()
-    qd = qd0.copy()
-    qn = np.empty(n)
-    qdn = np.empty(n)
-    qm = np.empty(n)
-    Dn = np.empty((m, m))
-    G = np.empty((m, m))
-    Dp = np.empty((m, m))
-    M = np.empty((n, n))
-    L = np.empty((n, n))
-    N = np.empty(n)
-    f = np.empty(n)
-    a0 = np.empty(n)
-    qdd = np.empty(n)
-    Bu = np.empty((n, m))
-    col = np.empty(n)
-    x = np.empty(n)
-    E = np.empty(m)
-    rhs = np.empty(m)
-    du = np.empty(m)
-    ufb = np.zeros(m)
-    u = np.empty(m)
-    uprev = uff[0].copy()
-    J = np.empty((m, m))
-    z = z0.copy()  # filter state (3, m): estimates of y, y', y''
+    V = np.empty((_NV, n))
+    for i in range(n):
+        V[_Q, i] = q0[i]
+        V[_QD, i] = qd0[i]
+    MM = np.empty((3, n, n))
+    ST = np.empty((2, 3, n))
+    SM = np.zeros((_NS, m))
+    for r in range(m):
+        SM[_UPREV, r] = uff[0, r]
+    MMm = np.empty((5, m, m))
+    z = z0.copy()
     zn = np.empty((3, m))
-    ymeas = np.empty(m)
+    same = _same_model(ph, pg, pd, pc, pk, pe, nh, ng, nd, nc, nk, ne)
+    return _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same,
+                       (V, MM, ST, SM, MMm, z, zn), npin, mpin)
+
+
+# rows of the trial workspace V (_NV, n) and SM (_NS, m) that carry the initial state
+_Q, _QD, _NV = 0, 1, 15
+_UPREV, _NS = 8, 10
+
+
+@nb.njit(**_LOOP)
+def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, work, npin, mpin):
+    """The time loop of :func:`run_trial` on a preallocated workspace; returns ``(status, last)``.
+
+    ``work`` is ``(V, MM, ST, SM, MMm, z, zn)``, the other groups as in :func:`run_trial`.
+    Scratch: ``V`` (_NV, n), ``MM`` (3, n, n), ``ST`` (2, 3, n), ``SM`` (_NS, m), ``MMm`` (5, m, m),
+    ``zn`` (3, m).
+    ``V[_Q]``, ``V[_QD]``, ``SM[_UPREV]`` and the filter state ``z`` (3, m) hold the initial state.
+    ``npin``, ``mpin``: 0, or the sizes n and m as compile-time constants (:func:`pinned_sizes`);
+    the shape checks below then let the compiler treat every loop bound as that constant.
+    """
+    ph, pg, pd, pc, pk, pa, pe = plant
+    nh, ng, nd, nc, nk, na, ne = nominal
+    fb_mode, gamma_const, gamma_scale, ups = ctrl
+    meas_mode, noise, Ad, Bd, _ = meas
+    qmax, qdmax = bounds
+    Q, QD, QDD, Y, YM, U, UFB = outs
+    V, MM, ST, SM, MMm, z, zn = work
+    # (the dispatch in run_trial guarantees these shapes; the checks tell the compiler)
+    if npin != 0:
+        if V.shape[1] != npin or MM.shape[1] != npin or MM.shape[2] != npin or ST.shape[2] != npin:
+            return -1, -1
+    if mpin != 0:
+        if (uff.shape[1] != mpin or pa.shape[0] != mpin or na.shape[0] != mpin or C.shape[0] != mpin
+                or SM.shape[1] != mpin or MMm.shape[1] != mpin or MMm.shape[2] != mpin):
+            return -1, -1
+    K = uff.shape[0]
+    n = V.shape[1]
+    m = uff.shape[1]
+    q, qd, qn, qdn, qm, qdd, a0 = V[0], V[1], V[2], V[3], V[4], V[5], V[6]
+    c, s, w2, N, f, qt, x, fs = V[7], V[8], V[9], V[10], V[11], V[12], V[13], V[14]
+    Vs, As = ST[0], ST[1]  # RK4 stage velocities and accelerations (3, n)
+    M, L, LN = MM[0], MM[1], MM[2]  # L: Cholesky factor of M(q); LN: of the nominal M at the measured q
+    E, rhs, du, u, e1, r1, x1, ufb, uprev, ymeas = (SM[0], SM[1], SM[2], SM[3], SM[4], SM[5], SM[6],
+                                                    SM[7], SM[8], SM[9])
+    Dn, G, Dp, J, Wm = MMm[0], MMm[1], MMm[2], MMm[3], MMm[4]
     status = 0
     last = -1
     for k in range(K):
         # --- measurement
+        exact = True
         for i in range(n):
             qm[i] = q[i] + noise[k, i]
+            if qm[i] != q[i]:
+                exact = False
         for r in range(m):
             v = 0.0
             for i in range(n):
                 v += C[r, i] * qm[i]
             ymeas[r] = v
-        # --- gain
-        if fb_mode == FB_DINV:
-            if not decoupling(qm, uprev, C, nh, ng, nd, nc, nk, na, ne, Dn):
+        reuse = fb_mode == FB_DINV and same and exact
+        # --- gain from the nominal model at the measured state, unless the plant's factor serves
+        if fb_mode == FB_DINV and not reuse:
+            _angles(qm, c, s)
+            _mass_bias(qm, qm, nh, ng, nd, nc, nk, c, s, w2, M, N, False)
+            if not cholesky(M, LN):
                 status = 4
                 break
-            if not _invert_small(Dn, G):
+            _decoupling_from_factor(LN, qm, uprev, C, nc, nk, na, ne, Dn, x)
+            if not _dinv_gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
                 status = 3
                 break
-            for i in range(m):
-                for j in range(m):
-                    G[i, j] *= gamma_scale
         elif fb_mode == FB_CONST:
             for i in range(m):
                 for j in range(m):
                     G[i, j] = gamma_const[i, j]
         # --- plant terms at the true state
-        mass_and_bias(q, qd, ph, pg, pd, pc, pk, M, N)
+        _angles(q, c, s)
+        _speeds(qd, w2)
+        _mass_bias(q, qd, ph, pg, pd, pc, pk, c, s, w2, M, N, True)
         if not cholesky(M, L):
             status = 4
             break
+        if reuse:
+            _decoupling_from_factor(L, qm, uprev, C, nc, nk, na, ne, Dn, x)
+            if not _dinv_gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
+                status = 3
+                break
         # --- feedback
         for r in range(m):
             ufb[r] = 0.0
+        have_qdd = False
         if meas_mode == MODE_MEASURED:
             for r in range(m):
                 YM[k, 0, r] = z[0, r]
@@ -201,20 +384,8 @@ def run_trial(ph, pg, pd, pc, pk, pa, pe,
                 for it in range(30):
                     for r in range(m):
                         u[r] = uff[k, r] + ufb[r]
-                    input_force(q, u, pc, pk, pa, pe, f)
-                    for i in range(n):
-                        f[i] -= N[i]
+                    _net_force(q, u, N, pc, pk, pa, pe, f)
                     cho_solve(L, f, a0)
-                    input_jacobian_columns(q, u, pc, pk, pa, pe, Bu)
-                    for a in range(m):
-                        for i in range(n):
-                            col[i] = Bu[i, a]
-                        cho_solve(L, col, x)
-                        for r in range(m):
-                            v = 0.0
-                            for i in range(n):
-                                v += C[r, i] * x[i]
-                            Dp[r, a] = v
                     # residual R = u_fb - G (E - Ups2 y''(u))
                     for r in range(m):
                         v = 0.0
@@ -236,27 +407,38 @@ def run_trial(ph, pg, pd, pc, pk, pa, pe,
                     if big <= 1e-12 * scale:
                         converged = True
                         break
-                    # Jacobian I + G Ups2 Dp
+                    # Newton step with the Jacobian I + G Ups2 Dp, Dp = C M^{-1} dF/du at u; for a
+                    # torque input dF/du = S, so Dp is the Dn just computed from the same factor
+                    if reuse and pe == 0:
+                        for i in range(m):
+                            for j in range(m):
+                                Dp[i, j] = Dn[i, j]
+                    else:
+                        _decoupling_from_factor(L, q, u, C, pc, pk, pa, pe, Dp, x)
                     for i in range(m):
                         for j in range(m):
                             v = 0.0
                             for l in range(m):
                                 v += G[i, l] * Dp[l, j]
                             J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
-                    if not _solve_small(J, du, rhs):
+                    if not _solve_small_ws(J, du, rhs, Wm, r1):
                         break
                     for i in range(m):
                         ufb[i] -= rhs[i]
+                # the converged iterate's acceleration is the one under the applied input
+                have_qdd = converged and fb_mode != FB_NONE
             if not converged:
                 status = 5
                 break
             for r in range(m):
                 u[r] = uff[k, r] + ufb[r]
         # --- accelerations under the applied input
-        input_force(q, u, pc, pk, pa, pe, f)
-        for i in range(n):
-            f[i] -= N[i]
-        cho_solve(L, f, qdd)
+        if have_qdd:
+            for i in range(n):
+                qdd[i] = a0[i]
+        else:
+            _net_force(q, u, N, pc, pk, pa, pe, f)
+            cho_solve(L, f, qdd)
         for i in range(n):
             Q[k, i] = q[i]
             QD[k, i] = qd[i]
@@ -286,10 +468,14 @@ def run_trial(ph, pg, pd, pc, pk, pa, pe,
                     for j in range(3):
                         v += Ad[i, j] * z[j, r]
                     zn[i, r] = v
-            z[:, :] = zn
+            for i in range(3):
+                for r in range(m):
+                    z[i, r] = zn[i, r]
         if k == K - 1:
             break
-        ok = rk4_step(q, qd, u, dt, ph, pg, pd, pc, pk, pa, pe, qn, qdn)
+        # the first RK4 stage is qdd: same state, same input, same operations
+        ok = _rk4_ws(q, qd, qdd, u, dt, ph, pg, pd, pc, pk, pa, pe, qn, qdn,
+                     qt, Vs, As, M, L, c, s, w2, fs, f)
         if not ok:
             status = 4
             break
@@ -306,24 +492,42 @@ def run_trial(ph, pg, pd, pc, pk, pa, pe,
         if out:
             status = 2
             break
-        q[:] = qn
-        qd[:] = qdn
+        for i in range(n):
+            q[i] = qn[i]
+            qd[i] = qdn[i]
     return status, last
 
 
-@nb.njit(parallel=True, cache=True)
 def run_batch(ph, pg, pd, pc, pk, pa, pe,
               nh, ng, nd, nc, nk, na, ne,
               C, q0, qd0, dt, uff, yd, fb_mode, gamma_const, gamma_scale, ups,
               meas_mode, noise, Ad, Bd, z0, qmax, qdmax,
               Q, QD, QDD, Y, YM, U, UFB, status, last):
-    """Run B independent trials in parallel; every per-plant array has a leading axis B."""
-    B = uff.shape[0]
-    for b in nb.prange(B):
-        s, l = run_trial(ph[b], pg[b], pd[b], pc[b], pk[b], pa[b], pe[b],
-                         nh[b], ng[b], nd[b], nc[b], nk[b], na[b], ne[b],
-                         C, q0[b], qd0[b], dt, uff[b], yd, fb_mode, gamma_const[b], gamma_scale, ups,
-                         meas_mode, noise[b], Ad, Bd, z0[b], qmax, qdmax,
-                         Q[b], QD[b], QDD[b], Y[b], YM[b], U[b], UFB[b])
+    """Run B independent trials in parallel; every per-plant array has a leading axis B.
+
+    The trials are spread over numba's threads (``numba.get_num_threads()``) by ``prange``;
+    ``status`` and ``last`` (B,) receive what :func:`run_trial` returns for each.
+    """
+    entry = _BATCH_ENTRIES[pinned_sizes(q0.shape[1], uff.shape[2])]
+    entry((ph, pg, pd, pc, pk, pa, pe), (nh, ng, nd, nc, nk, na, ne), C, q0, qd0, dt, uff, yd,
+          (fb_mode, gamma_const, gamma_scale, ups), (meas_mode, noise, Ad, Bd, z0), (qmax, qdmax),
+          (Q, QD, QDD, Y, YM, U, UFB), status, last)
+
+
+@nb.njit(parallel=True, cache=True, nogil=True)
+def _run_batch(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs, status, last, npin, mpin):
+    nb.literally(npin)
+    nb.literally(mpin)
+    ph, pg, pd, pc, pk, pa, pe = plant
+    nh, ng, nd, nc, nk, na, ne = nominal
+    fb_mode, gamma_const, gamma_scale, ups = ctrl
+    meas_mode, noise, Ad, Bd, z0 = meas
+    Q, QD, QDD, Y, YM, U, UFB = outs
+    for b in nb.prange(uff.shape[0]):
+        s, l = _run_trial((ph[b], pg[b], pd[b], pc[b], pk[b], pa[b], pe[b]),
+                          (nh[b], ng[b], nd[b], nc[b], nk[b], na[b], ne[b]),
+                          C, q0[b], qd0[b], dt, uff[b], yd, (fb_mode, gamma_const[b], gamma_scale, ups),
+                          (meas_mode, noise[b], Ad, Bd, z0[b]), bounds,
+                          (Q[b], QD[b], QDD[b], Y[b], YM[b], U[b], UFB[b]), npin, mpin)
         status[b] = s
         last[b] = l
