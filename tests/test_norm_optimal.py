@@ -1,0 +1,251 @@
+"""Norm-optimal ILC and the stabilizing feedback for the non-minimum-phase tip output."""
+
+import math
+
+import numpy as np
+import pytest
+
+from compliant_ilc import ArmParams
+from compliant_ilc.control import norm_optimal as no
+from compliant_ilc.control.feedback import Feedback
+from compliant_ilc.control.learning import swing_up
+from compliant_ilc.control.paper import paper_feedback
+from compliant_ilc.control.reference import MinimumJerk
+from compliant_ilc.simulate.trial import filtered_reference, simulate
+
+DT = 1e-3
+TIP2 = np.ones((1, 2))
+
+
+@pytest.fixture(scope="module")
+def arm2():
+    return ArmParams.paper(2)
+
+
+@pytest.fixture(scope="module")
+def tip_design(arm2):
+    return no.stabilizing_feedback(arm2, TIP2)
+
+
+def _reference(tf, hold):
+    ref = MinimumJerk(tf=tf, hold=hold)
+    t = np.arange(int(round((tf + hold) / DT)) + 1) * DT
+    return t, ref(t, 2)
+
+
+# ----------------------------------------------------------------------------- the compiled closed-loop step
+@pytest.mark.parametrize("mode", ["model", "measured"])
+@pytest.mark.parametrize("form", ["dinv", "constant"])
+def test_closed_loop_step_reproduces_the_simulator(arm2, tip_design, mode, form):
+    """One step of the learner's closed loop from each recorded state gives the simulator's next sample."""
+    base = no.stabilizing_feedback(arm2, TIP2, gamma=form, draws=0) if form == "dinv" else tip_design
+    fb = Feedback(gains=base.feedback.gains, gamma=base.feedback.gamma, scale=base.feedback.scale, mode=mode)
+    nominal = arm2.replace(masses=(0.6, 0.5), stiffness=(1.1, 0.9))  # the controller's model differs
+    t, yd = _reference(0.3, 0.0)
+    rng = np.random.default_rng(1)
+    uff = (0.5 + 0.2 * np.sin(7 * t) + 0.05 * rng.standard_normal(t.size))[:, None]
+    tr = simulate(arm2, uff, dt=DT, output=TIP2, reference=yd, feedback=fb, nominal=nominal)
+    assert tr.ok
+    loop = no._ClosedLoop(arm2, nominal, TIP2, fb, DT)
+    ydf = yd
+    if mode == "measured":
+        z0 = np.zeros((3, 1))
+        ydf = filtered_reference(yd, loop.Ad, loop.Bd, z0)
+    n, m = 2, 1
+    qn, qdn, zn, u, ufb, qdd = np.empty(n), np.empty(n), np.zeros((3, m)), np.empty(m), np.empty(m), np.empty(n)
+    V, Mx, Mm, Bu, Sm = np.empty((6, n)), np.empty((2, n, n)), np.empty((4, m, m)), np.empty((n, m)), np.empty((6, m))
+    Z = tr.y_measured if mode == "measured" else np.zeros((t.size, 3, 1))
+    worst = 0.0
+    for k in range(0, t.size - 1, 7):
+        uprev = tr.u[k - 1] if k > 0 else uff[0]
+        st = no._cl_step(*loop.pp, *loop.pn, loop.C, tr.q[k].copy(), tr.qd[k].copy(), Z[k].copy(), uprev.copy(),
+                         uff[k].copy(), ydf[k].copy(), *loop._tail(), qn, qdn, zn, u, ufb, qdd, V, Mx, Mm, Bu, Sm)
+        assert st == 0
+        worst = max(worst, np.max(np.abs(qn - tr.q[k + 1])), np.max(np.abs(qdn - tr.qd[k + 1])),
+                    abs(u[0] - tr.u[k, 0]), abs(ufb[0] - tr.u_fb[k, 0]))
+        if mode == "measured":
+            worst = max(worst, np.max(np.abs(zn - tr.y_measured[k + 1])))
+    assert worst < 1e-10
+
+
+def test_lifted_sensitivity_predicts_a_small_change(arm2, tip_design):
+    """S theta, from the linearization along a trial, matches the simulated response to a small change."""
+    t, yd = _reference(1.0, 0.0)
+    fb = tip_design.feedback
+    u0 = (0.8 * np.sin(3 * t) ** 2)[:, None]
+    opts = no.NormOptimalOptions(warm_start=0, knot_spacing=0.1)
+    lr = no.NormOptimalLearner(arm2, TIP2, yd, DT, u0, 1.0, fb, opts)
+    tr = simulate(arm2, u0, dt=DT, output=TIP2, reference=yd, feedback=fb)
+    F, G = lr._loop.linearize(tr.q, tr.qd, np.zeros((t.size, 3, 1)), tr.u, tr.u_ff, yd)
+    nt = lr.n_coefficients
+    S = np.empty((t.size, 4, nt))
+    w = np.ones(t.size)
+    z = np.zeros((t.size, 2))
+    assert no._lifted(F, G, lr._bidx, lr._bval, lr.nbasis, TIP2, w, w, w, np.zeros((t.size, 1)), z, z,
+                      np.empty((nt, nt)), np.empty(nt), S)
+    theta = 1e-3 * np.random.default_rng(0).standard_normal(lr.n_coefficients)
+    tr2 = simulate(arm2, u0 + lr._expand(theta), dt=DT, output=TIP2, reference=yd, feedback=fb)
+    dx = np.hstack([tr2.q - tr.q, tr2.qd - tr.qd])
+    pred = S @ theta
+    assert np.max(np.abs(dx)) > 1e-5
+    assert np.max(np.abs(pred - dx)) < 1e-2 * np.max(np.abs(dx))
+
+
+# ----------------------------------------------------------------------------- analysis at the upright
+def test_tip_output_is_non_minimum_phase_and_the_designed_feedback_holds_the_upright(arm2, tip_design):
+    z = no.upright_zeros(arm2, TIP2)
+    assert np.max(z.real) > 1.0  # the right-half-plane zero of the tip angle
+    assert np.all(no.upright_zeros(arm2, [[1.0, 0.5]]).real < 0)
+    # Theorem 2's feedback destabilizes the tip output's upright; the design's holds it
+    assert np.max(no.closed_loop_upright_poles(arm2, TIP2, paper_feedback()).real) > 0
+    poles = no.closed_loop_upright_poles(arm2, TIP2, tip_design.feedback)
+    assert np.max(poles.real) == pytest.approx(tip_design.abscissa)
+    assert tip_design.abscissa < 0 and tip_design.robust_abscissa < 0
+    assert np.all(tip_design.effective_gains <= 0) and tip_design.effective_gains[0] < 0  # the opposite sign
+    assert tip_design.within_beta  # Proposition 1 with beta = 2
+    # the two forms of Gamma have the same poles at the upright
+    dinv = no.stabilizing_feedback(arm2, TIP2, gamma="dinv")
+    assert dinv.feedback.gamma == "dinv" and dinv.feedback.scale < 0
+    np.testing.assert_allclose(np.sort(no.closed_loop_upright_poles(arm2, TIP2, dinv.feedback).real),
+                               np.sort(no.closed_loop_upright_poles(arm2, TIP2, tip_design.feedback).real),
+                               rtol=1e-6, atol=1e-6)
+
+
+def test_stiffness_variation_along_a_trial(arm2, tip_design):
+    t, yd = _reference(0.5, 0.0)
+    tr = simulate(arm2, np.zeros((t.size, 1)), dt=DT, output=TIP2, reference=yd, feedback=tip_design.feedback)
+    v = no.stiffness_variation(tr, tip_design.feedback, plant=arm2)
+    assert v == pytest.approx(tip_design.stiffness, rel=1e-3)  # near the hanging the gain is that of the upright
+    assert no.stiffness_variation(tr, None, plant=arm2) == 0.0
+    try:
+        from compliant_ilc.analysis import stiffness_change
+    except ImportError:
+        return
+    assert v == pytest.approx(stiffness_change(arm2, [tr], feedback=tip_design.feedback).max, rel=1e-4)
+
+
+# ----------------------------------------------------------------------------- acceptance: the tip swing-up
+def _swung_up(res, rms_tol):
+    assert not res.diverged, res.stop_reason
+    assert res.iterations_to(rms_tol) is not None, res.table()
+    assert res.upright_error <= 0.02 and res.velocity_error <= 0.05, res.table()
+    assert res.settle_error <= 0.02
+
+
+def test_tip_swing_up_2dof_reaches_1e3_in_8_iterations():
+    res = swing_up(2, output="tip", method="norm-optimal", hold=2.0, iterations=8)
+    _swung_up(res, 1e-3)
+    assert res.rms[-1] <= 1e-3
+    assert res.fb_share[-1] < 0.05  # the learned input is feedforward
+    assert any("non-minimum phase" in d for d in res.diagnostics)
+    cfg = res.config["norm_optimal"]
+    assert cfg["warm_start_trials"] > 0
+    fb = Feedback(**cfg["feedback"])  # the run's feedback, rebuilt from its JSON-ready configuration
+    assert fb.gains[0] == 200.0 and fb.gamma_matrix(1)[0, 0] > 0  # s < 0 and D(x_up) < 0
+
+
+def test_tip_swing_up_2dof_learns_from_zero_on_the_plant():
+    """Without the warm start on the model, the plant's own trials learn the swing-up from u = 0."""
+    res = swing_up(2, output="tip", method="norm-optimal", hold=2.0, iterations=8, warm_start=0)
+    _swung_up(res, 1e-3)
+    assert res.rms[0] > 1.0  # trial 1 applies feedback only
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_tip_swing_up_with_25_percent_model_error(seed):
+    res = swing_up(2, output="tip", method="norm-optimal", hold=2.0, iterations=6, uncertainty=0.25, seed=seed)
+    _swung_up(res, 1e-2)
+
+
+# ----------------------------------------------------------------------------- step control
+def test_rejected_step_shrinks_the_trust_region_and_returns_to_the_best(arm2, tip_design):
+    t, yd = _reference(1.0, 0.5)
+    opts = no.NormOptimalOptions(warm_start=0, radius=0.5, min_radius=0.01)
+    lr = no.NormOptimalLearner(arm2, TIP2, yd, DT, np.zeros((t.size, 1)), 1.0, tip_design.feedback, opts)
+    tr = simulate(arm2, lr.feedforward(), dt=DT, output=TIP2, reference=yd, feedback=tip_design.feedback)
+    u1 = lr.update(tr).copy()
+    step1 = np.sqrt(np.mean((u1 - tr.u_ff) ** 2))
+    assert step1 == pytest.approx(0.5, rel=1e-6)  # the first step is limited by the radius
+    # report the old trial as the outcome of the step: no decrease, the step is rejected
+    u2 = lr.update(tr)
+    h = lr.history[-1]
+    assert not h["accepted"] and h["ratio"] <= 0.0
+    assert lr.radius == pytest.approx(0.25 * step1)
+    assert np.sqrt(np.mean((u2 - tr.u_ff) ** 2)) <= lr.radius * (1 + 1e-6)
+    with pytest.raises(ValueError, match="trust region collapsed"):
+        for _ in range(10):
+            lr.update(tr)
+    np.testing.assert_array_equal(lr.feedforward(), tr.u_ff)  # back at the best input
+    # below converged_rms the same collapse means convergence: the best input is held, no error
+    opts = no.NormOptimalOptions(warm_start=0, radius=0.5, min_radius=0.01, converged_rms=10.0)
+    lr = no.NormOptimalLearner(arm2, TIP2, yd, DT, np.zeros((t.size, 1)), 1.0, tip_design.feedback, opts)
+    for _ in range(6):
+        u = lr.update(tr)
+    np.testing.assert_array_equal(u, tr.u_ff)
+    assert not lr.history[-1]["accepted"] and any("converged" in note for note in lr.notes)
+
+
+def test_bad_nominal_model_does_not_blow_up(arm2):
+    """A nominal model far outside +-25%: learning either progresses or stops cleanly with a reason."""
+    bad = arm2.replace(masses=(0.88, 0.88), stiffness=(1.5, 1.5))
+    res = swing_up(arm2, output="tip", method="norm-optimal", hold=2.0, iterations=4, nominal=bad, warm_start=10)
+    if res.diverged:
+        assert res.stop_reason and "Learning stopped" in res.diagnostics[-1]
+    else:
+        assert all(tr.ok for tr in res.trials)
+        assert np.all(np.isfinite(res.rms)) and res.rms[-1] < res.rms[0]
+        assert np.max(res.max_u) < 20.0
+    worse = arm2.replace(masses=(1.5, 0.2), lengths=(0.15, 0.05), com=(0.14, 0.02), stiffness=(3.0, 0.3))
+    res = swing_up(arm2, output="tip", method="norm-optimal", hold=1.0, iterations=3, nominal=worse, warm_start=3)
+    if res.diverged:
+        assert res.stop_reason and res.continuation is None
+    else:
+        assert all(tr.ok for tr in res.trials) and np.all(np.isfinite(res.rms))
+
+
+# ----------------------------------------------------------------------------- determinism and options
+def test_same_seed_same_numbers():
+    kw = dict(output="tip", method="norm-optimal", hold=1.0, tf=3.0, iterations=3, uncertainty=0.25, warm_start=2)
+    a = swing_up(2, seed=4, **kw)
+    b = swing_up(2, seed=4, **kw)
+    c = swing_up(2, seed=5, **kw)
+    np.testing.assert_array_equal(a.rms, b.rms)
+    np.testing.assert_array_equal(a.last.u, b.last.u)
+    assert not np.array_equal(a.rms, c.rms)
+
+
+@pytest.mark.parametrize("name, value", [
+    ("knot_spacing", -0.1), ("radius", 0.0), ("max_radius", 0.5), ("min_radius", 2.0), ("accept_ratio", 1.5),
+    ("warm_start", -1), ("input_weight", 0.0), ("track_weight", 0.0), ("feedback", "bogus"), ("fb_gamma", "x"),
+    ("design_uncertainty", 1.0), ("state_weight", float("nan")), ("stall_tol", -1.0), ("converged_rms", 0.0),
+    ("state_ramp", "yes"),
+])
+def test_bad_option_raises_naming_it(name, value):
+    with pytest.raises(ValueError, match=name):
+        no.NormOptimalOptions(**{name: value})
+
+
+def test_bad_options_through_swing_up():
+    with pytest.raises(ValueError, match="knot_spacing"):
+        swing_up(2, output="tip", method="norm-optimal", iterations=1, knot_spacing=0.0)
+    with pytest.raises(ValueError, match="'foo'"):
+        swing_up(2, output="tip", method="norm-optimal", iterations=1, foo=1.0)
+
+
+def test_update_rejects_a_mismatched_trial(arm2, tip_design):
+    t, yd = _reference(1.0, 0.0)
+    lr = no.NormOptimalLearner(arm2, TIP2, yd, DT, np.zeros((t.size, 1)), 1.0, tip_design.feedback,
+                               no.NormOptimalOptions(warm_start=0))
+    short = simulate(arm2, np.zeros((500, 1)), dt=DT, output=TIP2, reference=yd[:500], feedback=tip_design.feedback)
+    with pytest.raises(ValueError, match="samples"):
+        lr.update(short)
+    assert math.isfinite(lr.radius)
+
+
+def test_minimum_phase_output_uses_theorem2_feedback(arm2):
+    lr, fb = no.make_norm_optimal(arm=arm2, nominal=arm2, C=np.array([[1.0, 0.5]]), yd=_reference(1.0, 0.0)[1],
+                                  dt=DT, u0=np.zeros((1001, 1)), tf=1.0, warm_start=0)
+    assert fb == paper_feedback((200.0, 40.0, 1.0))
+    lr, fb = no.make_norm_optimal(arm=arm2, nominal=arm2, C=TIP2, yd=_reference(1.0, 0.0)[1], dt=DT,
+                                  u0=np.zeros((1001, 1)), tf=1.0, warm_start=0, fb_scale=0.0)
+    assert fb is None
