@@ -12,7 +12,8 @@ tables:
    feedback law at the recorded states), the state error at the end, the continuation's
    settle error, the setup time (feedback design and the warm start on the model) and the
    time per iteration (a trial plus an update). The norm-optimal method is also run without
-   its warm start, learning from u = 0 on the plant's trials alone.
+   its warm start, learning from u = 0 on the plant's trials alone. A first table gives the
+   best-of-3 cost of one trial and of one norm-optimal update, 2-DoF and 3-DoF.
 2. The tip output of the 3-DoF arm (``ArmParams.paper(3)``) with the norm-optimal method.
 3. The uncertainty study: the tip swing-up of the 2-DoF arm with every nominal parameter
    perturbed by up to +-25% (``uncertainty=0.25``, seeds 0..49), 15 iterations each: the
@@ -152,7 +153,7 @@ def three_dof(iterations: int, seeds=(1, 2, 3)) -> list[str]:
 
 
 def uncertainty_study(draws: int, iterations: int) -> list[str]:
-    reach2, reach3, its, final, up, vel, settle, walls, fails = [], [], [], [], [], [], [], [], []
+    reach2, reach3, its, its3, final, up, vel, settle, walls, fails = [], [], [], [], [], [], [], [], [], []
     for s in range(draws):
         res, wall = run_case(2, "tip", "norm-optimal", iterations, uncertainty=0.25, seed=s)
         walls.append(wall)
@@ -166,6 +167,9 @@ def uncertainty_study(draws: int, iterations: int) -> list[str]:
         reach3.append(res.iterations_to(1e-3) is not None)
         if i2 is not None:
             its.append(i2)
+        i3 = res.iterations_to(1e-3)
+        if i3 is not None:
+            its3.append(i3)
         if res.rms.size:
             final.append(float(res.rms[-1]))
             up.append(res.upright_error)
@@ -185,6 +189,8 @@ def uncertainty_study(draws: int, iterations: int) -> list[str]:
              f"| reach RMS <= 1e-2 rad within {iterations} | {sum(reach2)}/{draws} ({100 * np.mean(reach2):.0f}%) |",
              f"| reach RMS <= 1e-3 rad within {iterations} | {sum(reach3)}/{draws} ({100 * np.mean(reach3):.0f}%) |",
              f"| iterations to 1e-2: median / max | {np.median(its) if its else '-'} / {max(its) if its else '-'} |",
+             f"| iterations to 1e-3: median / max | {np.median(its3) if its3 else '-'} / "
+             f"{max(its3) if its3 else '-'} |",
              f"| final RMS [rad]: median / 90th pct / max | {q(f, 50)} / {q(f, 90)} / {q(f, 100)} |",
              f"| end max abs(q - q_up) [rad]: median / max | {q(up, 50)} / {q(up, 100)} |",
              f"| end max abs(qd) [rad/s]: median / max | {q(vel, 50)} / {q(vel, 100)} |",
@@ -192,6 +198,42 @@ def uncertainty_study(draws: int, iterations: int) -> list[str]:
              + (f" ({len(settle) - len(st)} runs without a continuation)" if len(st) < len(settle) else "") + " |",
              f"| wall time per run [s]: median | {np.median(walls):.1f} |"]
     return lines + ([""] + fails if fails else [])
+
+
+def timing(repeats: int = 3) -> list[str]:
+    """Best-of-``repeats`` cost of one trial and of one norm-optimal update (tip output, exact model)."""
+    from compliant_ilc import ArmParams
+    from compliant_ilc.control.norm_optimal import make_norm_optimal
+    from compliant_ilc.control.reference import MinimumJerk
+    from compliant_ilc.simulate.trial import simulate
+
+    lines = ["## Time per iteration (best of %d; t_f = 5 s + 2 s hold at 1 kHz)" % repeats, "",
+             "| arm | spline coefficients | trial [s] | update [s] | of which linearization [s] |",
+             "|---|---|---|---|---|"]
+    for dofs in (2, 3):
+        arm = ArmParams.paper(dofs)
+        C = np.ones((1, dofs))
+        ref = MinimumJerk(tf=TF, hold=HOLD)
+        t = np.arange(int(round((TF + HOLD) * 1000)) + 1) * 1e-3
+        yd = ref(t, 2)
+        lr, fb = make_norm_optimal(arm=arm, nominal=arm, C=C, yd=yd, dt=1e-3, u0=np.zeros((t.size, 1)), tf=TF,
+                                   fb_gains=FB_GAINS, warm_start=0)
+        best = dict(trial=math.inf, update=math.inf, lin=math.inf)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            tr = simulate(arm, lr.feedforward(), dt=1e-3, output=C, reference=yd, feedback=fb)
+            best["trial"] = min(best["trial"], time.perf_counter() - t0)
+            lr._restart_steps()
+            t0 = time.perf_counter()
+            lr.update(tr)
+            best["update"] = min(best["update"], time.perf_counter() - t0)
+            q, qd, Z = lr._measured(tr)
+            t0 = time.perf_counter()
+            lr._loop.linearize(q, qd, Z, tr.u, tr.u_ff, lr._yd_fb)
+            best["lin"] = min(best["lin"], time.perf_counter() - t0)
+        lines.append(f"| {dofs}-DoF | {lr.n_coefficients} | {best['trial']:.3f} | {best['update']:.3f} | "
+                     f"{best['lin']:.3f} |")
+    return lines
 
 
 def main(argv=None):
@@ -207,6 +249,8 @@ def main(argv=None):
     draws = args.draws if args.draws is not None else (3 if quick else 50)
     print(f"# Learning laws compared ({datetime.date.today()}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores{', --quick' if quick else ''})")
+    print()
+    print("\n".join(timing()), flush=True)
     print()
     out = comparison(iters)
     print("\n".join(out), flush=True)
