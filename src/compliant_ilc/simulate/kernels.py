@@ -15,6 +15,11 @@ used at sample k includes measurements up to k-1 (one sample of delay).
 Status codes returned by :func:`run_trial`: 0 ok, 1 non-finite state, 2 state bound
 exceeded, 3 singular decoupling matrix, 4 mass matrix not positive definite,
 5 algebraic loop did not converge.
+
+The loop compiles the dynamics of :mod:`compliant_ilc.model.kernels` into itself. numba's
+on-disk cache checks only the file that defines a cached function, so after editing the model
+kernels delete the ``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__`` (or touch
+this file), or the trials keep running the old dynamics.
 """
 
 from __future__ import annotations
