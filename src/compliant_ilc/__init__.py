@@ -5,8 +5,9 @@ The public API is re-exported here; submodules not listed are internal.
 
 from .control.feedback import Feedback
 from .control.guesses import initial_guess
-from .control.learning import LearningResult, default_output, run_learning, swing_up
+from .control.learning import AssumptionWarning, LearningResult, default_output, run_learning, swing_up
 from .control.output import describe_output, output_matrix
+from .control.norm_optimal import NormOptimalLearner, NormOptimalOptions, make_norm_optimal, stabilizing_feedback
 from .control.paper import PaperLearner, paper_feedback
 from .control.reference import MinimumJerk, SampledReference
 from .model import QBMOVE_IOTA, QBMOVE_KAPPA, ArmParams, qbmove_preset, qbmove_stiffness
@@ -21,7 +22,8 @@ __all__ = [
     "ArmParams", "QBMOVE_IOTA", "QBMOVE_KAPPA", "qbmove_preset", "qbmove_stiffness",
     "Trial", "simulate", "simulate_batch", "time_grid",
     "Feedback", "MinimumJerk", "SampledReference", "output_matrix", "describe_output", "initial_guess",
-    "PaperLearner", "paper_feedback", "LearningResult", "run_learning", "swing_up", "default_output",
+    "PaperLearner", "paper_feedback", "NormOptimalLearner", "NormOptimalOptions", "make_norm_optimal",
+    "stabilizing_feedback", "LearningResult", "AssumptionWarning", "run_learning", "swing_up", "default_output",
     "analyze", "check_assumption6", "closed_loop", "convergence_condition", "design_feedback", "design_output",
     "diagnose", "gershgorin", "linearize", "stiffness_change", "zero_dynamics",
     "animate_swing_up", "compare_runs", "plot_learning", "save_figures",
