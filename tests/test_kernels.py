@@ -19,8 +19,8 @@ def cases(n, elastic, input_kind, random_arm, random_state, seed, count=4, moder
     """Paper and random arms with one and several actuated joints, and random states.
 
     With a qbMove driven by its motor equilibrium (or when ``moderate``) the angles stay
-    within 1 rad: further out the kernels lose digits to cancellation (see
-    ``test_motor_equilibrium_far_from_zero``) and qbMove torques reach 1e8 N m.
+    within 1 rad: further out qbMove torques reach 1e8 N m (the motor-equilibrium case far
+    from zero has its own test, ``test_motor_equilibrium_far_from_zero``).
     """
     rng = np.random.default_rng(seed)
     actuations = [(0,)] + ([(0, n - 1)] if n >= 2 else [])
@@ -147,12 +147,9 @@ def test_cholesky_rejects_indefinite_matrices():
     np.testing.assert_allclose(A @ x, [1.0, 2.0], rtol=1e-14)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the kernels add T(q) - T(q - S u) to the bias term -T(q); for a qbMove far from q = 0 "
-    "(T(pi) is ~1e8 N m) this cancels catastrophically; remove this mark once the springs "
-    "are evaluated at q - S u directly"))
 @pytest.mark.parametrize("q1", [np.pi, 2 * np.pi])
 def test_motor_equilibrium_far_from_zero(rel_err, q1):
+    """The springs are evaluated at q - S u: no cancellation of T(q) ~ 1e8 N m far from q = 0."""
     p = ArmParams.paper(2, elastic="qbmove")
     q = np.array([q1, 0.1])
     qd = np.array([0.5, -0.3])

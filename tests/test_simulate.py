@@ -98,11 +98,8 @@ def test_open_loop_trial_equals_numpy_rk4(p, rel_err):
     np.testing.assert_array_equal(trial.u_fb, 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the trial kernel adds T(q) - T(q - S u) to the bias term -T(q); near the upright a qbMove's "
-    "T(q) is ~1e8 N m and the accelerations keep only ~7 digits; remove this mark once the springs "
-    "are evaluated at q - S u directly"))
 def test_motor_equilibrium_trial_at_the_upright(rel_err):
+    """Near the upright a qbMove's T(q) is ~1e8 N m: the springs must be evaluated at q - S u."""
     p = ArmParams.paper(2, elastic="qbmove")
     dt, K = 1e-3, 301
     uff = (np.pi + 0.1 * np.sin(5 * np.arange(K) * dt))[:, None]
@@ -133,6 +130,61 @@ def test_trial_records_are_consistent(rel_err):
     yd = hold(trial.t, 2)[:, :, 0]
     e = yd - trial.y[:, :, 0]
     assert rel_err(trial.u_fb[:, 0], 0.01 * (200.0 * e[:, 0] + 40.0 * e[:, 1] + 1.0 * e[:, 2])) <= 1e-10
+
+
+def _motor_equilibrium_gain_check(p, trial, uff, ref, gains, c):
+    """Relative error of u_fb against Gamma (Ups0 e + Ups1 e' + Ups2 e''), Gamma = D^-1(q_k, uff_k)."""
+    C = np.asarray(c, dtype=float)[None, :]
+    e = ref(trial.t, 2)[:, :, 0] - trial.y[:, :, 0]
+    E = gains[0] * e[:, 0] + gains[1] * e[:, 1] + gains[2] * e[:, 2]
+    D = np.array([(C @ np.linalg.solve(p.mass_matrix(q), p.elastic_stiffness(q, p.S @ u) @ p.S))[0, 0]
+                  for q, u in zip(trial.q, uff)])
+    want = E / D
+    return np.linalg.norm(trial.u_fb[:, 0] - want) / np.linalg.norm(want)
+
+
+def test_motor_equilibrium_gain_uses_the_feedforward(rel_err):
+    """Gamma_fb = D^-1 at the measured state and the feedforward input (not the previous input)."""
+    p = ArmParams.paper(2, elastic="qbmove")
+    K, dt = 2001, 1e-3
+    ref = MinimumJerk(y_i=0.0, y_f=1.0, tf=2.0)
+    uff = (0.4 * np.sin(3 * np.arange(K) * dt))[:, None]
+    trial = simulate(p, uff, dt=dt, output=[1.0, 0.5], reference=ref, feedback=Feedback())
+    assert trial.ok
+    assert np.abs(trial.u_fb).max() > 0.1
+    assert _motor_equilibrium_gain_check(p, trial, uff, ref, (200.0, 40.0, 1.0), [1.0, 0.5]) <= 1e-10
+    qdd = np.array([p.forward_dynamics(q, v, u) for q, v, u in zip(trial.q, trial.qd, trial.u)])
+    assert rel_err(trial.qdd, qdd) <= 1e-12
+
+
+def test_motor_equilibrium_feedback_does_not_chatter():
+    """The swing-up's first trial (uff = 0) on a qbMove: the input is smooth, not a 4-sample cycle.
+
+    With D evaluated at the previous sample's input the input jumped by about 1 rad from one
+    sample to the next (0.25 -> 0.38 -> 0.79 -> 1.67 -> 0.25 ...).
+    """
+    p = ArmParams.paper(2, elastic="qbmove", theta_s=np.radians(20))
+    ref = MinimumJerk(tf=5.0)
+    trial = simulate(p, np.zeros((5001, 1)), output=[1.0, 0.5], reference=ref, feedback=Feedback())
+    assert trial.ok
+    assert np.abs(trial.u).max() > 0.5
+    assert np.abs(np.diff(trial.u[:, 0], 2)).max() < 1e-4
+
+
+@pytest.mark.parametrize("theta_s, gains, y_f", [
+    (16.0, (200.0, 40.0, 1.0), 1.0), (16.0, (2000.0, 100.0, 1.0), 3.0), (16.0, (20000.0, 300.0, 1.0), 3.0),
+    (45.0, (2000.0, 100.0, 1.0), 3.0)])
+def test_implicit_feedback_through_a_stiffening_spring_converges(theta_s, gains, y_f):
+    """A step reference: the implicit loop needs a large theta_e where the qbMove torque grows
+    exponentially; plain Newton overshoots to non-finite torques, the damped iteration does not."""
+    p = ArmParams.paper(2, elastic="qbmove", theta_s=np.radians(theta_s))
+    K = 301
+    hold = MinimumJerk(y_i=y_f, y_f=y_f, tf=1.0)
+    uff = np.zeros((K, 1))
+    trial = simulate(p, uff, output=[1.0, 0.5], reference=hold, feedback=Feedback(gains=gains))
+    assert trial.ok, trial.message
+    assert np.abs(trial.u_fb[0, 0]) > 0.5
+    assert _motor_equilibrium_gain_check(p, trial, uff, hold, gains, [1.0, 0.5]) <= 1e-9
 
 
 # ---------------------------------------------------------------- batches, seeds, noise

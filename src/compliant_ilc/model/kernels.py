@@ -31,6 +31,18 @@ trial loop that overhead was several times the arithmetic.
 ``M`` and ``N`` come from one pass over the rows (:func:`_mass_bias`), and the arithmetic of
 every entry is the same as in the separate loops this module used before, so results did
 not change.
+
+Springs
+-------
+The accelerations add each spring torque once, at the spring's true deflection: ``T(q)`` for
+torque input, ``T(q - S theta_e)`` for a motor-equilibrium input (as
+:func:`.dynamics.forward_dynamics` does), never ``T(q) - T(q - S u)`` on top of a bias that
+holds ``+T(q)``: a qbMove's ``T(pi)`` is about 1e8 N m, and that difference would keep only
+the last digits of the result. :func:`input_force` and :func:`mass_and_bias` still return
+the two terms of eq. (1) separately, for callers that need them.
+
+Packed models are cached on the :class:`~compliant_ilc.model.ArmParams` (frozen, so the
+pack cannot go stale); their arrays are read-only.
 """
 
 from __future__ import annotations
@@ -43,14 +55,25 @@ _LEAF = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see the perf
 
 
 def pack(p):
-    """Packed model tuple of :class:`~compliant_ilc.model.ArmParams` ``p`` for the kernels."""
-    coeff, kappa = p.elastic_coefficients
-    return (np.ascontiguousarray(p.inertia_coefficients),
-            np.ascontiguousarray(p.gravity * p.gravity_coefficients),
-            np.asarray(p.damping, dtype=np.float64).copy(),
-            coeff.astype(np.float64), kappa.astype(np.float64),
-            np.asarray(p.actuated, dtype=np.int64),
-            np.int64(1 if p.input == "equilibrium" else 0))
+    """Packed model tuple of :class:`~compliant_ilc.model.ArmParams` ``p`` for the kernels.
+
+    Computed once per arm and kept in its cache of derived values; the arrays are read-only
+    (copy them to modify).
+    """
+    d = p._derived
+    pk = d.get("pack")
+    if pk is None:
+        coeff, kappa = p.elastic_coefficients
+        pk = (np.ascontiguousarray(p.inertia_coefficients),
+              np.ascontiguousarray(p.gravity * p.gravity_coefficients),
+              np.asarray(p.damping, dtype=np.float64).copy(),
+              coeff.astype(np.float64), kappa.astype(np.float64),
+              np.asarray(p.actuated, dtype=np.int64),
+              np.int64(1 if p.input == "equilibrium" else 0))
+        for a in pk[:6]:
+            a.flags.writeable = False
+        d["pack"] = pk
+    return pk
 
 
 def pack_batch(params):
@@ -103,12 +126,14 @@ def _speeds(qd, w2):
 
 @nb.njit(**_LEAF)
 def _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, with_bias):
-    """M(q) into ``M`` (n, n) and, when ``with_bias``, N(q, qd) into ``N`` (n,).
+    """M(q) into ``M`` (n, n) and, when ``with_bias``, the bias without the springs into ``N`` (n,).
 
-    ``c``, ``s`` from :func:`_angles`, ``w2`` from :func:`_speeds` (read only with the bias).
-    One pass over the rows from the last: with ``R[k, j] = sum_{s >= j} H[k, s]``, row k of
-    M is row k + 1 plus row k of R (M = T^T H T), and the Coriolis, gravity and spring terms
-    of joint k are suffix sums over the same rows (C qd = T^T c, G = T^T g mu sin phi).
+    ``N = C(q, qd) qd + G(q) + F qd``: the spring torques are added by :func:`_net_force`,
+    which knows the input and so the springs' true deflection. ``c``, ``s`` from
+    :func:`_angles`, ``w2`` from :func:`_speeds` (read only with the bias). One pass over the
+    rows from the last: with ``R[k, j] = sum_{s >= j} H[k, s]``, row k of M is row k + 1 plus
+    row k of R (M = T^T H T), and the Coriolis and gravity terms of joint k are suffix sums over
+    the same rows (C qd = T^T c, G = T^T g mu sin phi).
     """
     n = q.shape[0]
     acc_n = 0.0
@@ -130,7 +155,7 @@ def _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, with_bias):
                 M[k, j] = M[k + 1, j] + acc
         if with_bias:
             acc_n += cor + gmu[k] * sk
-            N[k] = acc_n + damp[k] * qd[k] + spring_torque(q[k], coeff[k], kappa[k])
+            N[k] = acc_n + damp[k] * qd[k]
     # the upper triangle is the same sum in another order: average the round-off
     for i in range(n):
         for j in range(i):
@@ -141,22 +166,31 @@ def _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, with_bias):
 
 @nb.njit(**_LEAF)
 def _net_force(q, u, N, coeff, kappa, act, eq, f):
-    """``f`` (n,) = input_force(q, u) - N, without a separate zero fill."""
+    """``f`` (n,) = S u - N - T(q) for torque input, ``-N - T(q - S u)`` for a motor equilibrium.
+
+    ``N`` is the spring-free bias of :func:`_mass_bias`. Each spring is evaluated once, at its
+    true deflection: writing the motor-equilibrium force as ``T(q) - T(q - S u)`` and
+    subtracting the ``T(q)`` of the bias would cancel catastrophically for a qbMove far from
+    q = 0 (T(pi) is about 1e8 N m) and leave only the last digits of the result.
+    """
     for i in range(q.shape[0]):
-        f[i] = -N[i]
-    for a in range(act.shape[0]):
-        i = act[a]
-        if eq == 0:
-            f[i] += u[a]
-        else:
-            f[i] += spring_torque(q[i], coeff[i], kappa[i]) - spring_torque(q[i] - u[a], coeff[i], kappa[i])
+        d = q[i]
+        if eq != 0:
+            for a in range(act.shape[0]):
+                if act[a] == i:
+                    d = q[i] - u[a]
+        f[i] = -(N[i] + spring_torque(d, coeff[i], kappa[i]))
+    if eq == 0:
+        for a in range(act.shape[0]):
+            f[act[a]] += u[a]
 
 
 @nb.njit(**_LEAF)
 def _accel_ws(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd, M, L, c, s, w2, N, f):
     """:func:`accel` with caller-owned scratch ``M``, ``L`` (n, n) and ``c, s, w2, N, f`` (n,).
 
-    On return ``M`` holds M(q), ``L`` its Cholesky factor and ``N`` the bias.
+    On return ``M`` holds M(q), ``L`` its Cholesky factor and ``N`` the spring-free bias
+    (:func:`_mass_bias`).
     """
     _angles(q, c, s)
     _speeds(qd, w2)
@@ -305,6 +339,8 @@ def mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N):
     _angles(q, V[0], V[1])
     _speeds(qd, V[2])
     _mass_bias(q, qd, h, gmu, damp, coeff, kappa, V[0], V[1], V[2], M, N, True)
+    for k in range(n):
+        N[k] = N[k] + spring_torque(q[k], coeff[k], kappa[k])
 
 
 @nb.njit(**_JIT)

@@ -5,12 +5,22 @@ The controller is the output feedback of the paper's form (eq. 7, feedback part)
     u_k = uff_k + u_fb,k,   u_fb,k = Gamma_k * sum_i Ups_i (y_d^(i)(t_k) - y^(i)(t_k)),   i = 0, 1, 2,
 
 with ``Gamma_k`` either ``scale * D_nom^{-1}(x_k)`` (Theorem 2, ``scale = 1``), a constant
-matrix, or absent. In ``model`` mode the acceleration term is resolved exactly: ``y'' `` is
-the plant's output acceleration under ``u_k`` itself, so ``u_fb`` solves the algebraic loop
-``(I + Gamma Ups_2 D(x)) u_fb = Gamma (...)`` (eqs. 33-34; Newton iterations when the input
-enters through a nonlinear spring). In ``measured`` mode the controller sees only noisy joint
-positions: a causal third-order state-variable filter estimates y, y', y'' and the estimate
-used at sample k includes measurements up to k-1 (one sample of delay).
+matrix, or absent. Gamma_fb = D^{-1} at the measured state and the feedforward input:
+``D_nom`` is evaluated at ``(q_measured,k, uff_k)``. For torque input D does not depend on
+the input; for a motor-equilibrium input D = C M^{-1} S sigma(q_a - theta_e) depends
+exponentially on theta_e (a qbMove), and evaluating it at the previous sample's applied input,
+which the feedback itself just chose, makes the loop chatter with a period of a few samples;
+the feedforward is a smooth signal known in advance.
+
+In ``model`` mode the acceleration term is resolved exactly: ``y'' `` is the plant's output
+acceleration under ``u_k`` itself, so ``u_fb`` solves the algebraic loop
+``u_fb = Gamma (E - Ups_2 y''(uff + u_fb))`` (eqs. 33-34), linear for torque input. It is
+solved by Newton's method with step halving on the residual: when the input enters through a
+stiffening spring, a full Newton step can overshoot where the spring torque grows
+exponentially, and it is halved until the residual decreases. In ``measured`` mode the
+controller sees only noisy joint positions: a causal third-order state-variable filter
+estimates y, y', y'' and the estimate used at sample k includes measurements up to k-1 (one
+sample of delay).
 
 Status codes returned by :func:`run_trial`: 0 ok, 1 non-finite state, 2 state bound
 exceeded, 3 singular decoupling matrix, 4 mass matrix not positive definite,
@@ -262,8 +272,6 @@ def _run_trial(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs
     MM = np.empty((3, n, n))
     ST = np.empty((2, 3, n))
     SM = np.zeros((_NS, m))
-    for r in range(m):
-        SM[_UPREV, r] = uff[0, r]
     MMm = np.empty((5, m, m))
     z = z0.copy()
     zn = np.empty((3, m))
@@ -272,9 +280,12 @@ def _run_trial(plant, nominal, C, q0, qd0, dt, uff, yd, ctrl, meas, bounds, outs
                        (V, MM, ST, SM, MMm, z, zn), npin, mpin)
 
 
-# rows of the trial workspace V (_NV, n) and SM (_NS, m) that carry the initial state
+# rows of the trial workspace V (_NV, n) that carry the initial state; sizes of V and SM (_NS, m)
 _Q, _QD, _NV = 0, 1, 15
-_UPREV, _NS = 8, 10
+_NS = 11
+# implicit feedback: Newton iterations at most, and halvings of one step at most
+_NEWTON_ITERATIONS = 60
+_HALVINGS = 30
 
 
 @nb.njit(**_LOOP)
@@ -284,7 +295,7 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
     ``work`` is ``(V, MM, ST, SM, MMm, z, zn)``, the other groups as in :func:`run_trial`.
     Scratch: ``V`` (_NV, n), ``MM`` (3, n, n), ``ST`` (2, 3, n), ``SM`` (_NS, m), ``MMm`` (5, m, m),
     ``zn`` (3, m).
-    ``V[_Q]``, ``V[_QD]``, ``SM[_UPREV]`` and the filter state ``z`` (3, m) hold the initial state.
+    ``V[_Q]``, ``V[_QD]`` and the filter state ``z`` (3, m) hold the initial state.
     ``npin``, ``mpin``: 0, or the sizes n and m as compile-time constants (:func:`pinned_sizes`);
     the shape checks below then let the compiler treat every loop bound as that constant.
     """
@@ -310,8 +321,8 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
     c, s, w2, N, f, qt, x, fs = V[7], V[8], V[9], V[10], V[11], V[12], V[13], V[14]
     Vs, As = ST[0], ST[1]  # RK4 stage velocities and accelerations (3, n)
     M, L, LN = MM[0], MM[1], MM[2]  # L: Cholesky factor of M(q); LN: of the nominal M at the measured q
-    E, rhs, du, u, e1, r1, x1, ufb, uprev, ymeas = (SM[0], SM[1], SM[2], SM[3], SM[4], SM[5], SM[6],
-                                                    SM[7], SM[8], SM[9])
+    E, rhs, du, u, e1, r1, x1, ufb, step, ubest, ymeas = (SM[0], SM[1], SM[2], SM[3], SM[4], SM[5], SM[6],
+                                                          SM[7], SM[8], SM[9], SM[10])
     Dn, G, Dp, J, Wm = MMm[0], MMm[1], MMm[2], MMm[3], MMm[4]
     status = 0
     last = -1
@@ -328,14 +339,15 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
                 v += C[r, i] * qm[i]
             ymeas[r] = v
         reuse = fb_mode == FB_DINV and same and exact
-        # --- gain from the nominal model at the measured state, unless the plant's factor serves
+        # --- gain from the nominal model at the measured state and the feedforward input (see the
+        # module notes), unless the plant's factor serves
         if fb_mode == FB_DINV and not reuse:
             _angles(qm, c, s)
             _mass_bias(qm, qm, nh, ng, nd, nc, nk, c, s, w2, M, N, False)
             if not cholesky(M, LN):
                 status = 4
                 break
-            _decoupling_from_factor(LN, qm, uprev, C, nc, nk, na, ne, Dn, x)
+            _decoupling_from_factor(LN, qm, uff[k], C, nc, nk, na, ne, Dn, x)
             if not _dinv_gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
                 status = 3
                 break
@@ -351,7 +363,7 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
             status = 4
             break
         if reuse:
-            _decoupling_from_factor(L, qm, uprev, C, nc, nk, na, ne, Dn, x)
+            _decoupling_from_factor(L, qm, uff[k], C, nc, nk, na, ne, Dn, x)
             if not _dinv_gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
                 status = 3
                 break
@@ -386,32 +398,68 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
                 E[r] = ups[0] * (yd[k, 0, r] - ymeas[r]) + ups[1] * (yd[k, 1, r] - yv) + ups[2] * yd[k, 2, r]
             converged = fb_mode == FB_NONE
             if fb_mode != FB_NONE:
-                for it in range(30):
+                # Damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), from u_fb = 0.
+                # A step that does not decrease max |R| (or leaves the finite numbers) is halved,
+                # from the last accepted iterate ``ubest``. When that iterate's residual is
+                # already at the round-off of the terms of R (a stiff spring far from rest),
+                # it is taken as the solution. With torque input R is linear: the first step
+                # lands on the root and the iterates are those of plain Newton.
+                best = np.inf
+                floor = 0.0
+                t = 1.0
+                halvings = 0
+                final = False
+                for r in range(m):
+                    ubest[r] = 0.0
+                for it in range(_NEWTON_ITERATIONS):
                     for r in range(m):
                         u[r] = uff[k, r] + ufb[r]
                     _net_force(q, u, N, pc, pk, pa, pe, f)
                     cho_solve(L, f, a0)
-                    # residual R = u_fb - G (E - Ups2 y''(u))
+                    # residual R = u_fb - G (E - Ups2 y''(u)), and the size of its terms
                     for r in range(m):
                         v = 0.0
                         for i in range(n):
                             v += C[r, i] * a0[i]
                         rhs[r] = E[r] - ups[2] * v
+                        e1[r] = abs(E[r]) + abs(ups[2] * v)
                     big = 0.0
+                    scale = 1.0
+                    terms = 1.0
                     for i in range(m):
                         v = ufb[i]
+                        w = abs(ufb[i])
                         for j in range(m):
                             v -= G[i, j] * rhs[j]
+                            w += abs(G[i, j]) * e1[j]
                         du[i] = v
-                        if abs(v) > big:
+                        if not abs(v) <= big:  # NaN counts as large
                             big = abs(v)
-                    scale = 1.0
-                    for i in range(m):
                         if abs(ufb[i]) > scale:
                             scale = abs(ufb[i])
-                    if big <= 1e-12 * scale:
+                        if w > terms:
+                            terms = w
+                    if big <= 1e-12 * scale or final:
                         converged = True
                         break
+                    if not big < best:
+                        if best <= floor:
+                            # no further progress below round-off: take the accepted iterate
+                            final = True
+                            for i in range(m):
+                                ufb[i] = ubest[i]
+                            continue
+                        if halvings < _HALVINGS:
+                            t *= 0.5
+                            halvings += 1
+                            for i in range(m):
+                                ufb[i] = ubest[i] - t * step[i]
+                            continue
+                    best = big
+                    floor = 1e-12 * terms
+                    halvings = 0
+                    for i in range(m):
+                        ubest[i] = ufb[i]
                     # Newton step with the Jacobian I + G Ups2 Dp, Dp = C M^{-1} dF/du at u; for a
                     # torque input dF/du = S, so Dp is the Dn just computed from the same factor
                     if reuse and pe == 0:
@@ -426,10 +474,11 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
                             for l in range(m):
                                 v += G[i, l] * Dp[l, j]
                             J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
-                    if not _solve_small_ws(J, du, rhs, Wm, r1):
+                    if not _solve_small_ws(J, du, step, Wm, r1):
                         break
+                    t = 1.0
                     for i in range(m):
-                        ufb[i] -= rhs[i]
+                        ufb[i] = ubest[i] - step[i]
                 # the converged iterate's acceleration is the one under the applied input
                 have_qdd = converged and fb_mode != FB_NONE
             if not converged:
@@ -463,7 +512,6 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
                 YM[k, 2, r] = y2
             U[k, r] = u[r]
             UFB[k, r] = ufb[r]
-            uprev[r] = u[r]
         last = k
         if meas_mode == MODE_MEASURED:
             # filter update with this sample's measurement: z <- Ad z + Bd y_meas
