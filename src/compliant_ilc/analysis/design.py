@@ -217,8 +217,9 @@ def _fmt_gains(g) -> str:
 class _OutputProblem:
     """Vectorized evaluation of output weights c (N, n) for an arm with one input at joint 1."""
 
-    def __init__(self, arm: ArmParams, lin: Linearization, fb_gains, yd: np.ndarray):
+    def __init__(self, arm: ArmParams, lin: Linearization, fb_gains, yd: np.ndarray, min_decoupling: float = 0.0):
         self.n = arm.n
+        self.min_decoupling = float(min_decoupling)
         self.A = lin.A
         self.B = lin.B
         self.A21, self.A22, self.b = lin.A21, lin.A22, lin.B2[:, 0]
@@ -262,6 +263,16 @@ class _OutputProblem:
         stiff = self.sig * np.abs(Kq).sum(axis=1)
         return score, cl, zd, D, Dmin, Dmax, stiff
 
+    def robust(self, Dmin, Dmax) -> np.ndarray:
+        """True where |D| along the path stays >= ``min_decoupling`` |D of y = q_1| (away from A2's edge)."""
+        ref = abs(float(self.b[0]))
+        return np.minimum(np.abs(Dmin), np.abs(Dmax)) >= self.min_decoupling * ref
+
+    def selection_score(self, c):
+        """The margin used to pick the best output: -inf where D comes close to zero."""
+        score, _, _, _, Dmin, Dmax, _ = self.evaluate(c)
+        return np.where(self.robust(Dmin, Dmax), score, -np.inf)
+
 
 def _reference_samples(reference, samples: int = 101) -> np.ndarray:
     ref = MinimumJerk() if reference is None else reference
@@ -293,8 +304,11 @@ def _alpha_interval(prob: _OutputProblem, lo: float, hi: float, points: int, bet
         c[:, 0] = 1.0
         return c
 
-    score, _, _, _, _, _, stiff = prob.evaluate(weights(alphas))
+    score, _, _, _, Dmin, Dmax, stiff = prob.evaluate(weights(alphas))
     ok = score > STABILITY_TOL
+    pick = ok & prob.robust(Dmin, Dmax)
+    if not np.any(pick):
+        pick = ok
     okb = ok & (stiff <= beta)
 
     def edges(mask, test):
@@ -327,9 +341,10 @@ def _alpha_interval(prob: _OutputProblem, lo: float, hi: float, points: int, bet
     spans = edges(ok, admissible)
     spans_b = edges(okb, admissible_beta)
     if np.any(ok):
-        i = int(np.argmax(np.where(ok, score, -np.inf)))
+        i = int(np.argmax(np.where(pick, score, -np.inf)))
         a0, a1 = alphas[max(i - 1, 0)], alphas[min(i + 1, points - 1)]
-        res = scipy.optimize.minimize_scalar(lambda a: -prob.evaluate(weights(a))[0][0], bounds=(a0, a1),
+        sel = prob.selection_score if pick is not ok else (lambda c: prob.evaluate(c)[0])
+        res = scipy.optimize.minimize_scalar(lambda a: min(-sel(weights(a))[0], 1e300), bounds=(a0, a1),
                                              method="bounded", options=dict(xatol=1e-6))
         best_a, best = (float(res.x), float(-res.fun)) if -res.fun > score[i] else (float(alphas[i]), float(score[i]))
     else:
@@ -351,7 +366,7 @@ def _bisect(test, outside: float, inside: float, iterations: int = 40) -> float:
 
 def design_output(arm: ArmParams, *, fb_gains=(200.0, 40.0, 1.0), beta: float = 2.0, reference=None,
                   bounds=(-3.0, 3.0), points: int = 601, samples: int = 2000,
-                  seed: int | np.random.Generator | None = 0) -> OutputDesign:
+                  seed: int | np.random.Generator | None = 0, min_decoupling: float = 0.25) -> OutputDesign:
     """Design output weights c (c_1 = 1) that make the paper's law applicable at the upright.
 
     Parameters
@@ -375,6 +390,12 @@ def design_output(arm: ArmParams, *, fb_gains=(200.0, 40.0, 1.0), beta: float = 
         Number of random candidates for n >= 4.
     seed : int or numpy.random.Generator
         Seed of those candidates (``numpy.random.default_rng``).
+    min_decoupling : float
+        The chosen output keeps |D| along the reference at least this fraction of the
+        decoupling of y = q_1 alone. Near the edge of A2 (D -> 0) the linear margin keeps
+        growing while Gamma = D^{-1} and the stiffness change blow up, and a model error or a
+        measurement delay then destabilizes the loop; this keeps the pick away from it. The
+        admissible interval reported in ``alpha`` is not restricted by it.
 
     Returns
     -------
@@ -399,7 +420,8 @@ def design_output(arm: ArmParams, *, fb_gains=(200.0, 40.0, 1.0), beta: float = 
     points = positive_int("points", points, minimum=11)
     samples = positive_int("samples", samples, minimum=10)
     lin = linearize(arm, output=np.ones(arm.n))
-    prob = _OutputProblem(arm, lin, fbg, _reference_samples(reference))
+    min_decoupling = finite_float("min_decoupling", min_decoupling, nonnegative=True)
+    prob = _OutputProblem(arm, lin, fbg, _reference_samples(reference), min_decoupling)
     alpha = _alpha_interval(prob, lo, hi, points, beta)
     n = arm.n
     if n == 2:
@@ -416,14 +438,14 @@ def design_output(arm: ArmParams, *, fb_gains=(200.0, 40.0, 1.0), beta: float = 
         if np.isfinite(alpha.best_margin):
             free = np.vstack([free, np.full((1, n - 1), alpha.best_alpha)])
         cands = np.hstack([np.ones((free.shape[0], 1)), free])
-        score = prob.evaluate(cands)[0]
+        score = prob.selection_score(cands)
         i = int(np.argmax(score))
         best, best_score = cands[i], float(score[i])
         if np.isfinite(best_score):
             def f(x):
                 if np.any(x < lo) or np.any(x > hi):
                     return np.inf
-                s = prob.evaluate(np.concatenate([[1.0], x]))[0][0]
+                s = prob.selection_score(np.concatenate([[1.0], x]))[0]
                 return -s if np.isfinite(s) else np.inf
 
             res = scipy.optimize.minimize(f, best[1:], method="Nelder-Mead",

@@ -445,7 +445,7 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
     s_model, s_noise = ss.spawn(2)
     base = arm if nominal is None else nominal
     nom = base.perturbed(np.random.default_rng(s_model), uncertainty) if uncertainty > 0 else base
-    if output == "auto":
+    if isinstance(output, str) and output == "auto":
         w = default_output(nom, fb_gains=fb_gains)
         C = output_matrix(arm, w)
         out_label = "auto"

@@ -365,7 +365,9 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs):
              f"zero-deflection stiffness (20° → 1.58 N m/rad, 16° → 1.00 N m/rad), and its feedback runs in "
              f"`measured` mode: Gaussian encoder noise of {ENCODER_NOISE} rad on the joint positions, output "
              f"derivatives from a causal filter with one sample of delay, the update's derivatives from "
-             f"zero-phase smoothing of the recorded positions. The noisy simulations of Fig. 3 use σ = "
+             f"zero-phase smoothing of the recorded positions, and a 2 Hz zero-phase Q filter on each learned "
+             f"input. The paper does not say which initial guess its experiments used; we use the model-free "
+             f"reference-like guess θ_e = y_d(t), which keeps the first trial gentle. The noisy simulations of Fig. 3 use σ = "
              f"{SIM_NOISE} rad, as the paper.\n")
 
     for f, title in (("fig2", "Fig. 2: 3-DoF simulation, t_f = 5 s"), ("fig3", "Fig. 3: 2-DoF simulations, t_f = 5 s"),

@@ -171,5 +171,5 @@ def scenarios(*, quick: bool = False) -> list[Scenario]:
             out.append(Scenario(f"{fig}/exp-{row.payload:g}kg-{row.theta_s_deg:g}deg/{config}", fig, case, config,
                                 arm, "linear-springs",
                                 dict(ck, iterations=its, tf=tf, fb_gains=row.fb_gains, ff_gains=row.ff_gains,
-                                     initial_guess="zero", noise=ENCODER_NOISE, mode="measured"), row=i))
+                                     initial_guess="reference", noise=ENCODER_NOISE, mode="measured"), row=i))
     return out
