@@ -136,6 +136,21 @@ def test_pack_batch_stacks_the_packs(random_arm):
             np.testing.assert_array_equal(stacked[b], single)
 
 
+def test_pack_is_cached_and_read_only():
+    p = ArmParams.paper(3, elastic="qbmove")
+    pk = kernels.pack(p)
+    assert kernels.pack(p) is pk
+    for a in pk[:6]:
+        assert not a.flags.writeable
+    with pytest.raises(ValueError):
+        pk[2][0] = 0.0
+    # an equal arm packs to the same numbers; a changed one gets its own pack
+    for a, b in zip(kernels.pack(ArmParams.paper(3, elastic="qbmove")), pk):
+        np.testing.assert_array_equal(a, b)
+    q = p.replace(damping=(0.2, 0.1, 0.1))
+    assert kernels.pack(q)[2][0] == 0.2 and pk[2][0] == 0.1
+
+
 def test_cholesky_rejects_indefinite_matrices():
     L = np.zeros((2, 2))
     assert not kernels.cholesky(np.array([[1.0, 2.0], [2.0, 1.0]]), L)

@@ -8,7 +8,9 @@ import pytest
 from compliant_ilc import ArmParams
 from compliant_ilc.control.feedback import Feedback
 from compliant_ilc.control.reference import MinimumJerk
+from compliant_ilc.control.feedback import derivative_filter
 from compliant_ilc.simulate import Trial, simulate, simulate_batch
+from compliant_ilc.simulate.trial import filtered_reference
 
 
 def numpy_rk4(p, q0, qd0, uff, dt):
@@ -262,6 +264,56 @@ def test_noise_is_gaussian_with_the_given_deviation():
     clean = simulate(p, np.zeros((4001, 1)), noise=0.0)
     np.testing.assert_array_equal(trial.q, clean.q)
     np.testing.assert_allclose(trial.y_measured[:, 0, 0] - trial.y[:, 0, 0], W.sum(axis=1), atol=1e-15)
+
+
+class CountingReference:
+    """A minimum-jerk reference that counts its evaluations."""
+
+    def __init__(self, **kw):
+        self.ref = MinimumJerk(**kw)
+        self.calls = 0
+
+    def __call__(self, t, order=2):
+        self.calls += 1
+        return self.ref(t, order)
+
+
+def test_the_reference_is_evaluated_once_per_call_and_per_batch():
+    _, plants, uff, _ = _batch_setup()
+    fb = Feedback(gains=(200.0, 40.0, 0.0), gamma=0.01, mode="measured")
+    ref = CountingReference(y_i=0.0, y_f=0.2, tf=0.8)
+    single = simulate(plants[0], uff[0], reference=ref, feedback=fb, output=[1.0, 0.0])
+    assert ref.calls == 1
+    batch = simulate_batch(plants, uff, reference=ref, feedback=fb, output=[1.0, 0.0])
+    assert ref.calls == 2
+    _assert_same_trial(batch[0], single)
+    # the trials of a batch do not share their arrays
+    assert not np.shares_memory(batch[0].t, batch[1].t)
+    assert not np.shares_memory(batch[0].q, batch[1].q)
+
+
+def test_filtered_reference_is_the_filter_recursion(rel_err):
+    rng = np.random.default_rng(4)
+    Ad, Bd = derivative_filter(40.0, 1e-3)
+    yd = rng.standard_normal((400, 3, 2)).cumsum(axis=0)
+    z0 = rng.standard_normal((3, 2))
+    want = np.empty_like(yd)
+    z = z0.copy()
+    for k in range(yd.shape[0]):
+        want[k] = z
+        z = Ad @ z + Bd[:, None] * yd[k, 0][None, :]
+    got = filtered_reference(yd, Ad, Bd, z0)
+    assert rel_err(got, want) <= 1e-13
+    np.testing.assert_array_equal(got[0], z0)
+
+
+def test_a_bad_seed_is_rejected_without_noise_too():
+    p = ArmParams.paper(2)
+    with pytest.raises(ValueError):
+        simulate(p, np.zeros((10, 1)), seed=-1)
+    a = simulate(p, np.zeros((10, 1)), seed=None)
+    b = simulate(p, np.zeros((10, 1)), seed=np.random.default_rng(1))
+    _assert_same_trial(a, b)
 
 
 # ---------------------------------------------------------------- blow-ups

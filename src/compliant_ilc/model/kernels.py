@@ -28,6 +28,10 @@ compiled functions otherwise increments and decrements the reference count of ev
 argument (two atomic operations each) and passes each array as a seven-word struct; in the
 trial loop that overhead was several times the arithmetic.
 
+The loops over many states (:func:`accel_many`, :func:`decoupling_many`) run in functions
+of their own without reference counting, called with scratch allocated by the public entry:
+inside a reference-counted function, every row view ``Q[k]`` is counted too.
+
 ``M`` and ``N`` come from one pass over the rows (:func:`_mass_bias`), and the arithmetic of
 every entry is the same as in the separate loops this module used before, so results did
 not change.
@@ -52,6 +56,9 @@ import numpy as np
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 _LEAF = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see the performance notes
+# loops over many states: allocation-free, a function of their own (a reference-counted loop
+# would count every row view it takes)
+_LOOP = dict(_JIT, _nrt=False)
 
 
 def pack(p):
@@ -379,16 +386,29 @@ def decoupling(q, u, C, h, gmu, damp, coeff, kappa, act, eq, D):
     return _decoupling_ws(q, u, C, h, coeff, kappa, act, eq, D, MM[0], MM[1], V[0], V[1], V[2])
 
 
+@nb.njit(**_LOOP)
+def _accel_loop(Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out, M, L, c, s, w2, N, f):
+    ok = True
+    for k in range(Q.shape[0]):
+        ok &= _accel_ws(Q[k], QD[k], U[k], h, gmu, damp, coeff, kappa, act, eq, out[k], M, L, c, s, w2, N, f)
+    return ok
+
+
 @nb.njit(**_JIT)
 def accel_many(Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out):
     """Accelerations for many states: ``Q``, ``QD`` (K, n), ``U`` (K, m) into ``out`` (K, n)."""
     n = Q.shape[1]
     MM = np.empty((2, n, n))
     V = np.empty((5, n))
+    return _accel_loop(Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out, MM[0], MM[1],
+                       V[0], V[1], V[2], V[3], V[4])
+
+
+@nb.njit(**_LOOP)
+def _decoupling_loop(Q, U, C, h, coeff, kappa, act, eq, out, M, L, c, s, x):
     ok = True
     for k in range(Q.shape[0]):
-        ok &= _accel_ws(Q[k], QD[k], U[k], h, gmu, damp, coeff, kappa, act, eq, out[k], MM[0], MM[1],
-                        V[0], V[1], V[2], V[3], V[4])
+        ok &= _decoupling_ws(Q[k], U[k], C, h, coeff, kappa, act, eq, out[k], M, L, c, s, x)
     return ok
 
 
@@ -398,10 +418,7 @@ def decoupling_many(Q, U, C, h, gmu, damp, coeff, kappa, act, eq, out):
     n = Q.shape[1]
     MM = np.empty((2, n, n))
     V = np.empty((3, n))
-    ok = True
-    for k in range(Q.shape[0]):
-        ok &= _decoupling_ws(Q[k], U[k], C, h, coeff, kappa, act, eq, out[k], MM[0], MM[1], V[0], V[1], V[2])
-    return ok
+    return _decoupling_loop(Q, U, C, h, coeff, kappa, act, eq, out, MM[0], MM[1], V[0], V[1], V[2])
 
 
 def forward_dynamics(p, q, qd, u):

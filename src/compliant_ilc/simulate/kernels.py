@@ -551,6 +551,31 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
     return status, last
 
 
+@nb.njit(**_JIT)
+def filter_reference(yd, Ad, Bd, z0, out):
+    """The reference through the measured-mode filter: ``out`` (K, 3, m) from ``yd`` (K, 3, m).
+
+    Row k is the filter state after the samples 0..k-1 of ``yd[:, 0]``, from ``z0`` (3, m);
+    ``z <- Ad z + Bd y`` with the arithmetic of the filter update in :func:`_trial_loop`, so
+    that an output equal to the reference gives a filtered error of exactly zero.
+    """
+    K = yd.shape[0]
+    m = yd.shape[2]
+    z = z0.copy()
+    zn = np.empty(3)
+    for k in range(K):
+        for r in range(m):
+            for i in range(3):
+                out[k, i, r] = z[i, r]
+            for i in range(3):
+                v = Bd[i] * yd[k, 0, r]
+                for j in range(3):
+                    v += Ad[i, j] * z[j, r]
+                zn[i] = v
+            for i in range(3):
+                z[i, r] = zn[i]
+
+
 def run_batch(ph, pg, pd, pc, pk, pa, pe,
               nh, ng, nd, nc, nk, na, ne,
               C, q0, qd0, dt, uff, yd, fb_mode, gamma_const, gamma_scale, ups,

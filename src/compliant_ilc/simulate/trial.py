@@ -88,19 +88,36 @@ def time_grid(duration: float, dt: float) -> np.ndarray:
     return np.arange(k + 1) * dt
 
 
-def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, qmax, qdmax):
+def _check_plant(plant):
     if not isinstance(plant, ArmParams):
         raise ValueError(f"plant must be an ArmParams, got {type(plant).__name__}")
-    dt = finite_float("dt", dt, positive=True)
-    C = np.ascontiguousarray(output_matrix(plant, output))
+
+
+def _check_uff(uff, m):
+    """``uff`` as a C-contiguous float array (K, m), K >= 2, finite; shape (K,) when m == 1."""
     uff = np.asarray(uff, dtype=float)
-    if uff.ndim == 1 and plant.m == 1:
+    if uff.ndim == 1 and m == 1:
         uff = uff[:, None]
-    if uff.ndim != 2 or uff.shape[1] != plant.m or uff.shape[0] < 2:
-        raise ValueError(f"uff must have shape (K, {plant.m}) with K >= 2, got {np.shape(uff)}")
+    if uff.ndim != 2 or uff.shape[1] != m or uff.shape[0] < 2:
+        raise ValueError(f"uff must have shape (K, {m}) with K >= 2, got {np.shape(uff)}")
     if not np.all(np.isfinite(uff)):
         raise ValueError("uff contains non-finite values")
-    K = uff.shape[0]
+    return np.ascontiguousarray(uff)
+
+
+def _check_nominal(plant, nominal):
+    nominal = plant if nominal is None else nominal
+    if not isinstance(nominal, ArmParams) or nominal.n != plant.n or nominal.actuated != plant.actuated:
+        raise ValueError("nominal must be an ArmParams with the same joints and actuation as the plant")
+    if nominal.input != plant.input:
+        raise ValueError(f"nominal input kind {nominal.input!r} differs from the plant's {plant.input!r}")
+    return nominal
+
+
+def _setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdmax):
+    """Everything of a trial that depends on the plant only through n and m (shared by a batch)."""
+    dt = finite_float("dt", dt, positive=True)
+    C = np.ascontiguousarray(output_matrix(plant, output))
     t = np.arange(K) * dt
     if reference is None:
         yd = np.zeros((K, 3, plant.m))
@@ -112,11 +129,6 @@ def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, q
         yd = np.asarray(reference, dtype=float)
     if yd.shape != (K, 3, plant.m):
         raise ValueError(f"reference must give shape ({K}, 3, {plant.m}), got {yd.shape}")
-    nominal = plant if nominal is None else nominal
-    if not isinstance(nominal, ArmParams) or nominal.n != plant.n or nominal.actuated != plant.actuated:
-        raise ValueError("nominal must be an ArmParams with the same joints and actuation as the plant")
-    if nominal.input != plant.input:
-        raise ValueError(f"nominal input kind {nominal.input!r} differs from the plant's {plant.input!r}")
     q0 = np.zeros(plant.n) if q0 is None else np.asarray(q0, dtype=float).copy()
     qd0 = np.zeros(plant.n) if qd0 is None else np.asarray(qd0, dtype=float).copy()
     if q0.shape != (plant.n,) or qd0.shape != (plant.n,):
@@ -143,25 +155,44 @@ def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, q
         # and vanishes when the output tracks; comparing a lagged estimate with the raw
         # reference would leave a bias that the learning update accumulates trial after trial.
         yd_fb = filtered_reference(yd, Ad, Bd, z0)
-    return dict(C=C, uff=np.ascontiguousarray(uff), t=t, yd=np.ascontiguousarray(yd_fb), yd_true=yd,
-                nominal=nominal,
+    return dict(C=C, t=t, yd=np.ascontiguousarray(yd_fb), yd_true=yd,
                 q0=q0, qd0=qd0, fb_mode=fb_mode, gconst=np.ascontiguousarray(gconst), scale=float(scale),
                 ups=ups, meas=meas, Ad=Ad, Bd=Bd, z0=z0, dt=dt,
                 qmax=finite_float("qmax", qmax, positive=True), qdmax=finite_float("qdmax", qdmax, positive=True))
+
+
+def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, qmax, qdmax):
+    """Checked kernel arguments of one trial, as a dict (see :func:`simulate` for the parameters)."""
+    _check_plant(plant)
+    uff = _check_uff(uff, plant.m)
+    c = _setup(plant, uff.shape[0], dt=dt, output=output, reference=reference, feedback=feedback, q0=q0,
+               qd0=qd0, qmax=qmax, qdmax=qdmax)
+    c["uff"] = uff
+    c["nominal"] = _check_nominal(plant, nominal)
+    return c
 
 
 def filtered_reference(yd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, z0: np.ndarray) -> np.ndarray:
     """The reference as the measured-mode filter sees it: shape (K, 3, m), one sample of delay.
 
     Row k holds the filter state after the samples 0..k-1 of ``yd[:, 0]``, starting from ``z0`` (3, m).
+    The arithmetic is that of the filter in the trial loop (:func:`.kernels.filter_reference`).
     """
-    K, _, m = yd.shape
-    out = np.empty((K, 3, m))
-    z = z0.copy()
-    for k in range(K):
-        out[k] = z
-        z = Ad @ z + Bd[:, None] * yd[k, 0][None, :]
+    yd = np.ascontiguousarray(yd, dtype=float)
+    out = np.empty(yd.shape)
+    _k.filter_reference(yd, np.ascontiguousarray(Ad, dtype=float), np.ascontiguousarray(Bd, dtype=float),
+                        np.ascontiguousarray(z0, dtype=float), out)
     return out
+
+
+def _rng(seed, noise):
+    """The noise generator; none is made for noise-free trials unless ``seed`` needs checking."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if noise == 0.0 and (seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)
+                                          and seed >= 0)):
+        return None  # default_rng would accept this seed, and no number is drawn
+    return np.random.default_rng(seed)
 
 
 def _noise(rng, noise, K, n):
@@ -171,11 +202,26 @@ def _noise(rng, noise, K, n):
     return noise * rng.standard_normal((K, n))
 
 
+def _outputs(lead, K, n, m):
+    """Uninitialized record arrays ``Q, QD, QDD`` (lead + (K, n)), ``Y, YM`` (lead + (K, 3, m)), ``U, UFB``.
+
+    The loop writes every valid sample, and the rest is cut off by :func:`_wrap`.
+    """
+    e = np.empty
+    return (e(lead + (K, n)), e(lead + (K, n)), e(lead + (K, n)), e(lead + (K, 3, m)), e(lead + (K, 3, m)),
+            e(lead + (K, m)), e(lead + (K, m)))
+
+
 def _wrap(t, Q, QD, QDD, Y, YM, U, UFB, status, last, meta):
+    """The :class:`Trial` of a finished run; the arrays are the caller's own, not copied, when it completed."""
     s = int(status)
     n_ok = int(last) + 1
     code = _STATUS.get(s, "error")
     msg = "" if s == 0 else f"stopped at t = {t[max(n_ok - 1, 0)]:.3f} s: {_k.STATUS_MESSAGES.get(s, 'error')}"
+    if n_ok == t.shape[0]:
+        return Trial(t=t, q=Q, qd=QD, qdd=QDD, y=Y, y_measured=YM, u=U, u_fb=UFB, status=code, message=msg,
+                     meta=meta)
+    # stopped early: copies, so that the unused rest of the records is freed
     return Trial(t=t[:n_ok].copy(), q=Q[:n_ok].copy(), qd=QD[:n_ok].copy(), qdd=QDD[:n_ok].copy(),
                  y=Y[:n_ok].copy(), y_measured=YM[:n_ok].copy(), u=U[:n_ok].copy(), u_fb=UFB[:n_ok].copy(),
                  status=code, message=msg, meta=meta)
@@ -202,7 +248,9 @@ def simulate(plant: ArmParams, uff, *, dt: float = 1e-3, output="tip", reference
     feedback : Feedback, optional
         In-trial feedback (eq. 7); ``None`` runs open loop.
     nominal : ArmParams, optional
-        The controller's model for ``Gamma = D^{-1}``; defaults to the plant.
+        The controller's model for ``Gamma = D^{-1}``; defaults to the plant. Gamma_fb = D^{-1}
+        at the measured state and the feedforward input ``uff[k]`` (for a motor-equilibrium
+        input D depends on the input; see :mod:`.kernels`).
     noise : float
         Standard deviation [rad] of Gaussian noise on each measured joint position.
     seed : int or numpy.random.Generator
@@ -218,17 +266,13 @@ def simulate(plant: ArmParams, uff, *, dt: float = 1e-3, output="tip", reference
     """
     c = _prepare(plant, uff=uff, dt=dt, output=output, reference=reference, feedback=feedback, nominal=nominal,
                  q0=q0, qd0=qd0, qmax=qmax, qdmax=qdmax)
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     K, n, m = c["uff"].shape[0], plant.n, plant.m
-    W = _noise(rng, noise, K, n)
-    Q, QD, QDD = np.zeros((K, n)), np.zeros((K, n)), np.zeros((K, n))
-    Y, YM = np.zeros((K, 3, m)), np.zeros((K, 3, m))
-    U, UFB = np.zeros((K, m)), np.zeros((K, m))
+    W = _noise(_rng(seed, noise), noise, K, n)
+    outs = _outputs((), K, n, m)
     status, last = _k.run_trial(*pack(plant), *pack(c["nominal"]), c["C"], c["q0"], c["qd0"], c["dt"], c["uff"],
                                 c["yd"], c["fb_mode"], c["gconst"], c["scale"], c["ups"], c["meas"], W,
-                                c["Ad"], c["Bd"], c["z0"], c["qmax"], c["qdmax"], Q, QD, QDD, Y, YM, U, UFB)
-    return _wrap(c["t"], Q, QD, QDD, Y, YM, U, UFB, status, last,
-                 meta=dict(C=c["C"], yd=c["yd_true"], noise=W))
+                                c["Ad"], c["Bd"], c["z0"], c["qmax"], c["qdmax"], *outs)
+    return _wrap(c["t"], *outs, status, last, meta=dict(C=c["C"], yd=c["yd_true"], noise=W))
 
 
 def simulate_batch(plants, uff, *, dt: float = 1e-3, output="tip", reference=None,
@@ -259,33 +303,41 @@ def simulate_batch(plants, uff, *, dt: float = 1e-3, output="tip", reference=Non
     if not plants:
         raise ValueError("plants must not be empty")
     B = len(plants)
-    nominals = plants if nominals is None else list(nominals)
+    for p in plants:
+        _check_plant(p)
+    p0 = plants[0]
+    n, m = p0.n, p0.m
+    if any(p.n != n or p.actuated != p0.actuated for p in plants):
+        raise ValueError("all plants in a batch must have the same joints and actuation")
+    nominals = [None] * B if nominals is None else list(nominals)
     if len(nominals) != B:
         raise ValueError(f"nominals must have {B} entries, got {len(nominals)}")
+    nominals = [_check_nominal(p, nom) for p, nom in zip(plants, nominals)]
     uff = np.asarray(uff, dtype=float)
-    if uff.ndim == 2 or (uff.ndim == 1):
-        uff = np.broadcast_to(uff if uff.ndim == 2 else uff[:, None], (B,) + (uff.shape if uff.ndim == 2
-                                                                             else (uff.shape[0], 1)))
-    if uff.ndim != 3 or uff.shape[0] != B:
+    if uff.ndim in (1, 2):
+        one = _check_uff(uff, m)
+        uff = np.ascontiguousarray(np.broadcast_to(one, (B,) + one.shape))
+    elif uff.ndim == 3 and uff.shape[0] == B:
+        if uff.shape[2] != m or uff.shape[1] < 2:
+            raise ValueError(f"uff must have shape ({B}, K, {m}) with K >= 2, got {uff.shape}")
+        if not np.all(np.isfinite(uff)):
+            raise ValueError("uff contains non-finite values")
+        uff = np.ascontiguousarray(uff)
+    else:
         raise ValueError(f"uff must have shape (K, m) or ({B}, K, m), got {np.shape(uff)}")
-    preps = [_prepare(p, uff=uff[b], dt=dt, output=output, reference=reference, feedback=feedback,
-                      nominal=nominals[b], q0=q0, qd0=qd0, qmax=qmax, qdmax=qdmax) for b, p in enumerate(plants)]
-    c0 = preps[0]
-    n, m, K = plants[0].n, plants[0].m, c0["uff"].shape[0]
-    if any(p.n != n or p.actuated != plants[0].actuated for p in plants):
-        raise ValueError("all plants in a batch must have the same joints and actuation")
+    K = uff.shape[1]
+    # the reference, the output matrix and the feedback are the same for every trial: once per batch
+    c = _setup(p0, K, dt=dt, output=output, reference=reference, feedback=feedback, q0=q0, qd0=qd0, qmax=qmax,
+               qdmax=qdmax)
     rngs = np.random.default_rng(seed).spawn(B)
     W = np.stack([_noise(r, noise, K, n) for r in rngs])
-    Q, QD, QDD = np.zeros((B, K, n)), np.zeros((B, K, n)), np.zeros((B, K, n))
-    Y, YM = np.zeros((B, K, 3, m)), np.zeros((B, K, 3, m))
-    U, UFB = np.zeros((B, K, m)), np.zeros((B, K, m))
+    outs = _outputs((B,), K, n, m)
     status = np.zeros(B, dtype=np.int64)
     last = np.zeros(B, dtype=np.int64)
-    pp = pack_batch(plants)
-    pn = pack_batch([c["nominal"] for c in preps])
-    stack = lambda key: np.ascontiguousarray(np.stack([c[key] for c in preps]))  # noqa: E731
-    _k.run_batch(*pp, *pn, c0["C"], stack("q0"), stack("qd0"), c0["dt"], stack("uff"), c0["yd"], c0["fb_mode"],
-                 stack("gconst"), c0["scale"], c0["ups"], c0["meas"], W, c0["Ad"], c0["Bd"], stack("z0"),
-                 c0["qmax"], c0["qdmax"], Q, QD, QDD, Y, YM, U, UFB, status, last)
-    return [_wrap(c0["t"], Q[b], QD[b], QDD[b], Y[b], YM[b], U[b], UFB[b], status[b], last[b],
-                  meta=dict(C=c0["C"], yd=c0["yd_true"], noise=W[b])) for b in range(B)]
+    each = lambda a: np.ascontiguousarray(np.broadcast_to(a, (B,) + a.shape))  # noqa: E731
+    _k.run_batch(*pack_batch(plants), *pack_batch(nominals), c["C"], each(c["q0"]), each(c["qd0"]), c["dt"], uff,
+                 c["yd"], c["fb_mode"], each(c["gconst"]), c["scale"], c["ups"], c["meas"], W, c["Ad"], c["Bd"],
+                 each(c["z0"]), c["qmax"], c["qdmax"], *outs, status, last)
+    # each trial gets its own time vector (the records are views of the batch's arrays)
+    return [_wrap(c["t"].copy() if b else c["t"], *(o[b] for o in outs), status[b], last[b],
+                  meta=dict(C=c["C"], yd=c["yd_true"], noise=W[b])) for b in range(B)]
