@@ -59,20 +59,20 @@ class MinimumJerk:
             raise ValueError(f"order must be in [0, 5], got {order!r}")
         s = np.clip(t / self.tf, 0.0, 1.0)
         inside = (t >= 0.0) & (t <= self.tf)
-        # p(s) = 10 s^3 - 15 s^4 + 6 s^5 and its s-derivatives
-        polys = [
-            10 * s**3 - 15 * s**4 + 6 * s**5,
-            30 * s**2 - 60 * s**3 + 30 * s**4,
-            60 * s - 180 * s**2 + 120 * s**3,
-            60 - 360 * s + 360 * s**2,
-            -360 + 720 * s,
-            720 + 0 * s,
-        ]
+        # p(s) = 10 s^3 - 15 s^4 + 6 s^5 and its s-derivatives, only the orders asked for
+        polys = (
+            lambda s: s**3 * (10 + s * (-15 + 6 * s)),
+            lambda s: s**2 * (30 + s * (-60 + 30 * s)),
+            lambda s: s * (60 + s * (-180 + 120 * s)),
+            lambda s: 60 + s * (-360 + 360 * s),
+            lambda s: -360 + 720 * s,
+            lambda s: 720 + 0 * s,
+        )
         yi = np.asarray(self.y_i)
         dy = np.asarray(self.y_f) - yi
         out = np.zeros((t.size, order + 1, yi.size))
         for i in range(order + 1):
-            p = polys[i] / self.tf**i
+            p = polys[i](s) / self.tf**i
             if i > 0:
                 p = np.where(inside, p, 0.0)
             out[:, i, :] = p[:, None] * dy[None, :]

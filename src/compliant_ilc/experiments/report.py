@@ -416,7 +416,11 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs):
              "simulation the final RMS is far below the paper's ~0.003 rad and reached in a few iterations; the "
              "residual is the O(dt) mismatch between the sampled error and the held input.")
     L.append("- **The tip angle can still be learned** with a stabilizing low-gain feedback of the opposite sign "
-             "and a non-causal, model-based (norm-optimal) update on the linearization along the last trial.")
+             "and a non-causal, model-based (norm-optimal) update on the linearization along the last trial. "
+             "That method first optimizes the input on simulated trials of the nominal model (a model-based "
+             "initial guess), so it often meets 1e-3 rad in its first trial on the plant; the initial-guess "
+             "cases of Fig. 3 therefore look alike for it. On the 3-DoF arm its feedback needs more than β = 2 "
+             "to stabilize the tip output.")
     L.append("- **Experiments are emulated, not run.** The gap to hardware is modelled by a nonlinear qbMove "
              "plant under a linear-spring nominal model, encoder noise and filtered derivatives; unmodelled motor "
              "dynamics, friction and backlash of the real testbed are absent, so our experimental errors need not "
