@@ -172,6 +172,14 @@ def _validate_swingup(args):
             raise UsageError("--output weights must not all be zero")
 
 
+def _write_json(path, data):
+    d = os.path.dirname(path)
+    if d:
+        os.makedirs(d, exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(data, f, indent=2)
+
+
 def _write_run(res, outdir, *, plots=True):
     from . import plots as _plots  # noqa: F401
     os.makedirs(outdir, exist_ok=True)
@@ -246,11 +254,7 @@ def _cmd_swingup(args, out, err):
     files = _write_run(res, args.out, plots=not args.no_plots)
     out.write(f"wrote {', '.join(files)} to {args.out}\n")
     if args.json:
-        d = os.path.dirname(args.json)
-        if d:
-            os.makedirs(d, exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(res.to_dict(), f, indent=2)
+        _write_json(args.json, res.to_dict())
     return 0
 
 
@@ -279,11 +283,7 @@ def _cmd_analyze(args, out, err):
     rep = analysis.analyze(arm, output=output, fb_gains=args.fb_gains, design=args.design, beta=args.beta)
     out.write(rep.format() + "\n")
     if args.json:
-        d = os.path.dirname(args.json)
-        if d:
-            os.makedirs(d, exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(rep.to_dict(), f, indent=2)
+        _write_json(args.json, rep.to_dict())
         out.write(f"wrote {args.json}\n")
     return 0
 
