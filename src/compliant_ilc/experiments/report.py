@@ -85,6 +85,10 @@ def _fig_rms(plt, g, figure, cases, path, title):
             runs = g.get((figure, case, config), [])
             if runs:
                 _rms_axes(ax, runs, case, cmap(i % 10), band=len(runs) > 1)
+        if not any(r.get("rms") for case in cases for r in g.get((figure, case, config), [])):
+            ax.text(0.5, 0.5, "no trial completed:\nevery run stopped in trial 1", transform=ax.transAxes,
+                    ha="center", va="center", fontsize=9, color=COLOR[config])
+            ax.set_xlim(0.5, 15.5)
         ax.set_title(LABEL[config], fontsize=9)
         ax.set_xlabel("iteration")
         ax.grid(True, which="both", alpha=0.3)
