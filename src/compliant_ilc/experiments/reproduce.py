@@ -7,6 +7,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 
@@ -29,13 +30,16 @@ def _arm(spec: dict):
 
 def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     """Run one draw of a scenario and return a compact, picklable summary (arrays as lists)."""
-    from ..control.learning import swing_up
+    from ..control.learning import AssumptionWarning, swing_up
     arm = _arm(sc.arm)
     nominal = arm.linearized_springs() if sc.nominal == "linear-springs" else None
     t0 = time.perf_counter()
     err = None
     try:
-        res = swing_up(arm, nominal=nominal, seed=draw, **sc.kwargs)
+        with warnings.catch_warnings():
+            # the paper's configuration fails its assumptions on purpose; the report says so
+            warnings.simplefilter("ignore", AssumptionWarning)
+            res = swing_up(arm, nominal=nominal, seed=draw, **sc.kwargs)
     except ValueError as exc:  # a configuration that cannot even start is a result too
         res, err = None, str(exc)
     out = dict(name=sc.name, figure=sc.figure, case=sc.case, config=sc.config, draw=draw,
