@@ -42,8 +42,8 @@ import scipy.optimize
 from scipy.interpolate import BSpline
 
 from .._checks import choice, finite_float, float_tuple, positive_int
-from ..model.kernels import cho_solve, cholesky, decoupling, input_force, input_jacobian_columns, \
-    mass_and_bias, pack, rk4_step
+from ..model.kernels import _angles, _decoupling_from_factor, _mass_bias, _net_force, _speeds, cho_solve, \
+    cholesky, decoupling, pack, rk4_step
 from ..model.params import ArmParams
 from ..simulate import kernels as _sk
 from ..simulate.trial import Trial, filtered_reference, simulate
@@ -63,23 +63,27 @@ FEEDBACK_CHOICES = ("auto", "stabilizing", "paper", "none")
 
 @nb.njit(**_JIT)
 def _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
-             C, q, qd, z, uprev, uffk, ydk, fb_mode, gconst, gscale, ups, meas, Ad, Bd, dt,
+             C, q, qd, z, uffk, ydk, fb_mode, gconst, gscale, ups, meas, Ad, Bd, dt,
              qn, qdn, zn, u, ufb, qdd, V, Mx, Mm, Bu, Sm):
     """One sample of the closed loop: feedback at (q, qd, z), input held, one RK4 step.
 
     Mirrors one sample of :func:`compliant_ilc.simulate.kernels.run_trial` with exact
-    measurements. Writes the next state ``qn``, ``qdn``, ``zn``, the applied input ``u``, its
-    feedback part ``ufb`` and the acceleration ``qdd``. Scratch: ``V`` (6, n), ``Mx`` (2, n, n),
-    ``Mm`` (4, m, m), ``Bu`` (n, m), ``Sm`` (6, m). Returns a status code of ``run_trial``.
+    measurements: ``Gamma = gscale D_nom^{-1}`` at the state and the feedforward ``uffk``,
+    each spring evaluated once at its true deflection (``q - S u`` for a motor-equilibrium
+    input), and in model mode the algebraic loop solved by the same damped Newton iteration.
+    Writes the next state ``qn``, ``qdn``, ``zn``, the applied input ``u``, its feedback part
+    ``ufb`` and the acceleration ``qdd``. Scratch: ``V`` (6, n), ``Mx`` (2, n, n), ``Mm``
+    (4, m, m), ``Bu`` (n, m, unused), ``Sm`` (6, m). Returns a status code of ``run_trial``.
     """
     n = q.shape[0]
     m = uffk.shape[0]
-    N, f, a0, col, x, w = V[0], V[1], V[2], V[3], V[4], V[5]
+    N, f, a0, c, s, w2 = V[0], V[1], V[2], V[3], V[4], V[5]
+    x = s  # scratch of the decoupling matrix once M and the bias are formed
     M, L = Mx[0], Mx[1]
     Dn, G, Dp, J = Mm[0], Mm[1], Mm[2], Mm[3]
-    E, rhs, du, dx = Sm[0], Sm[1], Sm[2], Sm[3]
+    E, rhs, du, step, ubest, e1 = Sm[0], Sm[1], Sm[2], Sm[3], Sm[4], Sm[5]
     if fb_mode == _sk.FB_DINV:
-        if not decoupling(q, uprev, C, nh, ng, nd, nc, nk, na, ne, Dn):
+        if not decoupling(q, uffk, C, nh, ng, nd, nc, nk, na, ne, Dn):
             return 4
         if not _sk._invert_small(Dn, G):
             return 3
@@ -90,7 +94,10 @@ def _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
         for i in range(m):
             for j in range(m):
                 G[i, j] = gconst[i, j]
-    mass_and_bias(q, qd, ph, pg, pd, pc, pk, M, N)
+    # plant terms; N is the spring-free bias, the springs enter through _net_force
+    _angles(q, c, s)
+    _speeds(qd, w2)
+    _mass_bias(q, qd, ph, pg, pd, pc, pk, c, s, w2, M, N, True)
     if not cholesky(M, L):
         return 4
     for r in range(m):
@@ -114,51 +121,74 @@ def _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
                 y0 += C[r, i] * q[i]
                 y1 += C[r, i] * qd[i]
             E[r] = ups[0] * (ydk[0, r] - y0) + ups[1] * (ydk[1, r] - y1) + ups[2] * ydk[2, r]
+        # damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), as in the simulator
         converged = False
-        for it in range(30):
+        best = np.inf
+        floor = 0.0
+        t = 1.0
+        halvings = 0
+        final = False
+        for r in range(m):
+            ubest[r] = 0.0
+        for it in range(_sk._NEWTON_ITERATIONS):
             for r in range(m):
                 u[r] = uffk[r] + ufb[r]
-            input_force(q, u, pc, pk, pa, pe, f)
-            for i in range(n):
-                f[i] -= N[i]
+            _net_force(q, u, N, pc, pk, pa, pe, f)
             cho_solve(L, f, a0)
             for r in range(m):
                 v = 0.0
                 for i in range(n):
                     v += C[r, i] * a0[i]
                 rhs[r] = E[r] - ups[2] * v
+                e1[r] = abs(E[r]) + abs(ups[2] * v)
             big = 0.0
             scale = 1.0
+            terms = 1.0
             for i in range(m):
                 v = ufb[i]
+                w = abs(ufb[i])
                 for j in range(m):
                     v -= G[i, j] * rhs[j]
+                    w += abs(G[i, j]) * e1[j]
                 du[i] = v
-                big = max(big, abs(v))
-                scale = max(scale, abs(ufb[i]))
-            if big <= 1e-12 * scale:
+                if not abs(v) <= big:  # NaN counts as large
+                    big = abs(v)
+                if abs(ufb[i]) > scale:
+                    scale = abs(ufb[i])
+                if w > terms:
+                    terms = w
+            if big <= 1e-12 * scale or final:
                 converged = True
                 break
-            input_jacobian_columns(q, u, pc, pk, pa, pe, Bu)
-            for a in range(m):
-                for i in range(n):
-                    col[i] = Bu[i, a]
-                cho_solve(L, col, x)
-                for r in range(m):
-                    v = 0.0
-                    for i in range(n):
-                        v += C[r, i] * x[i]
-                    Dp[r, a] = v
+            if not big < best:
+                if best <= floor:
+                    final = True
+                    for i in range(m):
+                        ufb[i] = ubest[i]
+                    continue
+                if halvings < _sk._HALVINGS:
+                    t *= 0.5
+                    halvings += 1
+                    for i in range(m):
+                        ufb[i] = ubest[i] - t * step[i]
+                    continue
+            best = big
+            floor = 1e-12 * terms
+            halvings = 0
+            for i in range(m):
+                ubest[i] = ufb[i]
+            _decoupling_from_factor(L, q, u, C, pc, pk, pa, pe, Dp, x)
             for i in range(m):
                 for j in range(m):
                     v = 0.0
                     for l in range(m):
                         v += G[i, l] * Dp[l, j]
                     J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
-            if not _sk._solve_small(J, du, dx):
+            if not _sk._solve_small(J, du, step):
                 break
+            t = 1.0
             for i in range(m):
-                ufb[i] -= dx[i]
+                ufb[i] = ubest[i] - step[i]
         if not converged:
             return 5
         have_qdd = True
@@ -168,9 +198,7 @@ def _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
         for i in range(n):
             qdd[i] = a0[i]
     else:
-        input_force(q, u, pc, pk, pa, pe, f)
-        for i in range(n):
-            f[i] -= N[i]
+        _net_force(q, u, N, pc, pk, pa, pe, f)
         cho_solve(L, f, qdd)
     if meas == _sk.MODE_MEASURED:
         for r in range(m):
@@ -189,7 +217,7 @@ def _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
 
 @nb.njit(**_JIT)
 def _linearize(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
-               C, Q, QD, Z, U, UFF, YD, fb_mode, gconst, gscale, ups, meas, Ad, Bd, dt, h, F, G):
+               C, Q, QD, Z, UFF, YD, fb_mode, gconst, gscale, ups, meas, Ad, Bd, dt, h, F, G):
     """Central-difference Jacobians of the sampled closed loop along a trajectory.
 
     State ``x = (q, qd)`` (plus the filter state ``z`` row by row in measured mode). Fills
@@ -204,7 +232,6 @@ def _linearize(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
     qd = np.empty(n)
     z = np.empty((3, m))
     uff = np.empty(m)
-    uprev = np.empty(m)
     qn = np.empty(n)
     qdn = np.empty(n)
     zn = np.zeros((3, m))
@@ -219,7 +246,6 @@ def _linearize(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
     ydk = np.empty((3, m))
     for k in range(K - 1):
         for r in range(m):
-            uprev[r] = U[k - 1, r] if k > 0 else UFF[0, r]
             for a in range(3):
                 ydk[a, r] = YD[k, a, r]
         for j in range(nx + m):
@@ -243,7 +269,7 @@ def _linearize(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
                 else:
                     uff[j - nx] += d
                 st = _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
-                              C, q, qd, z, uprev, uff, ydk, fb_mode, gconst, gscale, ups, meas, Ad, Bd, dt,
+                              C, q, qd, z, uff, ydk, fb_mode, gconst, gscale, ups, meas, Ad, Bd, dt,
                               qn, qdn, zn, u, ufb, qdd, V, Mx, Mm, Bu, Sm)
                 if st != 0:
                     return k
@@ -461,14 +487,14 @@ class _ClosedLoop:
     def _tail(self):
         return (self.fb_mode, self.gconst, self.scale, self.ups, self.meas, self.Ad, self.Bd, self.dt)
 
-    def linearize(self, Q, QD, Z, U, UFF, YD, h=1e-6):
+    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6):
         """F (K-1, nx, nx), G (K-1, nx, m) along the trajectory; ValueError if a step fails."""
         K = Q.shape[0]
         m = UFF.shape[1]
         F = np.empty((K - 1, self.nx, self.nx))
         G = np.empty((K - 1, self.nx, m))
         bad = _linearize(*self.pp, *self.pn, self.C, np.ascontiguousarray(Q), np.ascontiguousarray(QD),
-                         np.ascontiguousarray(Z), np.ascontiguousarray(U), np.ascontiguousarray(UFF),
+                         np.ascontiguousarray(Z), np.ascontiguousarray(UFF),
                          np.ascontiguousarray(YD), *self._tail(), float(h), F, G)
         if bad >= 0:
             raise ValueError(f"the nominal closed loop cannot be linearized at t = {bad * self.dt:.3f} s "
@@ -493,10 +519,10 @@ class _ClosedLoop:
     def equilibrium_step_matrix(self, h=1e-6):
         """d x_{k+1} / d x_k of the sampled closed loop at the plant's upright (nx, nx)."""
         Q, QD, Z, U, yd = self._equilibrium()
-        F, _ = self.linearize(Q, QD, Z, U, U, yd, h=h)
+        F, _ = self.linearize(Q, QD, Z, U, yd, h=h)
         return F[0]
 
-    def feedback_stiffness(self, q, qd, z, uprev, uff, yd, h=1e-6) -> float:
+    def feedback_stiffness(self, q, qd, z, uff, yd, h=1e-6) -> float:
         """Proposition 1 at one state: ``max_i sum_j |S d tau_fb,i / dq_j|`` [N m/rad] by central differences.
 
         The feedback law is evaluated as in the trial (y'' through the algebraic loop in model
@@ -512,7 +538,7 @@ class _ClosedLoop:
         V, Mx, Mm, Bu, Sm = np.empty((6, n)), np.empty((2, n, n)), np.empty((4, m, m)), np.empty((n, m)), \
             np.empty((6, m))
         q0, qd0 = np.array(q, dtype=float), np.array(qd, dtype=float)
-        z0, up = np.array(z, dtype=float).reshape(3, m), np.array(uprev, dtype=float)
+        z0 = np.array(z, dtype=float).reshape(3, m)
         uf, ydk = np.array(uff, dtype=float), np.array(yd, dtype=float).reshape(3, m)
         d = np.empty((m, n))
         for i in range(n):
@@ -523,14 +549,14 @@ class _ClosedLoop:
                 zp = z0.copy()
                 if self.measured:
                     zp[0] += sgn * h * self.C[:, i]
-                st = _cl_step(*self.pp, *self.pn, self.C, qp, qd0.copy(), zp, up, uf, ydk, *self._tail(),
+                st = _cl_step(*self.pp, *self.pn, self.C, qp, qd0.copy(), zp, uf, ydk, *self._tail(),
                               qn, qdn, zn, u, ufb, qdd, V, Mx, Mm, Bu, Sm)
                 if st != 0:
                     return math.inf
                 vals.append(ufb.copy())
             d[:, i] = (vals[0] - vals[1]) / (2 * h)
         if p.input == "equilibrium":
-            if _cl_step(*self.pp, *self.pn, self.C, q0.copy(), qd0.copy(), z0.copy(), up, uf, ydk, *self._tail(),
+            if _cl_step(*self.pp, *self.pn, self.C, q0.copy(), qd0.copy(), z0.copy(), uf, ydk, *self._tail(),
                         qn, qdn, zn, u, ufb, qdd, V, Mx, Mm, Bu, Sm) != 0:
                 return math.inf
             coeff, kappa = p.elastic_coefficients
@@ -543,7 +569,7 @@ class _ClosedLoop:
     def upright_stiffness(self, h=1e-6) -> float:
         """:meth:`feedback_stiffness` at rest at the plant's upright with its equilibrium input."""
         Q, QD, Z, U, yd = self._equilibrium()
-        return self.feedback_stiffness(Q[0], QD[0], Z[0], U[0], U[0], yd[0], h=h)
+        return self.feedback_stiffness(Q[0], QD[0], Z[0], U[0], yd[0], h=h)
 
 
 def _upright_poles(loop: _ClosedLoop) -> np.ndarray:
@@ -1227,7 +1253,7 @@ class NormOptimalLearner:
         q, qd, Z = self._measured(trial)
         u_ff = np.asarray(trial.u - trial.u_fb, dtype=float)
         n, m = self.nominal.n, self.nominal.m
-        F, G = self._loop.linearize(q, qd, Z, trial.u, u_ff, self._yd_fb, h=self.options.fd_step)
+        F, G = self._loop.linearize(q, qd, Z, u_ff, self._yd_fb, h=self.options.fd_step)
         K = q.shape[0]
         nt = m * self.nbasis
         r, (wq, ws, wv) = self._residual(q, qd)
@@ -1579,8 +1605,7 @@ def stiffness_variation(trial: Trial, feedback: Feedback | None, *, plant: ArmPa
     uff = trial.u - trial.u_fb
     best = 0.0
     for k in range(0, trial.steps, positive_int("stride", stride)):
-        uprev = trial.u[k - 1] if k > 0 else uff[0]
-        v = loop.feedback_stiffness(trial.q[k], trial.qd[k], Z[k], uprev, uff[k], yd[k], h=h)
+        v = loop.feedback_stiffness(trial.q[k], trial.qd[k], Z[k], uff[k], yd[k], h=h)
         if not math.isfinite(v):
             raise ValueError(f"the feedback law cannot be evaluated at t = {trial.t[k]:.3f} s")
         best = max(best, v)
