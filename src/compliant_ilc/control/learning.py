@@ -411,6 +411,7 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
         With the paper's method, when the output is non-minimum phase at the upright or the
         feedback does not stabilize it (the run then usually stops early, and says why).
     """
+    t_start = time.perf_counter()
     if isinstance(arm, (int, np.integer)) and not isinstance(arm, bool):
         arm = ArmParams.paper(int(arm))
     if not isinstance(arm, ArmParams):
@@ -492,6 +493,7 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
                        progress=progress)
     if res.diverged:
         res.diagnostics.extend(explain_stop(nom, C, feedback))
+    res.elapsed = time.perf_counter() - t_start  # includes the design and any warm start
     return res
 
 
