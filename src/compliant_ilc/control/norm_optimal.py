@@ -121,74 +121,9 @@ def _cl_step(ph, pg, pd, pc, pk, pa, pe, nh, ng, nd, nc, nk, na, ne,
                 y0 += C[r, i] * q[i]
                 y1 += C[r, i] * qd[i]
             E[r] = ups[0] * (ydk[0, r] - y0) + ups[1] * (ydk[1, r] - y1) + ups[2] * ydk[2, r]
-        # damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), as in the simulator
-        converged = False
-        best = np.inf
-        floor = 0.0
-        t = 1.0
-        halvings = 0
-        final = False
-        for r in range(m):
-            ubest[r] = 0.0
-        for it in range(_sk._NEWTON_ITERATIONS):
-            for r in range(m):
-                u[r] = uffk[r] + ufb[r]
-            _net_force(q, u, N, pc, pk, pa, pe, f)
-            cho_solve(L, f, a0)
-            for r in range(m):
-                v = 0.0
-                for i in range(n):
-                    v += C[r, i] * a0[i]
-                rhs[r] = E[r] - ups[2] * v
-                e1[r] = abs(E[r]) + abs(ups[2] * v)
-            big = 0.0
-            scale = 1.0
-            terms = 1.0
-            for i in range(m):
-                v = ufb[i]
-                w = abs(ufb[i])
-                for j in range(m):
-                    v -= G[i, j] * rhs[j]
-                    w += abs(G[i, j]) * e1[j]
-                du[i] = v
-                if not abs(v) <= big:  # NaN counts as large
-                    big = abs(v)
-                if abs(ufb[i]) > scale:
-                    scale = abs(ufb[i])
-                if w > terms:
-                    terms = w
-            if big <= 1e-12 * scale or final:
-                converged = True
-                break
-            if not big < best:
-                if best <= floor:
-                    final = True
-                    for i in range(m):
-                        ufb[i] = ubest[i]
-                    continue
-                if halvings < _sk._HALVINGS:
-                    t *= 0.5
-                    halvings += 1
-                    for i in range(m):
-                        ufb[i] = ubest[i] - t * step[i]
-                    continue
-            best = big
-            floor = 1e-12 * terms
-            halvings = 0
-            for i in range(m):
-                ubest[i] = ufb[i]
-            _decoupling_from_factor(L, q, u, C, pc, pk, pa, pe, Dp, x)
-            for i in range(m):
-                for j in range(m):
-                    v = 0.0
-                    for l in range(m):
-                        v += G[i, l] * Dp[l, j]
-                    J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
-            if not _sk._solve_small(J, du, step):
-                break
-            t = 1.0
-            for i in range(m):
-                ufb[i] = ubest[i] - step[i]
+        # the same damped Newton iteration as the simulator
+        converged = _sk.implicit_feedback(q, uffk, E, G, ups, N, L, C, pc, pk, pa, pe, Dn, False, ufb, u, f, a0,
+                                          x, Dp, J, rhs, e1, du, step, ubest, np.empty((m, m)), np.empty(m))
         if not converged:
             return 5
         have_qdd = True

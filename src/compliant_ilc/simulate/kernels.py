@@ -288,6 +288,103 @@ _NEWTON_ITERATIONS = 60
 _HALVINGS = 30
 
 
+@nb.njit(**_LEAF)
+def implicit_feedback(q, uffk, E, G, ups, N, L, C, pc, pk, pa, pe, Dn, reuse,
+                      ufb, u, f, a0, x, Dp, J, rhs, e1, du, step, ubest, Wm, r1):
+    """Solve the algebraic loop of eq. (7) for the feedback ``ufb`` (m,); True if it converged.
+
+    Damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), from u_fb = 0. A step that
+    does not decrease max |R| (or leaves the finite numbers) is halved, from the last accepted
+    iterate ``ubest``. When that iterate's residual is already at the round-off of the terms of
+    R (a stiff spring far from rest), it is taken as the solution. With torque input R is
+    linear: the first step lands on the root and the iterates are those of plain Newton.
+
+    ``L`` is the Cholesky factor of the plant's M(q), ``N`` its spring-free bias; on return
+    ``u = uffk + ufb`` and ``a0`` holds the accelerations under ``u``. ``reuse``: ``Dn`` is
+    the plant's C M^{-1} S (torque input, nominal = plant) and serves as the Jacobian's D.
+    The other arrays are scratch.
+    """
+    n = q.shape[0]
+    m = uffk.shape[0]
+    converged = False
+    best = np.inf
+    floor = 0.0
+    t = 1.0
+    halvings = 0
+    final = False
+    for r in range(m):
+        ubest[r] = 0.0
+    for it in range(_NEWTON_ITERATIONS):
+        for r in range(m):
+            u[r] = uffk[r] + ufb[r]
+        _net_force(q, u, N, pc, pk, pa, pe, f)
+        cho_solve(L, f, a0)
+        # residual R = u_fb - G (E - Ups2 y''(u)), and the size of its terms
+        for r in range(m):
+            v = 0.0
+            for i in range(n):
+                v += C[r, i] * a0[i]
+            rhs[r] = E[r] - ups[2] * v
+            e1[r] = abs(E[r]) + abs(ups[2] * v)
+        big = 0.0
+        scale = 1.0
+        terms = 1.0
+        for i in range(m):
+            v = ufb[i]
+            w = abs(ufb[i])
+            for j in range(m):
+                v -= G[i, j] * rhs[j]
+                w += abs(G[i, j]) * e1[j]
+            du[i] = v
+            if not abs(v) <= big:  # NaN counts as large
+                big = abs(v)
+            if abs(ufb[i]) > scale:
+                scale = abs(ufb[i])
+            if w > terms:
+                terms = w
+        if big <= 1e-12 * scale or final:
+            converged = True
+            break
+        if not big < best:
+            if best <= floor:
+                # no further progress below round-off: take the accepted iterate
+                final = True
+                for i in range(m):
+                    ufb[i] = ubest[i]
+                continue
+            if halvings < _HALVINGS:
+                t *= 0.5
+                halvings += 1
+                for i in range(m):
+                    ufb[i] = ubest[i] - t * step[i]
+                continue
+        best = big
+        floor = 1e-12 * terms
+        halvings = 0
+        for i in range(m):
+            ubest[i] = ufb[i]
+        # Newton step with the Jacobian I + G Ups2 Dp, Dp = C M^{-1} dF/du at u; for a
+        # torque input dF/du = S, so Dp is the Dn just computed from the same factor
+        if reuse:
+            for i in range(m):
+                for j in range(m):
+                    Dp[i, j] = Dn[i, j]
+        else:
+            _decoupling_from_factor(L, q, u, C, pc, pk, pa, pe, Dp, x)
+        for i in range(m):
+            for j in range(m):
+                v = 0.0
+                for l in range(m):
+                    v += G[i, l] * Dp[l, j]
+                J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
+        if not _solve_small_ws(J, du, step, Wm, r1):
+            break
+        t = 1.0
+        for i in range(m):
+            ufb[i] = ubest[i] - step[i]
+    return converged
+
+
 @nb.njit(**_LOOP)
 def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, work, npin, mpin):
     """The time loop of :func:`run_trial` on a preallocated workspace; returns ``(status, last)``.
@@ -398,89 +495,10 @@ def _trial_loop(plant, nominal, C, dt, uff, yd, ctrl, meas, bounds, outs, same, 
                 E[r] = ups[0] * (yd[k, 0, r] - ymeas[r]) + ups[1] * (yd[k, 1, r] - yv) + ups[2] * yd[k, 2, r]
             converged = fb_mode == FB_NONE
             if fb_mode != FB_NONE:
-                # Damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), from u_fb = 0.
-                # A step that does not decrease max |R| (or leaves the finite numbers) is halved,
-                # from the last accepted iterate ``ubest``. When that iterate's residual is
-                # already at the round-off of the terms of R (a stiff spring far from rest),
-                # it is taken as the solution. With torque input R is linear: the first step
-                # lands on the root and the iterates are those of plain Newton.
-                best = np.inf
-                floor = 0.0
-                t = 1.0
-                halvings = 0
-                final = False
-                for r in range(m):
-                    ubest[r] = 0.0
-                for it in range(_NEWTON_ITERATIONS):
-                    for r in range(m):
-                        u[r] = uff[k, r] + ufb[r]
-                    _net_force(q, u, N, pc, pk, pa, pe, f)
-                    cho_solve(L, f, a0)
-                    # residual R = u_fb - G (E - Ups2 y''(u)), and the size of its terms
-                    for r in range(m):
-                        v = 0.0
-                        for i in range(n):
-                            v += C[r, i] * a0[i]
-                        rhs[r] = E[r] - ups[2] * v
-                        e1[r] = abs(E[r]) + abs(ups[2] * v)
-                    big = 0.0
-                    scale = 1.0
-                    terms = 1.0
-                    for i in range(m):
-                        v = ufb[i]
-                        w = abs(ufb[i])
-                        for j in range(m):
-                            v -= G[i, j] * rhs[j]
-                            w += abs(G[i, j]) * e1[j]
-                        du[i] = v
-                        if not abs(v) <= big:  # NaN counts as large
-                            big = abs(v)
-                        if abs(ufb[i]) > scale:
-                            scale = abs(ufb[i])
-                        if w > terms:
-                            terms = w
-                    if big <= 1e-12 * scale or final:
-                        converged = True
-                        break
-                    if not big < best:
-                        if best <= floor:
-                            # no further progress below round-off: take the accepted iterate
-                            final = True
-                            for i in range(m):
-                                ufb[i] = ubest[i]
-                            continue
-                        if halvings < _HALVINGS:
-                            t *= 0.5
-                            halvings += 1
-                            for i in range(m):
-                                ufb[i] = ubest[i] - t * step[i]
-                            continue
-                    best = big
-                    floor = 1e-12 * terms
-                    halvings = 0
-                    for i in range(m):
-                        ubest[i] = ufb[i]
-                    # Newton step with the Jacobian I + G Ups2 Dp, Dp = C M^{-1} dF/du at u; for a
-                    # torque input dF/du = S, so Dp is the Dn just computed from the same factor
-                    if reuse and pe == 0:
-                        for i in range(m):
-                            for j in range(m):
-                                Dp[i, j] = Dn[i, j]
-                    else:
-                        _decoupling_from_factor(L, q, u, C, pc, pk, pa, pe, Dp, x)
-                    for i in range(m):
-                        for j in range(m):
-                            v = 0.0
-                            for l in range(m):
-                                v += G[i, l] * Dp[l, j]
-                            J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
-                    if not _solve_small_ws(J, du, step, Wm, r1):
-                        break
-                    t = 1.0
-                    for i in range(m):
-                        ufb[i] = ubest[i] - step[i]
+                converged = implicit_feedback(q, uff[k], E, G, ups, N, L, C, pc, pk, pa, pe, Dn, reuse and pe == 0,
+                                              ufb, u, f, a0, x, Dp, J, rhs, e1, du, step, ubest, Wm, r1)
                 # the converged iterate's acceleration is the one under the applied input
-                have_qdd = converged and fb_mode != FB_NONE
+                have_qdd = converged
             if not converged:
                 status = 5
                 break
