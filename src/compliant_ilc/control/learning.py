@@ -14,7 +14,8 @@ from .._checks import choice, finite_float, float_tuple, positive_int
 from ..model.params import ArmParams
 from ..simulate.trial import Trial, simulate, time_grid
 from .feedback import Feedback
-from .guesses import INITIAL_GUESSES, initial_guess
+from .guesses import INITIAL_GUESSES
+from .guesses import initial_guess as make_initial_guess
 from .output import describe_output, output_matrix
 from .paper import PaperLearner, paper_feedback
 from .reference import MinimumJerk
@@ -329,10 +330,6 @@ def run_learning(plant: ArmParams, learner, feedback: Feedback | None, *, C, ref
     return res
 
 
-def _gains(name, value):
-    return float_tuple(name, value, length=3, nonnegative=True)
-
-
 def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, tf: float = 5.0,
              hold: float = 0.0, dt: float = 1e-3, fb_gains=(200.0, 40.0, 1.0), ff_gains=(50.0, 5.0, 1.0),
              epsilon: float = 0.9, initial_guess: str = "zero", noise: float = 0.0,
@@ -420,8 +417,8 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
     tf = finite_float("tf", tf, positive=True)
     hold = finite_float("hold", hold, nonnegative=True)
     dt = finite_float("dt", dt, positive=True)
-    fb_gains = _gains("fb_gains", fb_gains)
-    ff_gains = _gains("ff_gains", ff_gains)
+    fb_gains = float_tuple("fb_gains", fb_gains, length=3, nonnegative=True)
+    ff_gains = float_tuple("ff_gains", ff_gains, length=3, nonnegative=True)
     epsilon = finite_float("epsilon", epsilon)
     if not 0.0 <= epsilon < 1.0:
         raise ValueError(f"epsilon must be in [0, 1), got {epsilon!r}")
@@ -464,7 +461,7 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
                   input=arm.input,
                   settle=settle)
     diagnostics = [f"Output: {describe_output(C)}."]
-    u0 = initial_guess_fn(initial_guess, nom, C, yd)
+    u0 = make_initial_guess(initial_guess, nom, C, yd)
     if method == "paper":
         learner = PaperLearner(nom, C, yd, dt, u0, ff_gains=ff_gains, epsilon=epsilon, gains=gains,
                                derivatives="smoothed" if mode == "measured" else "recorded", q_filter=q_filter)
@@ -496,5 +493,3 @@ def swing_up(arm: ArmParams | int = 2, *, output="auto", iterations: int = 15, t
     res.elapsed = time.perf_counter() - t_start  # includes the design and any warm start
     return res
 
-
-initial_guess_fn = initial_guess

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -114,36 +113,3 @@ class SampledReference:
             for r in range(v.shape[2]):
                 out[:, i, r] = np.interp(t, self.t, v[:, i, r])
         return out[:, : order + 1]
-
-
-def as_reference(reference, *, tf: float | None = None):
-    """Accept a reference object, a callable ``f(t) -> (K, 3, m)`` or samples; return a callable."""
-    if isinstance(reference, (MinimumJerk, SampledReference)):
-        return reference
-    if callable(reference):
-        if tf is None:
-            raise ValueError("a callable reference needs tf")
-
-        class _Callable:
-            def __init__(self, f, tf):
-                self.f, self.tf, self.hold = f, tf, 0.0
-
-            @property
-            def duration(self):
-                return self.tf + self.hold
-
-            def __call__(self, t, order=2):
-                v = np.asarray(self.f(np.atleast_1d(t)), dtype=float)
-                if v.ndim == 2:
-                    v = v[:, :, None]
-                if v.ndim != 3 or v.shape[1] < 3:
-                    raise ValueError(f"reference callable must return shape (K, 3, m), got {v.shape}")
-                if not np.all(np.isfinite(v)):
-                    raise ValueError("reference callable returned non-finite values")
-                return v[:, : order + 1]
-
-        return _Callable(reference, tf)
-    raise ValueError(f"reference must be a MinimumJerk, a SampledReference or a callable, got {reference!r}")
-
-
-Reference = MinimumJerk | SampledReference | Callable
