@@ -229,7 +229,7 @@ def timing(repeats: int = 3) -> list[str]:
             best["update"] = min(best["update"], time.perf_counter() - t0)
             q, qd, Z = lr._measured(tr)
             t0 = time.perf_counter()
-            lr._loop.linearize(q, qd, Z, tr.u, tr.u_ff, lr._yd_fb)
+            lr._loop.linearize(q, qd, Z, tr.u_ff, lr._yd_fb)
             best["lin"] = min(best["lin"], time.perf_counter() - t0)
         lines.append(f"| {dofs}-DoF | {lr.n_coefficients} | {best['trial']:.3f} | {best['update']:.3f} | "
                      f"{best['lin']:.3f} |")
