@@ -19,31 +19,72 @@ from ..model.params import ArmParams
 from ..simulate.trial import simulate
 from .scenarios import ENCODER_NOISE, TABLE_I
 
-__all__ = ["identification_section", "preset_fits"]
+__all__ = ["identification_section", "identified_arm", "preset_fits"]
 
 
-def preset_fits(
-    *, guess_deg: float = 18.0, recordings: int = 3, duration: float = 6.0, max_angle: float = 0.6
-) -> list[dict]:
-    """Fit the qbMove preset of each emulated experiment's plant from noisy recordings.
+def identified_arm(
+    plant: ArmParams,
+    *,
+    lab=None,
+    guess_deg: float = 18.0,
+    recordings: int = 3,
+    duration: float = 6.0,
+    max_angle: float = 0.6,
+) -> tuple[ArmParams, dict]:
+    """The learner's model of an emulated experiment's plant, identified from recordings on it.
 
     Parameters
     ----------
+    plant : ArmParams
+        The plant: a 2-DoF arm of qbMove joints (Table I's experiments).
+    lab : Lab or str, optional
+        The laboratory the recordings run in (``"testbed"`` for the experiments). The fit takes
+        the input that acted (the servo's position, :attr:`Record.applied`) and leaves the
+        delay, the rounding and the friction to the residual.
     guess_deg : float
-        The starting preset of the fitted model [deg]: the learner's links (payload included),
-        a qbMove at every joint. With the motor-equilibrium input the centres of mass are kept
-        (one overall scale of eq. 1 is not identifiable without a measured torque); the
-        inertias, the length of link 1, the damping and the presets are fitted.
-    recordings : int
-        Number of recordings per plant: multisines designed on the learner's linear-spring model
-        (phase seeds 0, 1, ...), each ``duration`` seconds, bounded by ``max_angle`` [rad] on that
-        model, recorded with the emulated encoder noise (0.002 rad).
+        The starting preset of the fitted model [deg]: the learner's links (the plant's
+        linear-spring model, payload included), a qbMove at every joint. With the
+        motor-equilibrium input the centres of mass are kept (one overall scale of eq. 1 is not
+        identifiable without a measured torque); the inertias, the length of link 1, the damping
+        and the presets are fitted.
+    recordings, duration, max_angle
+        Number of recordings: multisines designed on the linear-spring model (phase seeds 0, 1,
+        ...), each ``duration`` seconds, bounded by ``max_angle`` [rad] on that model, recorded
+        with the emulated encoder noise (0.002 rad).
 
     Returns
     -------
-    list of dict
-        Per distinct (payload, preset) of Table I: ``payload`` [kg], ``theta_s_deg`` (true),
-        ``fitted_deg`` and ``std_deg`` (per joint), ``residual_rms`` [rad], ``seconds``.
+    (ArmParams, dict)
+        The identified arm, and a digest: ``theta_s_deg`` (true), ``fitted_deg`` and ``std_deg``
+        (per joint), ``residual_rms`` [rad], ``seconds`` (the fit's), ``recordings``,
+        ``duration`` [s].
+    """
+    model = plant.linearized_springs()
+    recs = []
+    for s in range(recordings):
+        u = design_excitation(model, duration=duration, max_angle=max_angle, seed=s).u
+        recs.append(simulate(plant, u, noise=ENCODER_NOISE, seed=100 + s, lab=lab).record)
+    start = model.replace(elastic="qbmove", stiffness=None, theta_s=(math.radians(guess_deg),) * plant.n)
+    t0 = time.perf_counter()
+    res = identify(start, recs)
+    est = res.estimates()
+    digest = dict(
+        theta_s_deg=[math.degrees(v) for v in plant.theta_s] if plant.theta_s is not None else None,
+        fitted_deg=[math.degrees(est[f"theta_s[{i}]"][0]) for i in range(plant.n)],
+        std_deg=[math.degrees(est[f"theta_s[{i}]"][1]) for i in range(plant.n)],
+        residual_rms=res.residual_rms,
+        seconds=time.perf_counter() - t0,
+        recordings=recordings,
+        duration=duration,
+    )
+    return res.arm, digest
+
+
+def preset_fits(*, guess_deg: float = 18.0, lab="testbed", **kw) -> list[dict]:
+    """Fit the qbMove preset of each emulated experiment's plant from noisy recordings under ``lab``.
+
+    See :func:`identified_arm` for the keywords. Returns, per distinct (payload, preset) of
+    Table I, its digest with ``payload`` [kg] and ``theta_s_deg`` (true, the row's).
     """
     seen: list[tuple[float | None, float]] = []
     for row in TABLE_I:
@@ -52,47 +93,39 @@ def preset_fits(
     out = []
     for payload, deg in seen:
         plant = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(deg), payload=payload)
-        model = plant.linearized_springs()
-        recs = []
-        for s in range(recordings):
-            u = design_excitation(model, duration=duration, max_angle=max_angle, seed=s).u
-            recs.append(simulate(plant, u, noise=ENCODER_NOISE, seed=100 + s).record)
-        # the learner's links (payload included) with qbMove joints of an unknown preset
-        start = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(guess_deg), payload=payload)
-        t0 = time.perf_counter()
-        res = identify(start, recs)
-        est = res.estimates()
-        out.append(
-            dict(
-                payload=payload,
-                theta_s_deg=deg,
-                fitted_deg=[math.degrees(est[f"theta_s[{i}]"][0]) for i in range(2)],
-                std_deg=[math.degrees(est[f"theta_s[{i}]"][1]) for i in range(2)],
-                residual_rms=res.residual_rms,
-                seconds=time.perf_counter() - t0,
-            )
-        )
+        _, digest = identified_arm(plant, lab=lab, guess_deg=guess_deg, **kw)
+        out.append(dict(digest, payload=payload, theta_s_deg=deg))
     return out
 
 
 def identification_section(fits: list[dict] | None = None, *, guess_deg: float = 18.0) -> str:
     """The report's section on the identified presets (markdown); runs :func:`preset_fits` unless given."""
     fits = preset_fits(guess_deg=guess_deg) if fits is None else fits
+    rec = fits[0] if fits else {}
     lines = [
         "## The stiffness presets, identified",
         "",
-        "The learner of the emulated experiments models the qbMove joints as linear springs and does "
-        "not know their preset. Three 6 s multisine recordings on each plant (designed on that linear "
-        "model to stay within 0.6 rad, encoder noise 0.002 rad) and `compliant_ilc.identify`, started "
-        f"from the learner's links (payload included) with qbMove joints of preset {guess_deg:g} degrees, "
-        "give (the centres of mass are kept: with the motor-equilibrium input no torque is measured, so "
-        "one overall scale of the equation of motion is not identifiable):",
+        "Ours with the tip output learns on a model identified from the arm itself. "
+        f"{rec.get('recordings', 3)} multisine recordings of {rec.get('duration', 6.0):g} s on each plant, "
+        "under the testbed (designed on the linear-spring model to stay within 0.6 rad, encoder noise "
+        f"{ENCODER_NOISE} rad), and `compliant_ilc.identify`, started from the learner's links (payload "
+        f"included) with qbMove joints of preset {guess_deg:g} degrees, give the table below. The fit "
+        "takes the servo's position as the input that acted; the delay, the encoder rounding and the "
+        "friction are not modelled and stay in the residual, which is why the presets come out a few "
+        "tenths of a degree low and the standard deviations (from the fit's covariance, white noise "
+        "assumed) are smaller than the error. The centres of mass are kept: with the motor-equilibrium "
+        "input no torque is measured, so one overall scale of the equation of motion is not identifiable.",
         "",
-        "| payload m_2 [kg] | true preset [deg] | fitted preset, joint 1 [deg] | joint 2 [deg] | residual [rad] |",
-        "|---|---|---|---|---|",
+        "| payload m_2 [kg] | true preset [deg] | fitted preset, joint 1 [deg] | joint 2 [deg] | residual [rad] "
+        "| fit [s] |",
+        "|---|---|---|---|---|---|",
     ]
     for f in fits:
         j1, j2 = (f"{v:.2f} +- {s:.2g}" for v, s in zip(f["fitted_deg"], f["std_deg"], strict=True))
-        lines.append(f"| {f['payload']:g} | {f['theta_s_deg']:g} | {j1} | {j2} | {f['residual_rms']:.3g} |")
+        true = f["theta_s_deg"]
+        true = true[0] if isinstance(true, (list, tuple)) else true
+        lines.append(
+            f"| {f['payload']:g} | {true:g} | {j1} | {j2} | {f['residual_rms']:.3g} | {f.get('seconds', 0.0):.1f} |"
+        )
     lines += ["", "(+- one standard deviation from the fit's covariance.)"]
     return "\n".join(lines) + "\n"

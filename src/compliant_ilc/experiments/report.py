@@ -467,7 +467,9 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
     L.append(
         f"The emulated experiments run the 2-DoF arm with qbMove Advanced joints (θ_e input at joint 1, a "
         f"passive qbMove at joint 2) as the plant, while the controller's model has linear springs of the "
-        f"zero-deflection stiffness (20° → 1.58 N m/rad, 16° → 1.00 N m/rad), and its feedback runs in "
+        f"zero-deflection stiffness (20° → 1.58 N m/rad, 16° → 1.00 N m/rad) in the paper's configuration "
+        f"and ours with the designed output; ours with the tip output learns on the arm identified from "
+        f"three recordings on it (below, *The stiffness presets, identified*). The feedback runs in "
         f"`measured` mode: Gaussian encoder noise of {ENCODER_NOISE} rad on the joint positions, output "
         f"derivatives from a causal filter with one sample of delay, the update's derivatives from "
         f"zero-phase smoothing of the recorded positions, and a 2 Hz zero-phase Q filter on each learned "
@@ -544,7 +546,7 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
     )
     L.append(
         "- **Experiments are emulated, not run.** The gap to hardware is modelled by a nonlinear qbMove "
-        "plant under a linear-spring nominal model, encoder noise, filtered derivatives and the testbed's "
+        "plant under a linear-spring (or identified) nominal model, encoder noise, filtered derivatives and the testbed's "
         "effects (servo lag, rate and range, delay, controller period, encoder rounding, dry friction; "
         "values above); backlash and unpublished motor details of the real testbed are absent, so our "
         "experimental errors need not match the paper's ~0.03 rad. Table I's gain rows make the feedback "
@@ -558,15 +560,25 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
         "to a bounded value (Theorem 1) rather than to zero, as in the paper."
     )
     L.append("")
-    if not quick:
-        # three fits per plant, about 15 s: left out of the quick run
-        L.append(identification_section())
+    fits = _identified(results)
+    if fits:
+        L.append(identification_section(fits))
     path = os.path.join(outdir, "REPRODUCTION.md")
     atomic_write(path, "\n".join(L) + "\n")
     return path
 
 
 # ----------------------------------------------------------------------------- the six experiments
+def _identified(results) -> list[dict]:
+    """The identified models of the runs that learned on one, one per (payload, preset)."""
+    out: dict = {}
+    for r in results:
+        d = r.get("identified")
+        if d and r["draw"] == 0:
+            out.setdefault((d.get("payload"), tuple(d["theta_s_deg"] or ())), d)
+    return list(out.values())
+
+
 def _experiments(results):
     """The emulated experiment runs (first draw), by Table I row, then configuration."""
     rows: dict = defaultdict(dict)
@@ -658,7 +670,8 @@ def experiments_section(outdir, results) -> list[str]:
         "Emulated effects and their values: the plant's joints are qbMove Advanced (τ_e = 2ι cosh(κθ_s) "
         f"sinh(κ(q − θ_e)), κ = {6.7328} rad⁻¹, ι = {0.0222} N m, presets θ_s of Table I; θ_e input at joint 1, "
         "passive qbMove at joint 2); the controller's model has linear springs of the zero-deflection "
-        f"stiffness; Gaussian encoder noise of {ENCODER_NOISE} rad on every joint position; measured-mode "
+        "stiffness (paper, ours-output) or is the arm identified from three recordings (ours-tip); "
+        f"Gaussian encoder noise of {ENCODER_NOISE} rad on every joint position; measured-mode "
         "feedback: y, y', y'' from a causal third-order filter ω³/(s + ω)³ with ω = 40 rad/s and one sample "
         "of delay; sample time 1 ms (input held over a sample). "
         + _testbed_text()

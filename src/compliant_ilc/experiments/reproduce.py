@@ -24,6 +24,7 @@ from .._version import __version__
 from ..analysis import stiffness_change
 from ..ilc import AssumptionWarning, swing_up
 from ..model import ArmParams
+from .identification import identified_arm
 from .pool import cap_jobs, run_pool
 from .report import write_report
 from .scenarios import Scenario, scenarios
@@ -45,8 +46,12 @@ def _arm(spec: dict):
 def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     """Run one draw of a scenario and return a compact, picklable summary (arrays as lists)."""
     arm = _arm(sc.arm)
-    nominal = arm.linearized_springs() if sc.nominal == "linear-springs" else None
     t0 = time.perf_counter()
+    identified = None
+    if sc.nominal == "identified":
+        nominal, identified = identified_arm(arm, lab=sc.kwargs.get("lab"))
+    else:
+        nominal = arm.linearized_springs() if sc.nominal == "linear-springs" else None
     err = None
     try:
         with warnings.catch_warnings():
@@ -59,6 +64,8 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     out = dict(
         name=sc.name, figure=sc.figure, case=sc.case, config=sc.config, draw=draw, elapsed=time.perf_counter() - t0
     )
+    if identified is not None:
+        out["identified"] = dict(identified, payload=sc.arm.get("payload"))
     if res is None:
         out.update(rms=[], diverged=True, stop_reason=err, diagnostics=[err], swung_up=False)
         return out

@@ -147,7 +147,9 @@ class Scenario:
     arm : dict
         Keyword arguments of :meth:`ArmParams.paper`.
     nominal : str
-        ``"plant"`` or ``"linear-springs"`` (the experiments' linear-stiffness model).
+        ``"plant"``, ``"linear-springs"`` (the paper's model of its experiments: linear springs) or
+        ``"identified"`` (the arm fitted to three recordings on it under the run's laboratory,
+        :func:`~compliant_ilc.experiments.identification.identified_arm`).
     kwargs : dict
         Keyword arguments of :func:`compliant_ilc.swing_up`.
     draws : int
@@ -289,7 +291,9 @@ def scenarios(*, quick: bool = False) -> list[Scenario]:
                     case,
                     config,
                     arm,
-                    "linear-springs",
+                    # the norm-optimal update is model-based: its model is identified from three
+                    # recordings on the arm under the testbed; the paper's law keeps the paper's
+                    "identified" if config == "ours-tip" else "linear-springs",
                     _kwargs(
                         ck,
                         iterations=its,

@@ -118,7 +118,7 @@ class NormOptimalOptions:
     state_ramp: bool = True
     input_weight: float = 1e-6
     effort_weight: float = 0.0
-    hold_rate_weight: float = 0.1
+    hold_rate_weight: float = 1.0
     knot_spacing: float = 0.05
     radius: float = 1.0
     max_radius: float = 20.0
