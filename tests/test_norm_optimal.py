@@ -109,6 +109,52 @@ def test_lifted_normal_equations_are_the_sum_over_samples(arm2, tip_design, mode
     np.testing.assert_array_equal(H, H.T)
 
 
+def test_hold_rate_term_is_exact_in_the_quadratic_model(arm2, tip_design):
+    """The hold's input-rate term of the objective: its quadratic model in theta is exact."""
+    t, yd = _reference(0.6, 0.4)
+    u0 = (0.8 * np.sin(3 * t) ** 2)[:, None]
+    opts = norm_optimal.NormOptimalOptions(warm_start=0, knot_spacing=0.1, hold_rate_weight=2.0)
+    lr = norm_optimal.NormOptimalLearner(arm2, TIP2, yd, DT, u0, 0.6, tip_design.feedback, opts)
+    off = norm_optimal.NormOptimalLearner(
+        arm2, TIP2, yd, DT, u0, 0.6, tip_design.feedback, dataclasses.replace(opts, hold_rate_weight=0.0)
+    )
+    tr = simulate(arm2, u0, dt=DT, output=TIP2, reference=yd, feedback=tip_design.feedback)
+    base, base0 = lr._linear_model(tr), off._linear_model(tr)
+    theta = np.random.default_rng(3).standard_normal(lr.n_coefficients)
+    dH, dg = base.Hobj - base0.Hobj, base.g - base0.g
+    u1 = u0 + lr._expand(theta)
+    rate = lambda u: np.diff(u[:, 0]) / DT  # noqa: E731
+    ramp = np.where(t > 0.6 + 1e-12, (t - 0.6) / 0.4, 0.0)[:-1]
+    direct = lambda u: 2.0 * np.sum(ramp * rate(u) ** 2) / t.size  # noqa: E731
+    assert direct(u1) > 1e-3
+    assert lr._effort(u0) == pytest.approx(direct(u0), rel=1e-12)
+    assert direct(u1) - direct(u0) == pytest.approx(2.0 * dg @ theta + theta @ dH @ theta, rel=1e-9)
+    # before the hold the term is silent: a change confined to [0, t_f - 0.2] leaves it alone
+    early = u0 + (t < 0.4)[:, None] * 0.1 * np.sin(20 * t)[:, None]
+    assert lr._effort(early) == pytest.approx(lr._effort(u0), rel=1e-12)
+
+
+def test_tip_swing_up_under_the_testbed_ends_at_the_equilibrium_input():
+    """Under a servo lag the last samples of the input barely reach the joints within the trial; the
+    hold's rate term brings the learned input to rest at the equilibrium, so the arm stays up."""
+    arm = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(20.0), payload=0.35)
+    res = swing_up(
+        arm,
+        output="tip",
+        method="norm-optimal",
+        iterations=3,
+        hold=2.0,
+        fb_gains="design",
+        initial_guess="reference",
+        noise=0.002,
+        lab="testbed",
+    )
+    u_end = res.trials[-1].u_ff[-200:, 0]
+    assert np.max(np.abs(u_end - arm.equilibrium_input(arm.upright())[0])) < 0.05
+    assert res.rms[-1] < 1e-2
+    assert res.settle_error < 0.05
+
+
 # ----------------------------------------------------------------------------- analysis at the upright
 def test_tip_output_is_non_minimum_phase_and_the_designed_feedback_holds_the_upright(arm2, tip_design):
     z = stabilize.upright_zeros(arm2, TIP2)
