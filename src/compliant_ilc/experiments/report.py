@@ -546,8 +546,8 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
     )
     L.append(
         "- **Experiments are emulated, not run.** The gap to hardware is modelled by a nonlinear qbMove "
-        "plant under a linear-spring (or identified) nominal model, encoder noise, filtered derivatives and the testbed's "
-        "effects (servo lag, rate and range, delay, controller period, encoder rounding, dry friction; "
+        "plant under a linear-spring (or identified) nominal model, encoder noise, filtered derivatives and "
+        "the testbed's effects (servo lag, rate and range, delay, controller period, encoder rounding, dry friction; "
         "values above); backlash and unpublished motor details of the real testbed are absent, so our "
         "experimental errors need not match the paper's ~0.03 rad. Table I's gain rows make the feedback "
         "unstable on the nonlinear plant in the first trial; they are reported as they are. The records "
