@@ -48,6 +48,7 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     arm = _arm(sc.arm)
     t0 = time.perf_counter()
     identified = None
+    nominal: ArmParams | None
     if sc.nominal == "identified":
         nominal, identified = identified_arm(arm, lab=sc.kwargs.get("lab"))
     else:
