@@ -519,6 +519,7 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
             L.append(f"| {case} | " + " | ".join(cells) + " |")
         L.append("")
     L += experiments_section(outdir, results)
+    L += beyond_section(results)
     if gifs:
         L.append("## Animation\n")
         for gname in gifs:
@@ -659,6 +660,52 @@ def _first(v: float | tuple[float, ...]) -> float:
     return float(v) if isinstance(v, (int, float)) else float(v[0])
 
 
+def _passing(r) -> tuple[bool, str]:
+    """Whether an experiment run passes (swung up, mean stiffness change <= beta), and its table cells."""
+    st = r.get("stiffness")
+    ok = bool(r.get("swung_up")) and st is not None and st[0] <= 2.0
+    cells = (
+        f"{_gains(r)} | {_fmt(_final(r))} | {r.get('iterations_to_1e2') or '–'} | "
+        f"{_fmt(r.get('settle_error'), '.3f')} | "
+        + (f"{st[0]:.3g} / {st[1]:.3g}" if st else "–")
+        + f" | {'yes' if ok else 'no'}"
+        + (f" ({r['stop_reason']})" if r.get("diverged") and r.get("stop_reason") else "")
+    )
+    return ok, cells
+
+
+def beyond_section(results) -> list[str]:
+    """Emulated experiments beyond Table I (other payloads, presets, transition times), markdown lines."""
+    runs = sorted(
+        (r for r in results if r["figure"] == "beyond" and r["draw"] == 0), key=lambda r: (r["case"], r["config"])
+    )
+    if not runs:
+        return []
+    L = ["## Beyond Table I\n"]
+    L.append(
+        "Other payloads, presets and transition times within the qbMove's range, run exactly as Table I's "
+        "rows (the testbed, the designed feedback, 15 trials, seed 0), with the feedforward gains of the "
+        "first 5 s row (t_f ≥ 4 s) or the first 3 s row (shorter); the same pass criteria.\n"
+    )
+    L.append(
+        "| case | configuration | Υ_fb | final RMS [rad] | trials to ≤ 0.01 | settle max\\|q − q̄\\| [rad] "
+        "| stiffness change mean / max [N m/rad] | pass |"
+    )
+    L.append("|---|---|---|---|---|---|---|---|")
+    npass: dict = defaultdict(int)
+    for r in runs:
+        ok, cells = _passing(r)
+        npass[r["config"]] += ok
+        L.append(f"| {r['case']} | {r['config']} | {cells} |")
+    L.append("")
+    L.append(
+        "Passing: "
+        + ", ".join(f"{c} {npass[c]} of {sum(1 for r in runs if r['config'] == c)}" for c in CONFIGS if c != "paper")
+        + ".\n"
+    )
+    return L
+
+
 def experiments_section(outdir, results) -> list[str]:
     """The six emulated experiments beside the paper's numbers, with one figure each (markdown lines)."""
     rows = _experiments(results)
@@ -696,18 +743,9 @@ def experiments_section(outdir, results) -> list[str]:
             r = runs.get(config)
             if r is None:
                 continue
-            st = r.get("stiffness")
-            settle = r.get("settle_error")
-            ok = bool(r.get("swung_up")) and st is not None and st[0] <= 2.0
+            ok, cells = _passing(r)
             npass[config] += ok
-            L.append(
-                f"| {case}, t_f = {5 if fig == 'fig4' else 3} s | {config} | {_gains(r)} | {_fmt(_final(r))} | "
-                f"{r.get('iterations_to_1e2') or '–'} | {_fmt(settle, '.3f')} | "
-                + (f"{st[0]:.3g} / {st[1]:.3g}" if st else "–")
-                + f" | {'yes' if ok else 'no'}"
-                + (f" ({r['stop_reason']})" if r.get("diverged") and r.get("stop_reason") else "")
-                + " |"
-            )
+            L.append(f"| {case}, t_f = {5 if fig == 'fig4' else 3} s | {config} | {cells} |")
     L.append("")
     L.append(
         "Rows passing: "

@@ -123,6 +123,21 @@ PAPER_CLAIMS = {
     "eig_closed_3dof": "-{2.0 ± 0.67i, 3, 9.7, 27 ± 65i}",
 }
 
+#: Emulated experiments beyond Table I: (payload m_2 [kg], preset theta_s [deg], t_f [s]) within
+#: the qbMove's range, run like Table I's rows in our two configurations (full runs only).
+BEYOND_TABLE_I = (
+    (0.15, 20.0, 5.0),
+    (0.45, 20.0, 5.0),
+    (0.55, 20.0, 5.0),
+    (0.35, 14.0, 5.0),
+    (0.35, 24.0, 5.0),
+    (0.35, 30.0, 5.0),
+    (0.25, 16.0, 4.0),
+    (0.25, 20.0, 2.0),
+    (0.35, 20.0, 2.0),
+    (0.35, 20.0, 7.0),
+)
+
 #: Noise of the emulated encoders [rad] (a 14-bit encoder has a step of 3.8e-4 rad; we use a
 #: few steps of white noise) and of the paper's noisy simulations.
 ENCODER_NOISE = 0.002
@@ -279,34 +294,46 @@ def scenarios(*, quick: bool = False) -> list[Scenario]:
                 )
             )
         for i, row in enumerate(TABLE_I[2:], start=2):
-            assert row.theta_s_deg is not None  # every experiment row sets its stiffness preset
+            assert row.theta_s_deg is not None and row.payload is not None  # every experiment row sets them
             tf = row.tf[0]
             fig = "fig4" if tf == 5.0 else "fig5"
             case = f"exp m2={row.payload:g}kg theta_s={row.theta_s_deg:g}deg"
-            arm = dict(dofs=2, elastic="qbmove", theta_s=math.radians(row.theta_s_deg), payload=row.payload)
-            out.append(
-                Scenario(
-                    f"{fig}/exp-{row.payload:g}kg-{row.theta_s_deg:g}deg/{config}",
-                    fig,
-                    case,
-                    config,
-                    arm,
-                    # the norm-optimal update is model-based: its model is identified from three
-                    # recordings on the arm under the testbed; the paper's law keeps the paper's
-                    "identified" if config == "ours-tip" else "linear-springs",
-                    _kwargs(
-                        ck,
-                        iterations=its,
-                        tf=tf,
-                        # ours: the feedback designed for the loop that runs; the paper: Table I's
-                        fb_gains=row.fb_gains if config == "paper" else "design",
-                        ff_gains=row.ff_gains,
-                        initial_guess="reference",
-                        noise=ENCODER_NOISE,
-                        mode="measured",
-                        lab="testbed",
-                    ),
-                    row=i,
-                )
-            )
+            name = f"{fig}/exp-{row.payload:g}kg-{row.theta_s_deg:g}deg/{config}"
+            out.append(_experiment(name, fig, case, config, ck, its, row.payload, row.theta_s_deg, tf, row, i))
+    if not quick:
+        for config in CONFIGS[1:]:  # the paper's configuration fails every Table I row already
+            ck = _config_kwargs(config)
+            for payload, deg, tf in BEYOND_TABLE_I:
+                row = TABLE_I[2] if tf >= 4.0 else TABLE_I[3]  # the feedforward gains of a 5 s or 3 s row
+                case = f"m2={payload:g}kg theta_s={deg:g}deg t_f={tf:g}s"
+                name = f"beyond/{payload:g}kg-{deg:g}deg-{tf:g}s/{config}"
+                out.append(_experiment(name, "beyond", case, config, ck, its, payload, deg, tf, row, None))
     return out
+
+
+def _experiment(name, fig, case, config, ck, its, payload, deg, tf, row, index) -> Scenario:
+    """An emulated experiment: the qbMove arm under the testbed, with ``row``'s gains."""
+    arm = dict(dofs=2, elastic="qbmove", theta_s=math.radians(deg), payload=payload)
+    return Scenario(
+        name,
+        fig,
+        case,
+        config,
+        arm,
+        # the norm-optimal update is model-based: its model is identified from three
+        # recordings on the arm under the testbed; the paper's law keeps the paper's
+        "identified" if config == "ours-tip" else "linear-springs",
+        _kwargs(
+            ck,
+            iterations=its,
+            tf=tf,
+            # ours: the feedback designed for the loop that runs; the paper: Table I's
+            fb_gains=row.fb_gains if config == "paper" else "design",
+            ff_gains=row.ff_gains,
+            initial_guess="reference",
+            noise=ENCODER_NOISE,
+            mode="measured",
+            lab="testbed",
+        ),
+        row=index,
+    )
