@@ -56,3 +56,28 @@ def test_reduced_reproduce_writes_report(tmp_path):
 def test_reproduce_rejects_unknown_selection(tmp_path):
     with pytest.raises(ValueError, match="only"):
         reproduce(str(tmp_path), only="no-such-scenario", quick=True, jobs=1)
+
+
+def test_tip_experiment_learns_on_the_identified_arm_and_the_report_says_so(tmp_path):
+    """Ours with the tip output identifies the arm under the testbed first, then swings it up."""
+    from compliant_ilc.experiments.identification import identification_section
+    from compliant_ilc.experiments.report import beyond_section, experiments_section
+
+    scs = {s.name: s for s in scenarios(quick=True)}
+    sc = scs["fig5/exp-0.25kg-20deg/ours-tip"]
+    assert sc.nominal == "identified" and sc.kwargs["lab"] == "testbed"
+    assert scs["fig5/exp-0.25kg-20deg/ours-output"].nominal == "linear-springs"
+    r = run_scenario(sc)
+    fit = r["identified"]
+    assert fit["payload"] == 0.25 and fit["recordings"] == 3
+    # the testbed's delay and friction bias the fit a little; the preset is still found to a degree
+    assert all(abs(d - 20.0) < 1.0 for d in fit["fitted_deg"]), fit["fitted_deg"]
+    assert r["swung_up"] and r["rms"][-1] < 1e-2 and r["stiffness"][0] <= 2.0
+    exp = "\n".join(experiments_section(str(tmp_path), [r]))
+    assert "| ours-tip |" in exp and "| yes" in exp and "ours-tip 1 of 1" in exp
+    ident = identification_section([dict(fit, theta_s_deg=fit["theta_s_deg"])])
+    assert f"{fit['fitted_deg'][0]:.2f}" in ident and "under the testbed" in ident
+    beyond = "\n".join(beyond_section([dict(r, figure="beyond", case="m2=0.25kg theta_s=20deg t_f=3s")]))
+    assert "## Beyond Table I" in beyond and "ours-tip 1 of 1" in beyond
+    assert not [s for s in scs.values() if s.figure == "beyond"]  # full runs only
+    assert len([s for s in scenarios() if s.figure == "beyond"]) == 20
