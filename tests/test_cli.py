@@ -104,3 +104,23 @@ def test_console_script_bad_input_no_traceback():
     )
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "--tf" in p.stderr
+
+
+def test_nominal_from_a_json_file(tmp_path):
+    """--nominal FILE.json: the controller learns on that arm (e.g. the output of 'identify')."""
+    from compliant_ilc import ArmParams
+    from compliant_ilc.analysis.logs import arm_to_dict
+
+    heavier = ArmParams.paper(2).replace(masses=(0.6, 0.6))
+    (tmp_path / "fit.json").write_text(json.dumps({"arm": arm_to_dict(heavier), "residual_rms": 0.0}))
+    js = tmp_path / "s.json"
+    argv = ["swingup", "--iterations", "2", "--tf", "3", "--quiet", "--no-plots", "--json", str(js)]
+    code, out, err = run(argv + ["--out", str(tmp_path / "a"), "--nominal", str(tmp_path / "fit.json")])
+    assert code in (0, 1), err
+    d = json.loads(js.read_text())
+    assert d["config"]["nominal"] == "given" and d["config"]["nominal_arm"]["masses"] == [0.6, 0.6]
+    code, out, err = run(argv + ["--out", str(tmp_path / "b"), "--nominal", str(tmp_path / "missing.json")])
+    assert code == 2 and "--nominal" in err and err.count("\n") == 1
+    (tmp_path / "bad.json").write_text('{"arm": {"masses": [1.0]}}')
+    code, out, err = run(argv + ["--out", str(tmp_path / "c"), "--nominal", str(tmp_path / "bad.json")])
+    assert code == 2 and "--nominal" in err and err.count("\n") == 1

@@ -97,10 +97,11 @@ def _swingup_parser(sub):
     )
     p.add_argument(
         "--nominal",
-        choices=("plant", "linear-springs"),
         default=None,
-        help="the controller's model: the plant (default) or the paper's experimental model, each qbMove a "
-        "linear spring of its zero-deflection stiffness 2 kappa iota cosh(kappa theta_s) (Sec. IV-B)",
+        metavar="plant|linear-springs|FILE.json",
+        help="the controller's model: the plant (default), the paper's experimental model (each qbMove a "
+        "linear spring of its zero-deflection stiffness 2 kappa iota cosh(kappa theta_s), Sec. IV-B), or an "
+        "arm from a JSON file (the output of 'compliant-ilc identify', or the fields of ArmParams)",
     )
     p.add_argument(
         "--lab",
@@ -247,6 +248,20 @@ def _lab(args):
     return lab
 
 
+def _nominal(value):
+    """--nominal: "plant", "linear-springs", or the ArmParams of a JSON file (UsageError naming it)."""
+    if value is None or value in ("plant", "linear-springs"):
+        return value
+    from ..analysis.logs import read_arm
+
+    if not os.path.isfile(value):
+        raise UsageError(f"--nominal must be plant, linear-springs or a JSON file of an arm, got {value!r}")
+    try:
+        return read_arm(value)
+    except (ValueError, TypeError) as exc:
+        raise UsageError(f"--nominal: {exc}") from None
+
+
 def _validate_swingup(args):
     if args.tf <= 0:
         raise UsageError(f"--tf must be positive, got {args.tf}")
@@ -387,6 +402,7 @@ def _cmd_swingup(args, out, err):
     progress = _Progress(err, args.quiet)
     if args.resume is None:
         arm = _arm(args)
+        args.nominal = _nominal(args.nominal)
         opts = _method_options(args)
         lab = _lab(args)
         if args.mode is None:

@@ -15,6 +15,7 @@ import numpy as np
 from .._checks import choice, finite_float, float_tuple, positive_int, real_array
 from .._limits import MAX_DOFS, TRIAL_BUDGET, format_bytes, require_memory, swing_up_bytes, trial_bytes
 from ..analysis import AnalysisReport, analyze, design_output
+from ..analysis.logs import arm_to_dict
 from ..analysis.stabilize import closed_loop_upright_poles, upright_zeros
 from ..analysis.swing_design import SwingFeedbackDesign, design_swing_feedback
 from ..model.params import ArmParams
@@ -644,6 +645,8 @@ def swing_up(
         nominal=nominal_label,
         lab=None if lab is None else lab.to_dict(),
     )
+    if nominal_label == "given":  # the controller's model, readable by --nominal FILE.json
+        config["nominal_arm"] = arm_to_dict(nom)
     if disturbance is not None:
         config["disturbance"] = dataclasses.asdict(disturbance)
     diagnostics = [f"Output: {describe_output(C)}."]
