@@ -342,3 +342,13 @@ def test_minimum_phase_output_uses_theorem2_feedback(arm2):
     assert isinstance(setup.learner, norm_optimal.NormOptimalLearner)
     setup = law.build(Problem(nominal=arm2, C=TIP2, yd=yd, dt=DT, tf=1.0, u0=np.zeros((1001, 1)), fb_scale=0.0), opts)
     assert setup.feedback is None
+
+
+def test_fb_scale_scales_a_designed_constant_gamma():
+    """fb_scale multiplies the designed feedback's Gamma also in its constant form (the tip's)."""
+    kw = dict(output="tip", method="norm-optimal", tf=1.0, hold=0.5, fb_gains="design", iterations=1, warm_start=0)
+    full = swing_up(2, **kw)
+    half = swing_up(2, fb_scale=0.5, **kw)
+    g1, g2 = np.asarray(full.feedback.gamma), np.asarray(half.feedback.gamma)
+    assert full.feedback.gains == half.feedback.gains and not isinstance(full.feedback.gamma, str)
+    np.testing.assert_allclose(g2, 0.5 * g1, rtol=1e-12)

@@ -16,7 +16,7 @@ from .._checks import choice, finite_float, float_tuple, positive_int, real_arra
 from .._limits import MAX_DOFS, TRIAL_BUDGET, format_bytes, require_memory, swing_up_bytes, trial_bytes
 from ..analysis import AnalysisReport, analyze, design_output
 from ..analysis.logs import arm_to_dict
-from ..analysis.stabilize import closed_loop_upright_poles, upright_zeros
+from ..analysis.stabilize import closed_loop_upright_poles, scaled_feedback, upright_zeros
 from ..analysis.swing_design import SwingFeedbackDesign, design_swing_feedback
 from ..model.params import ArmParams
 from ..simulate.disturbance import DisturbedArm, InputDisturbance
@@ -768,7 +768,7 @@ def _designed_feedback(
     fb = d.feedback
     out = [float(x) for x in d.weights]
     if method == "norm-optimal" and getattr(options, "feedback", None) == "auto":
-        chosen = dataclasses.replace(fb, scale=fb.scale * fb_scale) if fb_scale != 1.0 else fb
+        chosen = scaled_feedback(fb, fb_scale) if fb_scale != 1.0 else fb  # a constant Gamma too
         options = dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else chosen)
     return d, fb.gains, fb_scale * fb.scale, output if not isinstance(output, str) or output != "auto" else out, options
 
