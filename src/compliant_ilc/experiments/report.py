@@ -556,6 +556,9 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
         "eq. 7 builds the next input on the command: built on the servo's position, every trial would "
         "start again from the lagged input and the learning would stall near 0.02 rad."
     )
+    soft = _soft_preset_text(results)
+    if soft:
+        L.append(soft)
     L.append(
         "- **Noise.** σ = 0.03 rad on positions is large for an arm of 9 cm links; with it the error converges "
         "to a bounded value (Theorem 1) rather than to zero, as in the paper."
@@ -570,6 +573,43 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
 
 
 # ----------------------------------------------------------------------------- the six experiments
+def _soft_preset_text(results) -> str:
+    """Why the soft preset's rows miss beta: the open-loop upright per experiment plant, and the design's verdict."""
+    rows = _experiments(results)
+    if not rows:
+        return ""
+    unstable: list[tuple[str, float]] = []
+    stable: list[tuple[str, float]] = []
+    for row in TABLE_I[2:]:
+        assert row.payload is not None and row.theta_s_deg is not None  # experiment rows set both
+        arm = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(row.theta_s_deg), payload=row.payload)
+        lam = float(np.max(np.linalg.eigvals(analysis.linearize(arm, arm.upright()).A).real))
+        key = f"θ_s = {row.theta_s_deg:g}°, m_2 = {row.payload:g} kg"
+        (unstable if lam > 0 else stable).append((key, lam))
+    unstable, stable = sorted(set(unstable)), sorted(set(stable))
+    infeasible = sorted(
+        f"{case}, t_f = {5 if fig == 'fig4' else 3} s ({config})"
+        for (fig, case), runs in rows.items()
+        for config, r in runs.items()
+        if config != "paper" and any("No gains found meet all requirements" in d for d in r.get("diagnostics") or [])
+    )
+    if not unstable:
+        return ""
+    text = (
+        "- **The soft preset needs a stiffening feedback.** With θ_e held at its equilibrium the upright is "
+        "open-loop unstable for "
+        + ", ".join(f"{k} (eigenvalue {v:+.3g} 1/s)" for k, v in unstable)
+        + (", stable for " + ", ".join(k for k, _ in stable) if stable else "")
+        + ": there the in-trial feedback must add stiffness to hold the arm up, which is what Proposition 1 bounds."
+    )
+    if infeasible:
+        text += (
+            " The feedback design finds no gains of the paper's form that meet the stiffness bound, the margin and "
+            "the static gain together for " + "; ".join(infeasible) + ", and says so; the best it finds is run."
+        )
+    return text
+
+
 def _identified(results) -> list[dict]:
     """The identified models of the runs that learned on one, one per (payload, preset)."""
     out: dict = {}
@@ -609,6 +649,25 @@ def _fig_experiment(plt, runs, path, title):
         q = np.asarray(tr["q"])
         axes[3].plot(t, q[:, 0] - u, ls="-", **kw)
         axes[3].plot(t, q[:, 1], ls="--", color=COLOR[config], lw=1.0)
+    # a diverged run's traces (the paper's) would set the scale: the panels show ours, it runs off them
+    ours = [runs[c]["trace"] for c in CONFIGS if c != "paper" and runs.get(c) and runs[c].get("trace")]
+    if ours:
+        for ax, key in ((axes[1], "err"), (axes[2], "u"), (axes[3], "defl")):
+            vals = []
+            for tr in ours:
+                u = np.asarray(tr["u"])
+                q = np.asarray(tr["q"])
+                vals.append(
+                    np.asarray(tr["y"]) - np.asarray(tr["yd"])
+                    if key == "err"
+                    else u
+                    if key == "u"
+                    else np.r_[q[:, 0] - u, q[:, 1]]
+                )
+            v = np.concatenate(vals)
+            lo, hi = float(np.min(v)), float(np.max(v))
+            pad = 0.1 * max(hi - lo, 1e-6)
+            ax.set_ylim(lo - pad, hi + pad)
     axes[0].axhline(1e-2, color="k", lw=0.8, ls=":")
     axes[0].set(xlabel="trial", ylabel="RMS of y_d - y [rad]", title="error per trial")
     axes[1].set(xlabel="t [s]", ylabel="y - y_d [rad]", title="tracking, last trial")
