@@ -119,3 +119,21 @@ def test_cli_prints_the_design_before_learning(tmp_path):
     assert cfg["fb_gains"] == "design" and cfg["fb_design"]["feedback"]["gains"] == cfg["feedback"]["gains"]
     code = main(["swingup", "--fb-gains", "designed"], out=io.StringIO(), err=err)
     assert code == 2
+
+
+def test_tip_design_on_qbmove_joints_prefers_the_gamma_that_follows_their_stiffening():
+    """For the tip (sign -1) both Gamma forms are searched: on qbMove joints, whose stiffness grows with
+    the deflection mid-swing, Gamma = -D^-1(x) keeps Proposition 1's stiffness change lower than a
+    Gamma held at its upright value, and the design picks it."""
+    arm = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(16.0), payload=0.35)
+    tf, hold, dt = 3.0, 1.0, 1e-3
+    t = time_grid(tf + hold, dt)
+    yd = MinimumJerk(y_i=(0.0,), y_f=(math.pi,), tf=tf, hold=hold)(t, 2)
+    u0 = yd[:, 0, :].copy()  # the reference-like guess theta_e = y_d
+    kw = dict(output=np.ones(2), dt=dt, mode="measured", sign=-1.0, noise=0.002, refine=4)
+    auto = design_swing_feedback(arm, yd, u0, gamma="auto", **kw)
+    held = design_swing_feedback(arm, yd, u0, gamma="constant", **kw)
+    assert auto.feedback.gamma == "dinv" and auto.feedback.scale == -1.0
+    assert not isinstance(held.feedback.gamma, str)
+    assert auto.stiffness < held.stiffness
+    assert auto.stiffness <= auto.beta

@@ -527,7 +527,11 @@ def design_swing_feedback(
     gamma : {"auto", "dinv", "constant"}
         ``Gamma = sign D^{-1}(x)`` along the motion, or held at its upright value (Remark 4's
         constant form; D(x) of a non-minimum-phase output may cross zero along a swing).
-        ``"auto"``: "dinv" for ``sign = 1``, "constant" for ``sign = -1``.
+        ``"auto"``: "dinv" for ``sign = 1``; for ``sign = -1`` both forms are searched and the
+        better design is kept (the constant form where D(x) nears zero along the swing, D^{-1}(x)
+        where the joints stiffen with their deflection, as qbMove joints do: a constant Gamma
+        then multiplies the feedback torque mid-swing by the stiffening, and with it Proposition
+        1's stiffness change).
     lab : Lab or {"ideal", "testbed"}, optional
         Laboratory effects of the trials (:class:`~compliant_ilc.system.lab.Lab`): the design's
         trials and linearizations run with them (servo, delay, controller period, friction);
@@ -585,8 +589,7 @@ def design_swing_feedback(
     lab = as_lab(lab)
     if lab is not None:
         noise = math.hypot(noise, lab.encoder_noise)
-    if gamma == "auto":
-        gamma = "dinv" if sign > 0 else "constant"
+    forms = (gamma,) if gamma != "auto" else ("dinv",) if sign > 0 else ("constant", "dinv")
     refine = positive_int("refine", refine, minimum=0)
     if window > (yd.shape[0] - 1) * dt:
         raise ValueError(f"window must not exceed the trial ({(yd.shape[0] - 1) * dt:g} s), got {window!r}")
@@ -615,38 +618,57 @@ def design_swing_feedback(
         fixed_alpha = float(w[1]) if nominal.n > 1 else 0.0
         pick = np.array([fixed_alpha])
         a_lo = a_hi = fixed_alpha
-    ev = _Evaluator(nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, gamma, lab)
-    screened = []
-    for a in pick:
-        for g0 in _GRID_UPS0:
-            for g1 in _GRID_UPS1:
-                for g2 in _GRID_UPS2:
-                    r = ev(a, np.array([g0, g1, g2]), False)
-                    screened.append((_score(r, beta, min_margin, max_static_gain), r))
-    screened.sort(key=lambda e: -e[0])
-    if not screened[0][1]["ok"]:
-        raise ValueError(
-            "no feedback of the searched form keeps the first trial of every design model within the state "
-            f"bounds (the longest reached t = {screened[0][1]['fail_t']:.3g} s)"
-        )
-    full = [ev(r["alpha"], np.array(r["ups"]), True) for _, r in screened[:_FULL] if r["ok"]]
-    best = max(full, key=lambda r: _score(r, beta, min_margin, max_static_gain))
 
-    if refine > 0:
-        span = max(a_hi - a_lo, 1e-9)
+    def search(form):
+        ev = _Evaluator(nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, form, lab)
+        screened = []
+        for a in pick:
+            for g0 in _GRID_UPS0:
+                for g1 in _GRID_UPS1:
+                    for g2 in _GRID_UPS2:
+                        r = ev(a, np.array([g0, g1, g2]), False)
+                        screened.append((_score(r, beta, min_margin, max_static_gain), r))
+        screened.sort(key=lambda e: -e[0])
+        if not screened[0][1]["ok"]:
+            raise ValueError(
+                "no feedback of the searched form keeps the first trial of every design model within the state "
+                f"bounds (the longest reached t = {screened[0][1]['fail_t']:.3g} s)"
+            )
+        full = [ev(r["alpha"], np.array(r["ups"]), True) for _, r in screened[:_FULL] if r["ok"]]
+        best = max(full, key=lambda r: _score(r, beta, min_margin, max_static_gain))
 
-        def cost(v):
-            a = a_lo + span * (0.5 + 0.5 * math.tanh(v[0])) if fixed_alpha is None else fixed_alpha
-            ups = np.exp(np.clip(v[1:], math.log(1e-3), math.log(1e3)))
-            return -_score(ev(a, ups, True), beta, min_margin, max_static_gain)
+        if refine > 0:
+            span = max(a_hi - a_lo, 1e-9)
 
-        frac = min(max((best["alpha"] - a_lo) / span, 1e-3), 1 - 1e-3) if fixed_alpha is None else 0.5
-        v0 = np.concatenate([[math.atanh(2 * frac - 1)], np.log(best["ups"])])
-        scipy.optimize.minimize(
-            cost, v0, method="Nelder-Mead", options=dict(maxfev=refine, xatol=1e-2, fatol=1e-3, initial_simplex=None)
-        )
-        fulls = [r for r in ev.cache.values() if r["full"] and r["ok"]]
-        best = max(fulls, key=lambda r: _score(r, beta, min_margin, max_static_gain))
+            def cost(v):
+                a = a_lo + span * (0.5 + 0.5 * math.tanh(v[0])) if fixed_alpha is None else fixed_alpha
+                ups = np.exp(np.clip(v[1:], math.log(1e-3), math.log(1e3)))
+                return -_score(ev(a, ups, True), beta, min_margin, max_static_gain)
+
+            frac = min(max((best["alpha"] - a_lo) / span, 1e-3), 1 - 1e-3) if fixed_alpha is None else 0.5
+            v0 = np.concatenate([[math.atanh(2 * frac - 1)], np.log(best["ups"])])
+            scipy.optimize.minimize(
+                cost,
+                v0,
+                method="Nelder-Mead",
+                options=dict(maxfev=refine, xatol=1e-2, fatol=1e-3, initial_simplex=None),
+            )
+            fulls = [r for r in ev.cache.values() if r["full"] and r["ok"]]
+            best = max(fulls, key=lambda r: _score(r, beta, min_margin, max_static_gain))
+        return best, len(ev.cache)
+
+    # the constant form where D(x) may cross zero along the swing; D^-1(x) follows the stiffness of
+    # qbMove joints along it: with both, the better design is kept
+    found, errors = [], []
+    for form in forms:
+        try:
+            found.append(search(form))
+        except ValueError as exc:  # this form cannot keep the first trials bounded; the other may
+            errors.append(exc)
+    if not found:
+        raise errors[0]
+    best = max((b for b, _ in found), key=lambda r: _score(r, beta, min_margin, max_static_gain))
+    evaluated = sum(n for _, n in found)
     margin = -max(best["growth"], best["abscissa"])
     return SwingFeedbackDesign(
         feedback=best["fb"],
@@ -664,6 +686,6 @@ def design_swing_feedback(
         window_t=np.asarray(best["window_t"], dtype=float),
         window_growth=np.asarray(best["window_growth"], dtype=float),
         models=len(models),
-        evaluated=len(ev.cache),
+        evaluated=evaluated,
         elapsed=time.perf_counter() - t_start,
     )

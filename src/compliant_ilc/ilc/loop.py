@@ -762,7 +762,7 @@ def _designed_feedback(
         sign=sign,
         seed=seed,
         noise=noise,
-        gamma="constant" if sign < 0 and method == "norm-optimal" else "dinv",
+        gamma="auto" if sign < 0 and method == "norm-optimal" else "dinv",
         lab=lab,
     )
     fb = d.feedback
