@@ -587,11 +587,14 @@ def _soft_preset_text(results) -> str:
         key = f"θ_s = {row.theta_s_deg:g}°, m_2 = {row.payload:g} kg"
         (unstable if lam > 0 else stable).append((key, lam))
     unstable, stable = sorted(set(unstable)), sorted(set(stable))
+    tag = "No gains found meet all requirements: these miss "
     infeasible = sorted(
-        f"{case}, t_f = {5 if fig == 'fig4' else 3} s ({config})"
+        f"{case}, t_f = {5 if fig == 'fig4' else 3} s ({config}: {d[len(tag) :].rstrip('.')})"
         for (fig, case), runs in rows.items()
         for config, r in runs.items()
-        if config != "paper" and any("No gains found meet all requirements" in d for d in r.get("diagnostics") or [])
+        if config != "paper"
+        for d in r.get("diagnostics") or []
+        if d.startswith(tag)
     )
     if not unstable:
         return ""
@@ -605,7 +608,10 @@ def _soft_preset_text(results) -> str:
     if infeasible:
         text += (
             " The feedback design finds no gains of the paper's form that meet the stiffness bound, the margin and "
-            "the static gain together for " + "; ".join(infeasible) + ", and says so; the best it finds is run."
+            "the static gain together for " + "; ".join(infeasible) + ", and says so; the best it finds is run. "
+            "For the tip output the search includes Γ = −D⁻¹(x), which follows the qbMove's stiffening with the "
+            "deflection along the swing and keeps the stiffness change within β where a Γ held at its upright "
+            "value does not."
         )
     return text
 
@@ -719,16 +725,38 @@ def _first(v: float | tuple[float, ...]) -> float:
     return float(v) if isinstance(v, (int, float)) else float(v[0])
 
 
+def _misses(r) -> list[str]:
+    """The pass criteria an experiment run misses (``swung_up()``'s, then Proposition 1's), in words."""
+    if r.get("diverged"):
+        return [r.get("stop_reason") or "diverged"]
+    out = []
+    fin, up, settle, st = _final(r), r.get("upright_error"), r.get("settle_error"), r.get("stiffness")
+    if fin is None or not fin <= 1e-2:
+        out.append("RMS above 0.01 rad")
+    if up is not None and up > 0.05:
+        out.append("off the upright at the end")
+    vel = r.get("velocity_error")
+    if vel is not None and vel > 0.1:
+        out.append(f"moving at the end ({vel:.2g} rad/s)")
+    if settle is not None and not settle <= 0.05:
+        out.append("drifts in the settle")
+    if not r.get("swung_up") and not out:  # the one criterion left: |qd| <= 0.1 rad/s at the end
+        out.append("moving at the end (|qd| > 0.1 rad/s)")
+    if st is None or st[0] > 2.0:
+        out.append("stiffness change above β")
+    return out
+
+
 def _passing(r) -> tuple[bool, str]:
     """Whether an experiment run passes (swung up, mean stiffness change <= beta), and its table cells."""
     st = r.get("stiffness")
-    ok = bool(r.get("swung_up")) and st is not None and st[0] <= 2.0
+    misses = _misses(r)
+    ok = not misses
     cells = (
         f"{_gains(r)} | {_fmt(_final(r))} | {r.get('iterations_to_1e2') or '–'} | "
         f"{_fmt(r.get('settle_error'), '.3f')} | "
         + (f"{st[0]:.3g} / {st[1]:.3g}" if st else "–")
-        + f" | {'yes' if ok else 'no'}"
-        + (f" ({r['stop_reason']})" if r.get("diverged") and r.get("stop_reason") else "")
+        + (" | yes" if ok else f" | no ({'; '.join(misses)})")
     )
     return ok, cells
 
@@ -783,8 +811,10 @@ def experiments_section(outdir, results) -> list[str]:
         + _testbed_text()
         + " The paper's configuration runs Table I's feedback gains; ours run the feedback "
         'designed for this loop (`fb_gains="design"`). Pass: final RMS ≤ 0.01 rad within 15 trials, '
-        "upright after the 2 s settle (max |q − q̄| ≤ 0.05 rad over its last second), mean stiffness "
-        f"change ≤ β = 2 N m/rad. The paper reports ~{PAPER_CLAIMS['exp_rms']} rad and "
+        "at the upright and at rest at the end of the last trial (max |q − q̄| ≤ 0.05 rad, max |q̇| ≤ 0.1 "
+        "rad/s), upright after the 2 s settle (max |q − q̄| ≤ 0.05 rad over its last second), mean stiffness "
+        "change ≤ β = 2 N m/rad; a row that fails says which criteria it misses. "
+        f"The paper reports ~{PAPER_CLAIMS['exp_rms']} rad and "
         f"~{PAPER_CLAIMS['stiffness_variation']} N m/rad.\n"
     )
     L.append(

@@ -79,6 +79,7 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
         diagnostics=d["diagnostics"],
         swung_up=d["swung_up"],
         upright_error=d["upright_error"],
+        velocity_error=res.velocity_error,
         settle_error=d["settle_error"],
         fb_share=d["fb_share"],
         max_u=d["max_u"],
