@@ -89,13 +89,33 @@ def pack(p):
 
 
 def pack_batch(params):
-    """Stack the packed models of a sequence of arms of equal n and m along a new axis 0."""
+    """Stack the packed models of a sequence of arms of equal n and m along a new axis 0 (read-only)."""
     packs = [pack(p) for p in params]
     out = []
     for i in range(6):
         out.append(np.ascontiguousarray(np.stack([pk[i] for pk in packs])))
     out.append(np.array([pk[6] for pk in packs], dtype=np.int64))
+    for a in out[:6]:
+        a.flags.writeable = False  # as pack(): a trial of a batch then has the type of a single trial
     return tuple(out)
+
+
+def read_only(pk):
+    """The packed model ``pk`` with read-only arrays, as :func:`pack` makes them (views of writable ones).
+
+    The compiled loops are specialized on their argument types, and a writable array is another
+    type than a read-only one: a pack from elsewhere (unpickled, built by hand) would compile
+    every loop once more.
+    """
+    if not any(a.flags.writeable for a in pk[:6]):
+        return pk
+    out = []
+    for a in pk[:6]:
+        if a.flags.writeable:
+            a = a.view()
+            a.flags.writeable = False
+        out.append(a)
+    return (*out, pk[6])
 
 
 @nb.njit(**_JIT)

@@ -26,9 +26,9 @@ The closed-loop sample
 ----------------------
 :func:`closed_loop_sample` is the only place where this loop is written. Its compiled drivers,
 all in this file, add only what is theirs: :func:`run_trial` and :func:`run_batch` (noise,
-records, state bounds), :func:`_linearize_loop` (central differences of one sample, behind
-:meth:`.sensitivity.SampledLoop.linearize`) and :func:`_feedback_loop` (the law at recorded
-states and its q-derivative, Proposition 1). The arguments come in groups (tuples: a compiled
+records, state bounds), :func:`_along_loop` (central differences of one sample, behind
+:meth:`.sensitivity.SampledLoop.linearize`, or the law at recorded states and its
+q-derivative, Proposition 1). The arguments come in groups (tuples: a compiled
 call of more than 30 arguments becomes a star-args call, which cannot pass literal sizes):
 ``arms = (plant, nominal, C, same)``; ``law``, the controller's parameters with one sub-group
 per part of the loop, ``(feedback, measurement, lab)``, built only by :func:`controller_law`;
@@ -74,6 +74,7 @@ from ..model.kernels import (
     _speeds,
     cho_solve,
     cholesky,
+    read_only,
 )
 from ..system.feedback import Feedback, derivative_filter
 from ._dense import _dinv_gain
@@ -107,7 +108,6 @@ STATUS_MESSAGES = {
 # returned by closed_loop_sample when the sample itself is valid but the RK4 step from it
 # failed (the mass matrix at a stage): a trial still records the sample, then stops (status 4)
 _STEP_FAILED = -4
-
 
 
 # ---------------------------------------------------------------------------------------------
@@ -494,6 +494,23 @@ def pinned_sizes(n, m):
 # trials
 
 
+def c_float(a) -> np.ndarray:
+    """``a`` as a writable C-contiguous float64 array, the one array type the drivers are compiled for."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
+
+
+def _inputs(plant, nominal, C, state0, uff, yd, noise):
+    """The inputs of :func:`run_trial` and :func:`run_batch` in the one form their loops are compiled for."""
+    if isinstance(noise, tuple):
+        noise = tuple(c_float(a) for a in noise)
+    else:
+        noise = c_float(noise)
+    return (read_only(plant), read_only(nominal), c_float(C), tuple(c_float(a) for a in state0), c_float(uff),
+            c_float(yd), noise)
+
+
 def _full(state0, noise, outs, lead, K, m):
     """Default the laboratory's parts of :func:`run_trial`'s arguments (no memory, no input noise)."""
     if len(state0) == 3:
@@ -529,6 +546,7 @@ def run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs):
     :data:`PINNED_SIZES` (the paper's arms) run a copy of the loop compiled with n and m known.
     """
     entry = _TRIAL_ENTRIES[pinned_sizes(state0[0].shape[0], uff.shape[1])]
+    plant, nominal, C, state0, uff, yd, noise = _inputs(plant, nominal, C, state0, uff, yd, noise)
     state0, noise, outs = _full(state0, noise, outs, (), uff.shape[0], uff.shape[1])
     return entry(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs)
 
@@ -681,6 +699,7 @@ def run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs
     for each.
     """
     entry = _BATCH_ENTRIES[pinned_sizes(state0[0].shape[1], uff.shape[2])]
+    plants, nominals, C, state0, uff, yd, noise = _inputs(plants, nominals, C, state0, uff, yd, noise)
     B = uff.shape[0]
     state0, noise, outs = _full(state0, noise, outs, (B,), uff.shape[1], uff.shape[2])
     chunks = max(1, min(B, 2 * nb.get_num_threads()))
@@ -753,21 +772,33 @@ LINEARIZE_ENTRIES = {(0, 0): _linearize_any, (2, 1): _linearize_21, (3, 1): _lin
 def _linearize_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, npin, mpin):
     nb.literally(npin)
     nb.literally(mpin)
+    m = UFF.shape[1]
+    return _along_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, np.empty((0, m)), np.empty((0, m)),
+                      np.empty((0, m, Q.shape[1])), np.empty(0, dtype=np.int64), k0, k1, k1 >= 0, npin, mpin)  # lin
+
+
+@nb.njit(**_JIT)
+def _along_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, status, k0, k1, lin, npin,
+               mpin):
+    """The workspace of :func:`_along_loop`, for :func:`_linearize_run` and :func:`_feedback_run`."""
     n = Q.shape[1]
     m = UFF.shape[1]
-    return _linearize_loop((plant, nominal, C, _same_model(plant, nominal)), law, dt, Q, QD, Z, W, UFF, YD, h, F, G,
-                           k0, k1, (np.empty((7, n)), np.empty((2, 3, m)), np.empty((4, m)), np.empty((3, m)),
-                                    np.empty((2, W.shape[1]))), _sample_work(n, m), npin, mpin)
+    return _along_loop((plant, nominal, C, _same_model(plant, nominal)), law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB,
+                       DUDQ, status, k0, k1, lin, (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)),
+                                                  np.empty((3, m)), np.empty((2, W.shape[1]))), _sample_work(n, m),
+                       npin, mpin)
 
 
 @nb.njit(**_LOOP)
-def _linearize_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, own, work, npin, mpin):
-    """Samples ``k0 <= k < k1`` of :func:`linearize`; returns the first that failed, or -1.
+def _along_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, status, k0, k1, lin, own, work, npin,
+                mpin):
+    """Samples ``k0 <= k < k1`` of the linearization (``lin``; returns the first that failed, or -1)
+    or of the feedback law along recorded states: one loop, so the sample is compiled once per size.
 
-    The state vector is ``(q, qd, z (measured mode), w without the tick counter)``; the
-    measured positions are the state's, the noises zero.
-    """
+    Linearization: the state vector is ``(q, qd, z (measured mode), w without the tick counter)``;
+    the measured positions are the state's, the noises zero."""
     V, ZZ, SM, ym, WW = own
+    C = arms[2]
     n = V.shape[1]
     m = SM.shape[1]
     if not _pinned(work, n, m, npin, mpin) or (mpin != 0 and (ZZ.shape[2] != mpin or ym.shape[1] != mpin)):
@@ -775,29 +806,46 @@ def _linearize_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, own, w
     q, qd, qn, qdn, qm, qdd, qc = V[0], V[1], V[2], V[3], V[4], V[5], V[6]
     z, zn = ZZ[0], ZZ[1]
     w, wn = WW[0], WW[1]
-    uff, u, ufb, vk = SM[0], SM[1], SM[2], SM[3]
+    uff, u, ufb, up, vk = SM[0], SM[1], SM[2], SM[3], SM[4]
     for r in range(m):
         vk[r] = 0.0
     nx = F.shape[1]
     nz = nx - 2 * n - (w.shape[0] - (1 if law[2][0] > 1 else 0))
+    evaluations = 2 * (nx + m) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
     for k in range(k0, k1):
-        ydk = YD[k]
-        for j in range(nx + m):
-            for sgn in range(2):
+        if not lin:
+            status[k] = 0
+        for jj in range(evaluations):
+            _load_state(Q, QD, Z, W, k, q, qd, z, w)
+            for r in range(m):
+                uff[r] = UFF[k, r]
+            if lin:
+                j = jj // 2
+                sgn = jj % 2
                 d = h if sgn == 0 else -h
-                _load_state(Q, QD, Z, W, k, q, qd, z, w)
-                for r in range(m):
-                    uff[r] = UFF[k, r]
                 if j < nx:
                     _perturb_state(q, qd, z, w, nz, j, d)
                 else:
                     uff[j - nx] += d
-                for i in range(n):
-                    qm[i] = q[i]
-                st = closed_loop_sample(arms, law, dt, (q, qd, z, w), (qm, uff, ydk, vk), (qn, qdn, zn, wn),
-                                        (u, ufb, qdd, ym, qc), work, True, npin, mpin)
-                if st != 0:
+            else:
+                j = jj
+                sgn = 0
+                i = (j - 1) // 2
+                if j > 0:
+                    d = h if j % 2 == 1 else -h
+                    q[i] += d
+                    for r in range(m):
+                        z[0, r] += d * C[r, i]
+            for i2 in range(n):
+                qm[i2] = q[i2]
+            st = closed_loop_sample(arms, law, dt, (q, qd, z, w), (qm, uff, YD[k], vk), (qn, qdn, zn, wn),
+                                    (u, ufb, qdd, ym, qc), work, lin, npin, mpin)
+            if st != 0:
+                if lin:
                     return k
+                status[k] = st
+                break
+            if lin:
                 hw = 0.5 / d
                 for i in range(nx):
                     v = _state_component(qn, qdn, zn, wn, nz, i) * hw
@@ -811,6 +859,16 @@ def _linearize_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, own, w
                             G[k, i, j - nx] = v
                         else:
                             G[k, i, j - nx] += v
+            elif j == 0:
+                for r in range(m):
+                    U[k, r] = u[r]
+                    UFB[k, r] = ufb[r]
+            elif j % 2 == 1:
+                for r in range(m):
+                    up[r] = ufb[r]
+            else:
+                for r in range(m):
+                    DUDQ[k, r, i] = (up[r] - ufb[r]) / (2 * h)
     return -1
 
 
@@ -836,54 +894,6 @@ FEEDBACK_ENTRIES = {(0, 0): _feedback_any, (2, 1): _feedback_21, (3, 1): _feedba
 def _feedback_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status, npin, mpin):
     nb.literally(npin)
     nb.literally(mpin)
-    n = Q.shape[1]
-    m = UFF.shape[1]
-    _feedback_loop((plant, nominal, C, _same_model(plant, nominal)), law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ,
-                   status, (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)), np.empty((3, m)),
-                            np.empty((2, W.shape[1]))), _sample_work(n, m), npin, mpin)
-
-
-@nb.njit(**_LOOP)
-def _feedback_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status, own, work, npin, mpin):
-    V, ZZ, SM, ym, WW = own
-    C = arms[2]
-    n = V.shape[1]
-    m = SM.shape[1]
-    if not _pinned(work, n, m, npin, mpin) or (mpin != 0 and (ZZ.shape[2] != mpin or ym.shape[1] != mpin)):
-        return
-    q, qd, qn, qdn, qm, qdd, qc = V[0], V[1], V[2], V[3], V[4], V[5], V[6]
-    z, zn = ZZ[0], ZZ[1]
-    w, wn = WW[0], WW[1]
-    uff, u, ufb, up, vk = SM[0], SM[1], SM[2], SM[3], SM[4]
-    for r in range(m):
-        vk[r] = 0.0
-    evaluations = 1 + 2 * n if DUDQ.shape[0] > 0 else 1
-    for k in range(Q.shape[0]):
-        status[k] = 0
-        for j in range(evaluations):
-            _load_state(Q, QD, Z, W, k, q, qd, z, w)
-            for r in range(m):
-                uff[r] = UFF[k, r]
-            i = (j - 1) // 2
-            if j > 0:
-                d = h if j % 2 == 1 else -h
-                q[i] += d
-                for r in range(m):
-                    z[0, r] += d * C[r, i]
-            for l in range(n):
-                qm[l] = q[l]
-            st = closed_loop_sample(arms, law, dt, (q, qd, z, w), (qm, uff, YD[k], vk), (qn, qdn, zn, wn),
-                                    (u, ufb, qdd, ym, qc), work, False, npin, mpin)
-            if st != 0:
-                status[k] = st
-                break
-            if j == 0:
-                for r in range(m):
-                    U[k, r] = u[r]
-                    UFB[k, r] = ufb[r]
-            elif j % 2 == 1:
-                for r in range(m):
-                    up[r] = ufb[r]
-            else:
-                for r in range(m):
-                    DUDQ[k, r, i] = (up[r] - ufb[r]) / (2 * h)
+    # k0 = 0 and lin = False as values, not constants: the types of _linearize_run's call, one compilation
+    _along_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, np.empty((0, 0, 0)), np.empty((0, 0, 0)), U, UFB,
+               DUDQ, status, Q.shape[0] - Q.shape[0], Q.shape[0], Q.shape[0] < 0, npin, mpin)

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from ..model import elastic as _el
-from ..model.kernels import pack
+from ..model.kernels import pack, read_only
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab, as_lab
@@ -28,7 +28,7 @@ __all__ = ["SampledLoop"]
 
 
 def _array(a, shape=None) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=float)
+    a = _sk.c_float(a)  # one array type for the compiled drivers (see c_float)
     return a if shape is None else a.reshape(shape)
 
 
@@ -66,7 +66,7 @@ class SampledLoop:
     ):
         self.plant, self.nominal = plant, nominal
         self.pp, self.pn = pack(plant), pack(nominal)
-        self.C = np.ascontiguousarray(C, dtype=float)
+        self.C = _array(C)
         self.dt = float(dt)
         lab = as_lab(lab)
         self.lab = None if lab is None else lab.without("quantization", "encoder_noise", "input_noise")
@@ -96,7 +96,7 @@ class SampledLoop:
         return self.law[1][0] == _sk.MODE_MEASURED
 
     def _args(self):
-        return self.pp, self.pn, self.C, self.law, self.dt
+        return read_only(self.pp), read_only(self.pn), self.C, self.law, self.dt
 
     def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
