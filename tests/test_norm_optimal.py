@@ -352,3 +352,30 @@ def test_fb_scale_scales_a_designed_constant_gamma():
     g1, g2 = np.asarray(full.feedback.gamma), np.asarray(half.feedback.gamma)
     assert full.feedback.gains == half.feedback.gains and not isinstance(full.feedback.gamma, str)
     np.testing.assert_allclose(g2, 0.5 * g1, rtol=1e-12)
+
+
+def test_end_state_weight_is_spread_over_the_end_window(arm2, tip_design):
+    """The end-state term weighs the mean over the last end_window seconds, not one noisy sample."""
+    t, yd = _reference(0.6, 0.4)
+    u0 = np.zeros((t.size, 1))
+    one = norm_optimal.NormOptimalLearner(
+        arm2, TIP2, yd, DT, u0, 0.6, tip_design.feedback, norm_optimal.NormOptimalOptions(warm_start=0, end_window=0.0)
+    )
+    win = norm_optimal.NormOptimalLearner(
+        arm2, TIP2, yd, DT, u0, 0.6, tip_design.feedback, norm_optimal.NormOptimalOptions(warm_start=0, end_window=0.1)
+    )
+    (_, ws1, wv1), (_, ws2, wv2) = one._weights(), win._weights()
+    d = ws2 - ws1
+    assert d[-1] < 0 and np.all(d[-100:-1] > 0) and np.all(d[:-100] == 0)
+    np.testing.assert_allclose(d[-100:-1], d[-100], rtol=1e-12)
+    assert ws2.sum() == pytest.approx(ws1.sum(), rel=1e-12) and wv2.sum() == pytest.approx(wv1.sum(), rel=1e-12)
+    # a noisy last sample moves the objective 100 times less
+    q = np.tile(arm2.upright(), (t.size, 1))
+    noisy = q.copy()
+    noisy[-1] += 0.01
+    r1a, _ = one._residual(q, np.zeros_like(q))
+    r1b, _ = one._residual(noisy, np.zeros_like(q))
+    r2a, _ = win._residual(q, np.zeros_like(q))
+    r2b, _ = win._residual(noisy, np.zeros_like(q))
+    jump1, jump2 = r1b @ r1b - r1a @ r1a, r2b @ r2b - r2a @ r2a
+    assert jump2 < jump1 / 20

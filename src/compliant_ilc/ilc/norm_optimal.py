@@ -291,8 +291,11 @@ class NormOptimalLearner:
         ramp = self._ramp()
         ws = ramp * o.state_weight / K
         wv = ramp * o.velocity_weight / K
-        ws[-1] += o.end_weight * o.state_weight
-        wv[-1] += o.end_weight * o.velocity_weight
+        # the end state, over the last end_window seconds: a single sample of measured (noisy)
+        # angles and smoothed velocities would make the objective a draw of the noise
+        w = min(K, max(1, int(round(o.end_window / self.dt))))
+        ws[K - w :] += o.end_weight * o.state_weight / w
+        wv[K - w :] += o.end_weight * o.velocity_weight / w
         return wq, ws, wv
 
     def _residual(self, q, qd):

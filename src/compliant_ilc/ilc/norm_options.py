@@ -30,8 +30,12 @@ class NormOptimalOptions:
     velocity_weight : float
         Weight of the mean-square joint velocities over the hold [s^2/rad^2].
     end_weight : float
-        Weight of the final state deviation (``state_weight |q - q_up|^2 + velocity_weight |qd|^2``
-        at the last sample) relative to the mean-square terms.
+        Weight of the final state deviation (``state_weight |q - q_up|^2 + velocity_weight |qd|^2``,
+        averaged over the last ``end_window`` seconds) relative to the mean-square terms.
+    end_window : float
+        The end of the trial over which the final state deviation is averaged [s] (at least one
+        sample). With measured angles one sample's deviation, and its smoothed velocity, are
+        mostly noise; over 0.1 s at 1 kHz the noise averages down tenfold.
     state_ramp : bool
         Let the state weights rise linearly from 0 at t_f to their value at the end of the hold
         (True), or apply them uniformly over the hold.
@@ -115,6 +119,7 @@ class NormOptimalOptions:
     state_weight: float = 1.0
     velocity_weight: float = 0.1
     end_weight: float = 1.0
+    end_window: float = 0.1
     state_ramp: bool = True
     input_weight: float = 1e-6
     effort_weight: float = 0.0
@@ -148,6 +153,7 @@ class NormOptimalOptions:
             "state_weight",
             "velocity_weight",
             "end_weight",
+            "end_window",
             "effort_weight",
             "hold_rate_weight",
         ):
