@@ -379,3 +379,10 @@ def test_end_state_weight_is_spread_over_the_end_window(arm2, tip_design):
     r2b, _ = win._residual(noisy, np.zeros_like(q))
     jump1, jump2 = r1b @ r1b - r1a @ r1a, r2b @ r2b - r2a @ r2a
     assert jump2 < jump1 / 20
+
+
+def test_a_constant_gamma_refuses_a_scale_it_would_ignore():
+    with pytest.raises(ValueError, match="scale"):
+        Feedback(gains=(1.0, 1.0, 0.1), gamma=0.05, scale=0.5)
+    fb = stabilize.scaled_feedback(Feedback(gains=(1.0, 1.0, 0.1), gamma=0.05), 0.5)
+    assert fb.scale == 1.0 and fb.gamma == ((0.025,),)

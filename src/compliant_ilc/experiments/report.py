@@ -761,6 +761,25 @@ def _passing(r) -> tuple[bool, str]:
     return ok, cells
 
 
+def _pass_table(first: str, labelled, prefix: str) -> list[str]:
+    """The pass table of experiment runs ``labelled`` ((label, run) pairs) and its count per configuration."""
+    L = [
+        f"| {first} | configuration | Υ_fb | final RMS [rad] | trials to ≤ 0.01 | settle max\\|q − q̄\\| [rad] "
+        "| stiffness change mean / max [N m/rad] | pass |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    npass: dict = defaultdict(int)
+    total: dict = defaultdict(int)
+    for label, r in labelled:
+        ok, cells = _passing(r)
+        npass[r["config"]] += ok
+        total[r["config"]] += 1
+        L.append(f"| {label} | {r['config']} | {cells} |")
+    L.append("")
+    L.append(prefix + ", ".join(f"{c} {npass[c]} of {total[c]}" for c in CONFIGS if c in total) + ".\n")
+    return L
+
+
 def beyond_section(results) -> list[str]:
     """Emulated experiments beyond Table I (other payloads, presets, transition times), markdown lines."""
     runs = sorted(
@@ -774,23 +793,7 @@ def beyond_section(results) -> list[str]:
         "rows (the testbed, the designed feedback, 15 trials, seed 0), with the feedforward gains of the "
         "first 5 s row (t_f ≥ 4 s) or the first 3 s row (shorter); the same pass criteria.\n"
     )
-    L.append(
-        "| case | configuration | Υ_fb | final RMS [rad] | trials to ≤ 0.01 | settle max\\|q − q̄\\| [rad] "
-        "| stiffness change mean / max [N m/rad] | pass |"
-    )
-    L.append("|---|---|---|---|---|---|---|---|")
-    npass: dict = defaultdict(int)
-    for r in runs:
-        ok, cells = _passing(r)
-        npass[r["config"]] += ok
-        L.append(f"| {r['case']} | {r['config']} | {cells} |")
-    L.append("")
-    L.append(
-        "Passing: "
-        + ", ".join(f"{c} {npass[c]} of {sum(1 for r in runs if r['config'] == c)}" for c in CONFIGS if c != "paper")
-        + ".\n"
-    )
-    return L
+    return L + _pass_table("case", ((r["case"], r) for r in runs), "Passing: ")
 
 
 def experiments_section(outdir, results) -> list[str]:
@@ -817,30 +820,14 @@ def experiments_section(outdir, results) -> list[str]:
         f"The paper reports ~{PAPER_CLAIMS['exp_rms']} rad and "
         f"~{PAPER_CLAIMS['stiffness_variation']} N m/rad.\n"
     )
-    L.append(
-        "| experiment | configuration | Υ_fb | final RMS [rad] | trials to ≤ 0.01 | settle max\\|q − q̄\\| [rad] "
-        "| stiffness change mean / max [N m/rad] | pass |"
-    )
-    L.append("|---|---|---|---|---|---|---|---|")
-    npass: dict = defaultdict(int)
     names = []
+    labelled = []
     for (fig, case), runs in sorted(rows.items()):
         name = f"{fig}_{case.replace(' ', '_').replace('=', '')}.png"
         names.append(name)
         _fig_experiment(plt, runs, os.path.join(outdir, name), f"{case}, t_f = {5 if fig == 'fig4' else 3} s")
-        for config in CONFIGS:
-            r = runs.get(config)
-            if r is None:
-                continue
-            ok, cells = _passing(r)
-            npass[config] += ok
-            L.append(f"| {case}, t_f = {5 if fig == 'fig4' else 3} s | {config} | {cells} |")
-    L.append("")
-    L.append(
-        "Rows passing: "
-        + ", ".join(f"{c} {npass[c]} of {sum(1 for v in rows.values() if c in v)}" for c in CONFIGS)
-        + ".\n"
-    )
+        labelled += [(f"{case}, t_f = {5 if fig == 'fig4' else 3} s", runs[c]) for c in CONFIGS if c in runs]
+    L += _pass_table("experiment", labelled, "Rows passing: ")
     L.append("Per experiment, every configuration: RMS per trial, tracking error, θ_e and the deflections.\n")
     L += [f"![{name}]({name})\n" for name in names]
     return L

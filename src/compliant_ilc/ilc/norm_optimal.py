@@ -325,8 +325,12 @@ class NormOptimalLearner:
         c = float(o.effort_weight * np.mean(np.sum(u_ff**2, axis=1))) if o.effort_weight > 0.0 else 0.0
         if o.hold_rate_weight > 0.0:
             rate = np.diff(np.asarray(u_ff, dtype=float), axis=0) / self.dt
-            c += float(o.hold_rate_weight * np.sum(self._rate_w[:, None] * rate**2) / u_ff.shape[0])
+            c += float(o.hold_rate_weight * np.sum(rate * self._weighted_rate(u_ff)) / u_ff.shape[0])
         return c
+
+    def _weighted_rate(self, u_ff) -> np.ndarray:
+        """The feedforward's rate over the hold (forward differences) times its ramp, shape (K - 1, m)."""
+        return self._rate_w[:, None] * np.diff(np.asarray(u_ff, dtype=float), axis=0) / self.dt
 
     # ------------------------------------------------------------------ model
     def _linear_model(self, record: Record) -> _Base:
@@ -369,9 +373,8 @@ class NormOptimalLearner:
             Hobj = Hobj + o.effort_weight * self._gram_m
             g = g + o.effort_weight * np.asarray(self._B.T @ u_ff).T.ravel() / K
         if o.hold_rate_weight > 0.0:
-            rate = self._rate_w[:, None] * np.diff(u_ff, axis=0) / self.dt
             Hobj = Hobj + o.hold_rate_weight * self._rate_gram_m
-            g = g + o.hold_rate_weight * np.asarray(self._DB.T @ rate).T.ravel() / K
+            g = g + o.hold_rate_weight * np.asarray(self._DB.T @ self._weighted_rate(u_ff)).T.ravel() / K
         H = Hobj + o.input_weight * self._gram_m
         track = self.t <= self.tf + 1e-12
         rms = float(np.sqrt(np.mean((self.yd[:, 0, :] - q @ self.C.T)[track] ** 2)))

@@ -29,7 +29,9 @@ class Feedback:
         ``1/phi_2``, or a designed gain).
     scale : float
         Multiplies ``D^{-1}`` when ``gamma="dinv"`` (1 is Theorem 2; a negative value flips
-        the sign, which is what the non-minimum-phase tip output needs).
+        the sign, which is what the non-minimum-phase tip output needs). A constant Gamma takes
+        no scale (ValueError): scale the constant itself (:func:`~compliant_ilc.analysis.stabilize.scaled_feedback`
+        does either).
     mode : {"model", "measured"}
         ``"model"``: y' exact and y'' resolved through the algebraic loop with
         ``P(x) = I + Gamma Ups_2 D(x)`` (eqs. 33-34). ``"measured"``: y, y', y'' estimated from
@@ -54,6 +56,11 @@ class Feedback:
                 raise ValueError(f"gamma must be finite, got {self.gamma!r}")
             object.__setattr__(self, "gamma", tuple(map(tuple, g)))
         object.__setattr__(self, "scale", finite_float("scale", self.scale))
+        if not isinstance(self.gamma, str) and self.scale != 1.0:
+            # the scale multiplies D^-1 only; on a constant Gamma it would be silently ignored
+            raise ValueError(
+                f"scale only applies to gamma='dinv'; multiply the constant gamma instead, got scale={self.scale!r}"
+            )
         choice("mode", self.mode, FEEDBACK_MODES)
         object.__setattr__(self, "bandwidth", finite_float("bandwidth", self.bandwidth, positive=True))
 
