@@ -115,7 +115,15 @@ def part_study(seeds, dofs, refine):
 def part_qbmove():
     from compliant_ilc.experiments.identification import identification_section, preset_fits
 
-    fits = preset_fits()
+    # recorded without a laboratory, then under the testbed (the reproduction's, its report section)
+    for f in preset_fits(lab=None):
+        deg = "/".join(f"{v:.2f}" for v in f["fitted_deg"])
+        std = "/".join(f"{v:.2g}" for v in f["std_deg"])
+        print(
+            f"no laboratory: {f['payload']:g} kg, {f['theta_s_deg']:g} deg -> {deg} deg (std {std}), "
+            f"residual {f['residual_rms']:.3g} rad, {f['seconds']:.1f} s"
+        )
+    fits = preset_fits(lab="testbed")
     print(identification_section(fits))
     print("fit times [s]: " + ", ".join(f"{f['seconds']:.1f}" for f in fits))
 

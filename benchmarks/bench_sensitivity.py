@@ -88,7 +88,7 @@ def case(dofs: int, repeats: int) -> list[tuple[str, float]]:
     yd = MinimumJerk(tf=TF, hold=HOLD)(t, 2)
     setup = get_method("norm-optimal").build(
         Problem(nominal=arm, C=C, yd=yd, dt=DT, tf=TF, u0=np.zeros((t.size, 1)), fb_gains=FB_GAINS),
-        method_options("norm-optimal", warm_start=0),
+        method_options("norm-optimal", warm_start=0, refine=False),
     )
     lr, fb = setup.learner, setup.feedback
     uff = lr.feedforward()
@@ -163,7 +163,17 @@ def case(dofs: int, repeats: int) -> list[tuple[str, float]]:
         lr._restart_steps()  # every call is a first update: objective, linear model, step
         lr.update(tr)
 
-    rows.append(("whole update (NormOptimalLearner.update)", best_time(update, repeats)))
+    rows.append(("whole update (NormOptimalLearner.update, refine=False)", best_time(update, repeats)))
+    # with a model refit before the update (refine=True; "auto" refits after a trial above 1e-3 rad)
+    lr = (
+        get_method("norm-optimal")
+        .build(
+            Problem(nominal=arm, C=C, yd=yd, dt=DT, tf=TF, u0=np.zeros((t.size, 1)), fb_gains=FB_GAINS),
+            method_options("norm-optimal", warm_start=0, refine=True),
+        )
+        .learner
+    )
+    rows.append(("whole update with a model refit (refine=True)", best_time(update, repeats)))
     return rows
 
 
