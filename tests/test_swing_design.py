@@ -45,6 +45,9 @@ def test_pendulum_design_matches_closed_form():
     s = np.roots([(1 + u2_) * M, F + M * u1_, K - mga + M * u0_])
     assert d.abscissa == pytest.approx(float(np.max(s.real)), rel=2e-2, abs=2e-2)
     assert d.stable and d.margin >= d.min_margin
+    # the mean decay along the trial is never below the worst window's, nor the margin
+    assert d.decay == pytest.approx(-float(np.mean(d.window_growth)))
+    assert d.decay >= -d.growth >= d.margin
     # Proposition 1 along the first trial: d u_fb / dq = (-M Ups_0 + Ups_2 (K + m g a cos q)) / (1 + Ups_2)
     from compliant_ilc.simulate.trial import simulate
 
@@ -55,7 +58,7 @@ def test_pendulum_design_matches_closed_form():
     assert d.stiffness == pytest.approx(float(np.mean(expect)), rel=1e-3)
     assert d.stiffness_max == pytest.approx(float(np.max(expect)), rel=1e-3)
     assert d.within_beta and d.meets
-    json.dumps(d.to_dict(), allow_nan=False)
+    assert json.loads(json.dumps(d.to_dict(), allow_nan=False))["decay"] == pytest.approx(d.decay)
     fig = d.plot()
     line = fig.axes[0].get_lines()[1]  # after the zero line
     assert np.allclose(line.get_ydata()[: d.window_growth.size], d.window_growth)

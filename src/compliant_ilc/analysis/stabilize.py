@@ -199,13 +199,21 @@ def _paper_form(k, ups0, mode, bandwidth) -> Feedback:
 
 def _constant_form(fb: Feedback, nominal: ArmParams, C) -> Feedback:
     """``fb`` (gamma="dinv") with Gamma frozen at its upright value ``s D^{-1}(x_up, u_eq)``."""
+    nominal = fb.law_model(nominal)  # the model whose D the law inverts
     q_up = nominal.upright()
     u_eq = nominal.equilibrium_input(q_up)
     m = nominal.m
     D = np.empty((m, m))
     if not decoupling(q_up, np.asarray(u_eq, float), np.ascontiguousarray(C, dtype=float), *pack(nominal), D):
         raise ValueError("the nominal mass matrix is not positive definite at the upright")
-    return Feedback(gains=fb.gains, gamma=fb.scale * np.linalg.inv(D), scale=1.0, mode=fb.mode, bandwidth=fb.bandwidth)
+    return Feedback(
+        gains=fb.gains,
+        gamma=fb.scale * np.linalg.inv(D),
+        scale=1.0,
+        mode=fb.mode,
+        bandwidth=fb.bandwidth,
+        model=fb.model,
+    )
 
 
 def scaled_feedback(fb: Feedback, c: float) -> Feedback:

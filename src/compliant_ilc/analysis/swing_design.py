@@ -32,11 +32,11 @@ from ..system.lab import as_lab
 from ._results import Summarized, _feedback_dict, _floats, _fmt_gains, _num
 from .stabilize import _constant_form, upright_zeros
 
-__all__ = ["SwingFeedbackDesign", "design_swing_feedback", "design_models"]
+__all__ = ["SwingFeedbackDesign", "alpha_candidates", "design_swing_feedback", "design_models"]
 
 #: Coarse grid of the search: Ups_0, Ups_1, Ups_2 (Gamma = D^{-1}; Ups_2 enters through P = 1 + Ups_2).
-_GRID_UPS0 = (3.0, 6.0, 12.0, 24.0, 48.0)
-_GRID_UPS1 = (1.0, 8.0)
+_GRID_UPS0 = (3.0, 6.0, 12.0, 24.0, 48.0, 96.0)
+_GRID_UPS1 = (1.0, 4.0, 8.0)
 _GRID_UPS2 = (0.05, 0.5)
 #: Margin [1/s] beyond which the score prefers a smaller static gain to a larger margin.
 _MARGIN_ENOUGH = 3.0
@@ -61,6 +61,9 @@ class SwingFeedbackDesign(Summarized):
     growth : float
         Largest growth rate [1/s] of perturbations along the first trial: ``ln rho(Phi_w) / T_w``
         of the product ``Phi_w`` of the sample Jacobians over windows of ``T_w`` seconds.
+    decay : float
+        Mean decay rate [1/s] of perturbations along the first trial: minus the mean over the
+        windows of their worst growth rate (the margin is the worst window's).
     abscissa : float
         Largest ``Re ln(lambda) / dt`` of the sampled closed loop at the upright [1/s].
     static_gain : float
@@ -87,6 +90,15 @@ class SwingFeedbackDesign(Summarized):
         Number of candidates evaluated.
     elapsed : float
         Wall time of the design [s].
+    check : tuple of (float, float, float, float, float)
+        When the output was chosen by a learning check (``swing_up(..., fb_gains="design",
+        output="auto")``): per candidate, ``(alpha, rms, end_q, end_qd, score)`` of the last of
+        ``check_trials`` trials of the run's learner on the arm the nominal stands for (its qbMove
+        twin, or the nominal itself): RMS over the transition [rad], ``max |q - q_up|`` [rad] and
+        ``max |qd|`` [rad/s] at its end, and the largest of the three over its tolerance
+        (0.01 rad, 0.05 rad, 0.1 rad/s; below 1: swung up); empty otherwise.
+    check_trials : int
+        Trials of that check (0 without one).
     stable, within_beta, static_ok, meets : bool
         Properties: margin >= min_margin; stiffness <= beta; static gain <= its bound; all three.
     """
@@ -95,6 +107,7 @@ class SwingFeedbackDesign(Summarized):
     weights: np.ndarray
     margin: float
     growth: float
+    decay: float
     abscissa: float
     static_gain: float
     offset: float
@@ -108,6 +121,8 @@ class SwingFeedbackDesign(Summarized):
     models: int
     evaluated: int
     elapsed: float
+    check: tuple = ()
+    check_trials: int = 0
 
     @property
     def stable(self) -> bool:
@@ -140,6 +155,12 @@ class SwingFeedbackDesign(Summarized):
         w = " ".join(f"{x:+.4g} q{i + 1}" for i, x in enumerate(self.weights)).lstrip("+")
         if isinstance(fb.gamma, str):
             gam = f"Gamma = {'' if fb.scale > 0 else f'{fb.scale:g} '}D^-1"
+            if fb.model is not None:
+                gam += f" of the {fb.model.elastic} model" + (
+                    f" (presets {', '.join(f'{math.degrees(x):.3g}' for x in fb.model.theta_s)} deg)"
+                    if fb.model.theta_s is not None
+                    else ""
+                )
         else:
             g0 = np.atleast_2d(np.asarray(fb.gamma, dtype=float))[0, 0]
             gam = f"Gamma = {g0:.4g} (sign D^-1 held at its upright value)"
@@ -148,12 +169,22 @@ class SwingFeedbackDesign(Summarized):
             f"{self.evaluated} candidates, {self.elapsed:.1f} s): y = {w}, Ups = {_fmt_gains(fb.gains)}, "
             f"{gam}.",
             f"  Worst-case margin {self.margin:.3g} 1/s (growth along the first trial {self.growth:.3g} 1/s, "
-            f"upright {self.abscissa:.3g} 1/s; required {self.min_margin:g}); static gain at the upright "
+            f"upright {self.abscissa:.3g} 1/s; required {self.min_margin:g}), mean decay along it "
+            f"{self.decay:.3g} 1/s; static gain at the upright "
             f"{self.static_gain:.3g} (allowed {self.max_static_gain:g}), offset from the noise held in the input "
             f"{self.offset:.2g} rad.",
             f"  Stiffness change |S d tau_fb/dq| along the nominal first trial: mean {self.stiffness:.3g}, "
             f"max {self.stiffness_max:.3g} N m/rad (beta = {self.beta:g} on the mean).",
         ]
+        if self.check:
+            runs = "; ".join(
+                f"alpha {a:.3g}: RMS {r:.2g} rad, end {q:.2g} rad, {qd:.2g} rad/s" for a, r, q, qd, _ in self.check
+            )
+            lines.append(
+                f"  Output chosen by a learning check ({self.check_trials} trials of the run's learner, each alpha "
+                f"with its own design, on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'};"
+                f" the last trial): {runs}."
+            )
         if self.meets:
             lines.append("  These gains meet the margin, the static gain and the stiffness bound.")
         else:
@@ -176,9 +207,10 @@ class SwingFeedbackDesign(Summarized):
         -------
         dict
             ``feedback`` (gains, gamma, scale, mode, bandwidth), ``weights``, ``margin``,
-            ``growth``, ``abscissa`` [1/s], ``static_gain``, ``offset`` [rad], ``stiffness``, ``stiffness_max``,
-            ``beta`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
-            ``window_growth`` [1/s], ``models``, ``evaluated``, ``elapsed`` [s] and the verdicts
+            ``growth``, ``decay``, ``abscissa`` [1/s], ``static_gain``, ``offset`` [rad], ``stiffness``,
+            ``stiffness_max``, ``beta`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
+            ``window_growth`` [1/s], ``models``, ``evaluated``, ``elapsed`` [s], ``check`` (alpha,
+            rms, end_q, end_qd, score per candidate output), ``check_trials`` and the verdicts
             ``stable``, ``within_beta``, ``static_ok``, ``meets``.
         """
         return dict(
@@ -190,6 +222,7 @@ class SwingFeedbackDesign(Summarized):
             weights=_floats(self.weights),
             margin=_num(self.margin),
             growth=_num(self.growth),
+            decay=_num(self.decay),
             abscissa=_num(self.abscissa),
             static_gain=_num(self.static_gain),
             offset=_num(self.offset),
@@ -203,6 +236,11 @@ class SwingFeedbackDesign(Summarized):
             models=int(self.models),
             evaluated=int(self.evaluated),
             elapsed=float(self.elapsed),
+            check=[
+                dict(alpha=float(a), rms=_num(r), end_q=_num(q), end_qd=_num(qd), score=_num(sc))
+                for a, r, q, qd, sc in self.check
+            ],
+            check_trials=int(self.check_trials),
         )
 
     def plot(self, *, ax=None, **kw):
@@ -263,6 +301,20 @@ def _weights_family(n: int, alpha: float) -> np.ndarray:
     return w
 
 
+def alpha_candidates(nominal: ArmParams) -> list:
+    """The weights alpha of ``y = q_1 + alpha (q_2 + ... + q_n)`` that ``output="auto"`` designs start from.
+
+    Three quantiles (10%, 40%, 70%) of the alphas in [0, 1.5] whose upright zeros lie left of
+    -0.5 1/s (Assumption A6 with margin); fewer when fewer qualify. ValueError when none does.
+    """
+    alphas = _alpha_range(nominal)
+    if not alphas:
+        raise ValueError("output='auto': no alpha in [0, 1.5] gives a minimum-phase output at the upright")
+    if len(alphas) <= 2:
+        return [float(a) for a in alphas]
+    return [float(a) for a in np.unique(np.round(np.quantile(alphas, [0.1, 0.4, 0.7]), 4))]
+
+
 def _alpha_range(nominal: ArmParams, lo=0.0, hi=1.5, points=31, zero_margin=0.5):
     """Alphas of ``y = q_1 + alpha (q_2 + ...)`` with upright zeros left of ``-zero_margin`` (A6)."""
     good = []
@@ -279,8 +331,10 @@ def _alpha_range(nominal: ArmParams, lo=0.0, hi=1.5, points=31, zero_margin=0.5)
 class _Evaluator:
     """Cost of candidates on the design models, with a cache."""
 
-    def __init__(self, nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, gamma, lab):
-        self.noise, self.gamma, self.lab = noise, gamma, lab
+    def __init__(
+        self, nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, gamma, lab, model
+    ):
+        self.noise, self.gamma, self.lab, self.model = noise, gamma, lab, model
         self.nominal, self.models, self.base, self.yd, self.u0 = nominal, models, base, yd, u0
         self.dt, self.mode, self.bandwidth, self.sign = dt, mode, bandwidth, sign
         self.nw = max(2, int(round(window / dt)))
@@ -289,7 +343,12 @@ class _Evaluator:
 
     def feedback(self, ups, C) -> Feedback:
         fb = Feedback(
-            gains=tuple(float(x) for x in ups), gamma="dinv", scale=self.sign, mode=self.mode, bandwidth=self.bandwidth
+            gains=tuple(float(x) for x in ups),
+            gamma="dinv",
+            scale=self.sign,
+            mode=self.mode,
+            bandwidth=self.bandwidth,
+            model=self.model,
         )
         return _constant_form(fb, self.nominal, C) if self.gamma == "constant" else fb
 
@@ -309,6 +368,7 @@ class _Evaluator:
         r.update(
             offset=math.inf,
             growth=math.inf,
+            decay=-math.inf,
             abscissa=math.inf,
             static=math.inf,
             stiffness=math.inf,
@@ -377,7 +437,10 @@ class _Evaluator:
                 worst = g if worst is None else np.maximum(worst, g)
             assert worst is not None
             r.update(
-                growth=float(np.max(worst)), window_growth=worst, window_t=np.arange(worst.size) * self.nw * self.dt
+                growth=float(np.max(worst)),
+                decay=-float(np.mean(worst)),
+                window_growth=worst,
+                window_t=np.arange(worst.size) * self.nw * self.dt,
             )
         r["ok"] = True
         self.cache[key] = r
@@ -442,9 +505,11 @@ class _Evaluator:
 
 
 def _score(r, beta, min_margin, max_static):
-    """Larger is better: penalties for the requirements not met, then the margin and the static gain.
+    """Larger is better: penalties for the requirements not met, then the decay and the static gain.
 
-    The margin counts up to :data:`_MARGIN_ENOUGH`; beyond, a smaller static gain (a smaller
+    The decay is the mean of the worst-case margin and the mean decay along the swing (a loop
+    that damps the whole swing, not only its worst window, leaves the learning less to
+    correct); it counts up to :data:`_MARGIN_ENOUGH`; beyond, a smaller static gain (a smaller
     offset of the upright for an offset of the input) is worth more than a faster decay.
     """
     if not r["ok"]:
@@ -452,11 +517,12 @@ def _score(r, beta, min_margin, max_static):
     margin = -max(r["growth"] if r["full"] else -math.inf, r["abscissa"])
     if not math.isfinite(margin):
         return -1e5
+    decay = 0.5 * (margin + r["decay"]) if r["full"] else margin
     pen = 10.0 * max(0.0, r["stiffness"] / beta - 1.0) if beta > 0 else 10.0 * r["stiffness"]
     pen += 10.0 * max(0.0, r["static"] / max_static - 1.0)
     pen += 10.0 * max(0.0, min_margin - margin)
     pen += 10.0 * max(0.0, r["offset"] / _OFFSET_TOL - 1.0)
-    return min(margin, _MARGIN_ENOUGH) - r["static"] / max_static - r["offset"] / _OFFSET_TOL - pen
+    return min(decay, _MARGIN_ENOUGH) - r["static"] / max_static - r["offset"] / _OFFSET_TOL - pen
 
 
 def design_swing_feedback(
@@ -477,10 +543,11 @@ def design_swing_feedback(
     seed: int = 0,
     models=None,
     window: float = 0.25,
-    refine: int = 12,
+    refine: int = 24,
     noise: float = 0.0,
     gamma: str = "auto",
     lab=None,
+    gamma_model="auto",
 ) -> SwingFeedbackDesign:
     """Design the output feedback (and the output weight) on the sampled closed loop along the swing.
 
@@ -536,6 +603,13 @@ def design_swing_feedback(
         Laboratory effects of the trials (:class:`~compliant_ilc.system.lab.Lab`): the design's
         trials and linearizations run with them (servo, delay, controller period, friction);
         its encoder noise adds to ``noise``.
+    gamma_model : "auto" or ArmParams or None
+        The model whose ``D(x)`` Gamma inverts (:attr:`Feedback.model`); None: the nominal.
+        ``"auto"``: for the linear-springs model of a qbMove arm, its qbMove twin (see
+        :func:`design_models`), else the nominal. On qbMove joints the torque of a radian of
+        theta_e grows with the deflection, by up to four times mid-swing; the linear springs'
+        ``D^{-1}`` does not know it and multiplies Proposition 1's stiffness change by as much,
+        the twin's ``D^{-1}(x)`` divides it out.
 
     Returns
     -------
@@ -593,6 +667,14 @@ def design_swing_feedback(
     refine = positive_int("refine", refine, minimum=0)
     if window > (yd.shape[0] - 1) * dt:
         raise ValueError(f"window must not exceed the trial ({(yd.shape[0] - 1) * dt:g} s), got {window!r}")
+    if isinstance(gamma_model, str):
+        choice("gamma_model", gamma_model, ("auto",))
+        twins = design_models(nominal, uncertainty=0.0)
+        gamma_model = twins[1] if len(twins) > 1 else None
+    elif gamma_model is not None:
+        if not isinstance(gamma_model, ArmParams):
+            raise ValueError(f"gamma_model must be 'auto', an ArmParams or None, got {gamma_model!r}")
+        Feedback(model=gamma_model).law_model(nominal)  # the nominal's joints, actuation and input kind
     if models is None:
         models = design_models(nominal, uncertainty=uncertainty, draws=draws, seed=seed)
         base = len(design_models(nominal, uncertainty=0.0))
@@ -606,9 +688,7 @@ def design_swing_feedback(
     if isinstance(output, str):
         choice("output", output, ("auto",))
         alphas = _alpha_range(nominal)
-        if not alphas:
-            raise ValueError("output='auto': no alpha in [0, 1.5] gives a minimum-phase output at the upright")
-        pick = np.unique(np.round(np.quantile(alphas, [0.1, 0.4, 0.7]), 4)) if len(alphas) > 2 else np.array(alphas)
+        pick = np.array(alpha_candidates(nominal))
         a_lo, a_hi = min(alphas), max(alphas)
         fixed_alpha = None
     else:
@@ -620,7 +700,9 @@ def design_swing_feedback(
         a_lo = a_hi = fixed_alpha
 
     def search(form):
-        ev = _Evaluator(nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, form, lab)
+        ev = _Evaluator(
+            nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, form, lab, gamma_model
+        )
         screened = []
         for a in pick:
             for g0 in _GRID_UPS0:
@@ -634,7 +716,12 @@ def design_swing_feedback(
                 "no feedback of the searched form keeps the first trial of every design model within the state "
                 f"bounds (the longest reached t = {screened[0][1]['fail_t']:.3g} s)"
             )
-        full = [ev(r["alpha"], np.array(r["ups"]), True) for _, r in screened[:_FULL] if r["ok"]]
+        # the screen sees the upright only: the best few, and the best of each velocity gain (whose
+        # damping along the swing the screen cannot see), get the full evaluation
+        firsts = [r for _, r in screened[:_FULL]]
+        for g1 in _GRID_UPS1:
+            firsts.append(next(r for _, r in screened if r["ups"][1] == g1))
+        full = [ev(r["alpha"], np.array(r["ups"]), True) for r in firsts if r["ok"]]
         best = max(full, key=lambda r: _score(r, beta, min_margin, max_static_gain))
 
         if refine > 0:
@@ -675,6 +762,7 @@ def design_swing_feedback(
         weights=best["weights"],
         margin=float(margin),
         growth=float(best["growth"]),
+        decay=float(best["decay"]),
         abscissa=float(best["abscissa"]),
         static_gain=float(best["static"]),
         offset=float(best["offset"]),

@@ -15,10 +15,11 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, cast, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ..analysis._results import _feedback_dict
 from ..model.params import ArmParams
 from ..simulate.record import Record
 from ..system.feedback import Feedback
@@ -92,6 +93,8 @@ class Problem:
         The laboratory of the plant's trials: its input range and rate
         (:meth:`~compliant_ilc.system.lab.Lab.input_range`, ``servo_rate``) bound the
         feedforward a learner gives.
+    fb_model : ArmParams, optional
+        The model the in-trial feedback evaluates (:attr:`Feedback.model`; None: ``nominal``).
     """
 
     nominal: ArmParams
@@ -106,6 +109,7 @@ class Problem:
     bandwidth: float = 40.0
     on_phase: Callable[[str], None] | None = dataclasses.field(default=None, repr=False)
     lab: Lab | None = None
+    fb_model: ArmParams | None = None
 
     def input_limits(self) -> tuple[float, float, float] | None:
         """``(lo, hi, rate)`` of the feedforward [u, u, u/s] under :attr:`lab`; None without limits."""
@@ -211,21 +215,7 @@ def options_from(cls: type, owner: str, options: dict) -> Any:
 
 def feedback_dict(fb: Feedback | None) -> dict | None:
     """A feedback as JSON-ready keywords of :class:`Feedback` (None for none)."""
-    if fb is None:
-        return None
-    # Feedback.__post_init__ keeps a constant gamma as a tuple of rows
-    gamma = (
-        fb.gamma
-        if isinstance(fb.gamma, str)
-        else [[float(x) for x in r] for r in cast("tuple[tuple[float, ...], ...]", fb.gamma)]
-    )
-    return dict(
-        gains=[float(x) for x in fb.gains],
-        gamma=gamma,
-        scale=float(fb.scale),
-        mode=fb.mode,
-        bandwidth=float(fb.bandwidth),
-    )
+    return None if fb is None else _feedback_dict(fb)
 
 
 def _jsonable(v):

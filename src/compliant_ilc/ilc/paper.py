@@ -296,5 +296,6 @@ def build_paper(problem: Problem, options: PaperOptions) -> Setup:
         gain_rule=opts.gain_rule,
         phi2=phi2,
         bandwidth=problem.bandwidth,
+        model=problem.fb_model,
     )
     return Setup(learner=learner, feedback=fb)

@@ -20,7 +20,7 @@ from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab
 from .record import Record
-from .trial import Trial, _check_nominal, _check_plant, _check_uff, _rng, _setup, _total_noise, run_prepared
+from .trial import Trial, _check_nominal, _check_plant, _check_uff, _rng, _setup, _total_noise, law_model, run_prepared
 
 __all__ = ["Plant", "SimulatedArm", "check_input", "check_state"]
 
@@ -137,7 +137,7 @@ class SimulatedArm:
         )
         self.lab: Lab | None = self._c["lab"]
         self._noise = _total_noise(self.noise, self.lab)
-        self._packs = (pack(arm), pack(self.nominal))
+        self._packs = (pack(arm), pack(law_model(feedback, self.nominal)))
         self._rng = _rng(seed, self._noise + (0.0 if self.lab is None else self.lab.input_noise))
         self._bounds = dict(qmax=qmax, qdmax=qdmax, lab=self.lab)
 

@@ -65,7 +65,7 @@ class SampledLoop:
         lab: Lab | str | None = None,
     ):
         self.plant, self.nominal = plant, nominal
-        self.pp, self.pn = pack(plant), pack(nominal)
+        self.pp = pack(plant)
         self.C = _array(C)
         self.dt = float(dt)
         lab = as_lab(lab)
@@ -77,6 +77,8 @@ class SampledLoop:
     def set_feedback(self, feedback: Feedback | None):
         """Use ``feedback`` (None: open loop) from now on."""
         self.feedback = feedback
+        # the model the law evaluates (the feedback's own, else the controller's nominal)
+        self.pn = pack(self.nominal if feedback is None else feedback.law_model(self.nominal))
         self.law = _sk.controller_law(feedback, self.plant.m, self.dt, self.group)
         _, self.Ad, self.Bd = self.law[1]
         n, m = self.plant.n, self.plant.m

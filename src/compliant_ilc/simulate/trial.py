@@ -196,6 +196,11 @@ def _check_nominal(plant, nominal):
     return nominal
 
 
+def law_model(feedback, nominal: ArmParams) -> ArmParams:
+    """The model the in-trial law evaluates: the feedback's own (:attr:`Feedback.model`) or the nominal."""
+    return nominal if feedback is None else feedback.law_model(nominal)
+
+
 def _setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdmax, lab=None):
     """Everything of a trial that depends on the plant only through n and m (shared by a batch)."""
     dt = finite_float("dt", dt, positive=True)
@@ -263,7 +268,7 @@ def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, q
         lab=lab,
     )
     c["uff"] = uff
-    c["nominal"] = _check_nominal(plant, nominal)
+    c["nominal"] = law_model(feedback, _check_nominal(plant, nominal))
     return c
 
 
@@ -574,7 +579,7 @@ def simulate_batch(
     nominals = [None] * B if nominals is None else list(nominals)
     if len(nominals) != B:
         raise ValueError(f"nominals must have {B} entries, got {len(nominals)}")
-    nominals = [_check_nominal(p, nom) for p, nom in zip(plants, nominals, strict=True)]
+    nominals = [law_model(feedback, _check_nominal(p, nom)) for p, nom in zip(plants, nominals, strict=True)]
     uff = np.asarray(uff, dtype=float)
     if uff.ndim in (1, 2):
         one = _check_uff(uff, m)

@@ -9,6 +9,7 @@ import numpy as np
 import scipy.linalg
 
 from .._checks import choice, finite_float, float_tuple
+from ..model.params import ArmParams
 
 FEEDBACK_MODES = ("model", "measured")
 GAIN_RULES = ("theorem2", "remark4")
@@ -38,6 +39,12 @@ class Feedback:
         noisy positions by a causal filter with one sample of delay, as on hardware.
     bandwidth : float
         Corner frequency omega_f [rad/s] of the measured-mode filter ``omega_f^3 / (s + omega_f)^3``.
+    model : ArmParams, optional
+        The model whose ``D(x)`` the law inverts (``gamma="dinv"``) and whose dynamics resolve
+        the implicit y'' (model mode); None: the controller's nominal model, as in the paper.
+        A designed feedback on the linear-springs model of a qbMove arm inverts the qbMove
+        model's ``D(x)``, which carries the stiffening of the joints along the swing
+        (:func:`~compliant_ilc.analysis.swing_design.design_swing_feedback`).
     """
 
     gains: tuple = (200.0, 40.0, 1.0)
@@ -45,6 +52,7 @@ class Feedback:
     scale: float = 1.0
     mode: str = "model"
     bandwidth: float = 40.0
+    model: ArmParams | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "gains", float_tuple("fb_gains", self.gains, length=3, nonnegative=True))
@@ -63,6 +71,20 @@ class Feedback:
             )
         choice("mode", self.mode, FEEDBACK_MODES)
         object.__setattr__(self, "bandwidth", finite_float("bandwidth", self.bandwidth, positive=True))
+        if self.model is not None and not isinstance(self.model, ArmParams):
+            raise ValueError(f"model must be an ArmParams or None, got {self.model!r}")
+
+    def law_model(self, nominal: ArmParams) -> ArmParams:
+        """The model the law evaluates: :attr:`model`, or the controller's ``nominal`` when None.
+
+        A model must have the joints, actuation and input kind of the nominal (ValueError).
+        """
+        if self.model is None:
+            return nominal
+        m = self.model
+        if m.n != nominal.n or m.actuated != nominal.actuated or m.input != nominal.input:
+            raise ValueError("the feedback's model must have the joints, actuation and input kind of the nominal")
+        return m
 
     def gamma_matrix(self, m: int) -> np.ndarray:
         """The constant Gamma as an (m, m) array (zeros when ``gamma="dinv"``)."""
@@ -105,6 +127,7 @@ def paper_feedback(
     gain_rule="theorem2",
     phi2: float | None = None,
     bandwidth=40.0,
+    model: ArmParams | None = None,
 ) -> Feedback:
     """The in-trial feedback of eq. (7): Gamma_fb = D^{-1}(x) (Theorem 2) or 1/phi_2 (Remark 4).
 
@@ -122,10 +145,12 @@ def paper_feedback(
         Remark 4's signed bound of the decoupling (required with ``gain_rule="remark4"``).
     bandwidth : float
         Measured-mode filter corner [rad/s].
+    model : ArmParams, optional
+        The model whose D(x) Gamma inverts (:attr:`Feedback.model`; None: the nominal).
     """
     choice("gain_rule", gain_rule, GAIN_RULES)
     if gain_rule == "remark4":
         if phi2 is None or phi2 == 0.0:
             raise ValueError("Remark 4 gains need a nonzero bound phi2 of the decoupling")
-        return Feedback(gains=fb_gains, gamma=scale / phi2, mode=mode, bandwidth=bandwidth)
-    return Feedback(gains=fb_gains, gamma="dinv", scale=scale, mode=mode, bandwidth=bandwidth)
+        return Feedback(gains=fb_gains, gamma=scale / phi2, mode=mode, bandwidth=bandwidth, model=model)
+    return Feedback(gains=fb_gains, gamma="dinv", scale=scale, mode=mode, bandwidth=bandwidth, model=model)
