@@ -140,3 +140,103 @@ def test_tip_design_on_qbmove_joints_prefers_the_gamma_that_follows_their_stiffe
     assert not isinstance(held.feedback.gamma, str)
     assert auto.stiffness < held.stiffness
     assert auto.stiffness <= auto.beta
+
+
+def _qbmove_16():
+    arm = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(16.0), payload=0.35)
+    return arm, arm.linearized_springs()
+
+
+def test_feedback_model_is_the_model_the_law_evaluates():
+    """Feedback(model=M) with nominal N runs the trial that nominal M runs, in every engine entry point."""
+    from compliant_ilc.analysis.swing_design import design_models
+    from compliant_ilc.simulate.plant import SimulatedArm
+    from compliant_ilc.simulate.sensitivity import SampledLoop
+    from compliant_ilc.simulate.trial import simulate, simulate_batch
+    from compliant_ilc.system.feedback import Feedback
+
+    arm, lin = _qbmove_16()
+    twin = design_models(lin, uncertainty=0.0)[1]
+    assert twin.elastic == "qbmove" and twin.theta_s == pytest.approx((math.radians(16.0),) * 2, abs=1e-9)
+    yd = _task(tf=1.5)
+    u0 = yd[:, 0, :].copy()
+    fb = Feedback(gains=(30.0, 5.0, 0.1), mode="measured")
+    own = dataclasses.replace(fb, model=twin)
+    kw = dict(output=[1.0, 0.1], reference=yd, lab="testbed")
+    ref = simulate(arm, u0, feedback=fb, nominal=twin, **kw)
+    assert np.array_equal(simulate(arm, u0, feedback=own, nominal=lin, **kw).q, ref.q)
+    assert not np.allclose(simulate(arm, u0, feedback=fb, nominal=lin, **kw).q, ref.q)  # the model matters
+    plant = SimulatedArm(arm, reference=yd, output=[1.0, 0.1], feedback=own, nominal=lin, lab="testbed")
+    assert np.array_equal(plant.run(u0).q, ref.q)
+    C = np.array([[1.0, 0.1]])
+    b_own = simulate_batch([arm], u0, output=C, reference=yd, feedback=own, nominals=[lin], lab="testbed")
+    b_ref = simulate_batch([arm], u0, output=C, reference=yd, feedback=fb, nominals=[twin], lab="testbed")
+    assert np.array_equal(b_own[0].q, b_ref[0].q)
+    loop_own, loop_ref = SampledLoop(arm, lin, C, own, 1e-3), SampledLoop(arm, twin, C, fb, 1e-3)
+    eq = loop_ref._equilibrium()
+    assert np.array_equal(loop_own.linearize(*eq)[0], loop_ref.linearize(*eq)[0])
+    with pytest.raises(ValueError, match="model"):
+        Feedback(model="qbmove")
+    with pytest.raises(ValueError, match="joints, actuation and input kind"):
+        own.law_model(ArmParams.paper(3))
+
+
+def test_gamma_of_the_qbmove_twin_keeps_the_stiffness_change_lower():
+    """On qbMove joints the linear springs' D^-1 multiplies the feedback torque by the stiffening
+    along the swing; the twin's D^-1(x) divides it out (same gains, same trial)."""
+    from compliant_ilc.analysis.conditions import stiffness_change
+    from compliant_ilc.analysis.swing_design import design_models
+    from compliant_ilc.simulate.trial import simulate
+    from compliant_ilc.system.feedback import Feedback
+
+    arm, lin = _qbmove_16()
+    twin = design_models(lin, uncertainty=0.0)[1]
+    yd = _task(tf=3.0)
+    u0 = yd[:, 0, :].copy()
+    out = []
+    for model in (None, twin):
+        fb = Feedback(gains=(60.0, 8.0, 0.05), mode="model", model=model)
+        tr = simulate(arm, u0, output=[1.0, 0.08], reference=yd, feedback=fb, nominal=lin)
+        assert tr.ok
+        sc = stiffness_change(arm, tr, nominal=lin, output=[1.0, 0.08], feedback=fb, reference=yd)
+        out.append(sc.mean)
+    assert out[1] < 0.7 * out[0]
+
+
+def test_design_inverts_the_twin_for_a_linear_springs_qbmove_nominal():
+    arm, lin = _qbmove_16()
+    yd = _task(tf=3.0)
+    u0 = yd[:, 0, :].copy()
+    kw = dict(output=[1.0, 0.08], mode="measured", noise=0.002, refine=0)
+    d = design_swing_feedback(lin, yd, u0, **kw)
+    assert d.feedback.model is not None and d.feedback.model.elastic == "qbmove"
+    assert "of the qbmove model" in d.summary()
+    assert d.to_dict()["feedback"]["model"]["elastic"] == "qbmove"
+    assert design_swing_feedback(lin, yd, u0, gamma_model=None, **kw).feedback.model is None
+    # a torque-input arm has no twin: the nominal's D
+    p = _pendulum()
+    assert design_swing_feedback(p, yd, p.stiffness[0] * yd[:, 0, :], output=[1.0], refine=0).feedback.model is None
+    with pytest.raises(ValueError, match="gamma_model"):
+        design_swing_feedback(lin, yd, u0, gamma_model="twin", **kw)
+
+
+def test_designed_output_is_chosen_by_a_learning_check():
+    """output="auto" with fb_gains="design": each candidate alpha gets its own design, the run's
+    learner runs on the model, and the output whose swing-up came out best is kept."""
+    import compliant_ilc as ci
+    from compliant_ilc.analysis.swing_design import alpha_candidates
+
+    r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3)
+    d = r.config["fb_design"]
+    alphas = alpha_candidates(ArmParams.paper(2))
+    assert [c["alpha"] for c in d["check"]] == pytest.approx(alphas) and len(alphas) == 3
+    assert d["check_trials"] == 3
+    best = min(d["check"], key=lambda c: c["score"])
+    assert d["within_beta"] and d["weights"][1] == pytest.approx(best["alpha"])
+    for c in d["check"]:  # the score is the worst criterion over its tolerance
+        assert c["score"] == pytest.approx(max(c["rms"] / 1e-2, c["end_q"] / 0.05, c["end_qd"] / 0.1))
+    assert r.config["weights"][0][1] == pytest.approx(best["alpha"])
+    assert any(x.startswith("Output chosen by a learning check") for x in r.diagnostics)
+    # a fixed output has no check
+    fixed = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=1)
+    assert fixed.config["fb_design"]["check"] == [] and fixed.config["weights"][0][1] == pytest.approx(0.3)

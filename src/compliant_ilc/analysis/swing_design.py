@@ -89,7 +89,8 @@ class SwingFeedbackDesign(Summarized):
     evaluated : int
         Number of candidates evaluated.
     elapsed : float
-        Wall time of the design [s].
+        Wall time of the design [s]; with a learning check, of every candidate output's design
+        and the check.
     check : tuple of (float, float, float, float, float)
         When the output was chosen by a learning check (``swing_up(..., fb_gains="design",
         output="auto")``): per candidate, ``(alpha, rms, end_q, end_qd, score)`` of the last of

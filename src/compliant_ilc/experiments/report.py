@@ -605,13 +605,17 @@ def _soft_preset_text(results) -> str:
         + (", stable for " + ", ".join(k for k, _ in stable) if stable else "")
         + ": there the in-trial feedback must add stiffness to hold the arm up, which is what Proposition 1 bounds."
     )
+    text += (
+        " The feedback's Γ follows the qbMove's stiffening with the deflection along the swing, which keeps the "
+        "stiffness change within β: with the designed output Γ = D⁻¹(x) of the qbMove twin of the linear-springs "
+        "model (whose own D⁻¹ would multiply the feedback torque by the stiffening, by up to four times "
+        "mid-swing), with the tip output Γ = −D⁻¹(x) of the identified arm."
+    )
     if infeasible:
         text += (
-            " The feedback design finds no gains of the paper's form that meet the stiffness bound, the margin and "
-            "the static gain together for " + "; ".join(infeasible) + ", and says so; the best it finds is run. "
-            "For the tip output the search includes Γ = −D⁻¹(x), which follows the qbMove's stiffening with the "
-            "deflection along the swing and keeps the stiffness change within β where a Γ held at its upright "
-            "value does not."
+            " The feedback design finds no gains of the paper's form that meet every requirement for "
+            + "; ".join(infeasible)
+            + ", and says so; the best it finds is run."
         )
     return text
 
@@ -813,7 +817,10 @@ def experiments_section(outdir, results) -> list[str]:
         "of delay; sample time 1 ms (input held over a sample). "
         + _testbed_text()
         + " The paper's configuration runs Table I's feedback gains; ours run the feedback "
-        'designed for this loop (`fb_gains="design"`). Pass: final RMS ≤ 0.01 rad within 15 trials, '
+        'designed for this loop (`fb_gains="design"`): with the designed output, Γ = D⁻¹(x) of the qbMove twin of '
+        "the linear-springs model (the same arm with qbMove joints at the presets of its springs), and the output "
+        "weight chosen by a learning check: each candidate gets its own design, and the paper's law runs 15 trials "
+        "on the twin with each. Pass: final RMS ≤ 0.01 rad within 15 trials, "
         "at the upright and at rest at the end of the last trial (max |q − q̄| ≤ 0.05 rad, max |q̇| ≤ 0.1 "
         "rad/s), upright after the 2 s settle (max |q − q̄| ≤ 0.05 rad over its last second), mean stiffness "
         "change ≤ β = 2 N m/rad; a row that fails says which criteria it misses. "

@@ -16,8 +16,8 @@ from .._checks import choice, finite_float, float_tuple, positive_int, real_arra
 from .._limits import MAX_DOFS, TRIAL_BUDGET, format_bytes, require_memory, swing_up_bytes, trial_bytes
 from ..analysis import AnalysisReport, analyze, design_output
 from ..analysis.logs import arm_to_dict
-from ..analysis.stabilize import closed_loop_upright_poles, scaled_feedback, upright_zeros
-from ..analysis.swing_design import SwingFeedbackDesign, alpha_candidates, design_models, design_swing_feedback
+from ..analysis.stabilize import closed_loop_upright_poles
+from ..analysis.swing_design import SwingFeedbackDesign
 from ..model.params import ArmParams
 from ..simulate.disturbance import DisturbedArm, InputDisturbance
 from ..simulate.mujoco_plant import ENGINES, MujocoArm, import_mujoco
@@ -28,6 +28,7 @@ from ..system.lab import Lab, as_lab
 from ..system.output import describe_output, output_matrix
 from ..system.reference import MinimumJerk
 from .base import Learner, Problem, feedback_dict, get_method, method_options, options_dict
+from .designed import designed_feedback
 from .guesses import INITIAL_GUESSES
 from .guesses import initial_guess as make_initial_guess
 from .result import LearningResult
@@ -585,7 +586,7 @@ def swing_up(
     fb_design: SwingFeedbackDesign | None = None
     if design_fb:
         phase("designing the feedback on the sampled closed loop along the swing")
-        fb_design, fb_gains, fb_scale, output, options = _designed_feedback(
+        fb_design, fb_gains, fb_scale, output, options = designed_feedback(
             nom,
             arm,
             output,
@@ -733,173 +734,6 @@ def swing_up(
     run.report = rep
     run.elapsed = time.perf_counter() - t_start  # the design and any warm start count
     return resume_learning(run, progress=progress, on_trial=on_trial)
-
-
-def _designed_feedback(
-    nom,
-    arm,
-    output,
-    *,
-    tf,
-    hold,
-    dt,
-    mode,
-    bandwidth,
-    fb_scale,
-    initial_guess,
-    method,
-    options,
-    seed,
-    noise,
-    lab,
-    iterations,
-):
-    """``fb_gains="design"``: the design, and the gains, scale, output and options of the run it gives.
-
-    With ``output="auto"`` each candidate weight alpha of ``y = q_1 + alpha (q_2 + ...)``
-    (:func:`~compliant_ilc.analysis.swing_design.alpha_candidates`) gets its own design, and a
-    learning check chooses among them (:func:`_learning_check`); the design's ``check`` lists it.
-    """
-    if isinstance(output, str) and output == "auto":
-        outputs = [_weights(arm.n, a) for a in alpha_candidates(nom)]
-    else:
-        C0 = output_matrix(arm, output)
-        if C0.shape[0] != 1:
-            raise ValueError(f"fb_gains='design' needs a single output, got {C0.shape[0]}")
-        outputs = [C0[0]]
-    t = time_grid(tf + hold, dt)
-    found = []
-    for w in outputs:
-        C = w[None, :]
-        zeros = upright_zeros(nom, C)
-        sign = -1.0 if zeros.size and float(np.max(zeros.real)) > 1e-9 else 1.0
-        yd = MinimumJerk(y_i=tuple(C @ np.zeros(arm.n)), y_f=tuple(C @ arm.upright()), tf=tf, hold=hold)(t, 2)
-        u0 = make_initial_guess(initial_guess, nom, C, yd)
-        d = design_swing_feedback(
-            nom,
-            yd,
-            u0,
-            output=w,
-            dt=dt,
-            mode=mode,
-            bandwidth=bandwidth,
-            sign=sign,
-            seed=seed,
-            noise=noise,
-            gamma="auto" if sign < 0 and method == "norm-optimal" else "dinv",
-            lab=lab,
-        )
-        found.append((d, C, yd, u0))
-    if len(found) > 1:
-        trials = min(iterations, _CHECK_TRIALS)
-        check = [
-            _learning_check(
-                nom,
-                C,
-                yd,
-                u0,
-                d.feedback,
-                trials=trials,
-                method=method,
-                options=options,
-                tf=tf,
-                dt=dt,
-                mode=mode,
-                bandwidth=bandwidth,
-                fb_scale=fb_scale,
-                lab=lab,
-                noise=noise,
-                seed=seed,
-            )
-            for d, C, yd, u0 in found
-        ]
-        # Proposition 1 first, then what the learning made of the swing-up
-        k = min(range(len(found)), key=lambda i: (not found[i][0].within_beta, check[i][-1]))
-        d = dataclasses.replace(
-            found[k][0],
-            check=tuple((float(f[0].weights[1]), *c) for f, c in zip(found, check, strict=True)),
-            check_trials=trials,
-        )
-    else:
-        d = found[0][0]
-    fb = d.feedback
-    weights = [float(x) for x in d.weights]
-    if method == "norm-optimal" and getattr(options, "feedback", None) == "auto":
-        chosen = scaled_feedback(fb, fb_scale) if fb_scale != 1.0 else fb  # a constant Gamma too
-        options = dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else chosen)
-    out = weights if isinstance(output, str) and output == "auto" else output
-    return d, fb.gains, fb_scale * fb.scale, out, options
-
-
-#: At most this many trials in the learning check that chooses the designed output.
-_CHECK_TRIALS = 15
-#: The check's tolerances, those of :meth:`LearningResult.swung_up`: RMS [rad], end |q - q_up| [rad], end |qd| [rad/s].
-_CHECK_TOL = (1e-2, 0.05, 0.1)
-
-
-def _learning_check(
-    nom, C, yd, u0, feedback, *, trials, method, options, tf, dt, mode, bandwidth, fb_scale, lab, noise, seed
-) -> tuple:
-    """The swing-up that ``trials`` trials of the run's own learner make on the arm the nominal stands for.
-
-    The arm is the qbMove twin for the linear-springs model of a qbMove arm
-    (:func:`~compliant_ilc.analysis.swing_design.design_models`), else the nominal itself; the trials
-    run with the designed feedback, the laboratory and the noise of the run. Returns
-    ``(rms, end_q, end_qd, score)`` of the last trial: the RMS over the transition [rad], the largest
-    ``|q - q_up|`` [rad] and ``|qd|`` [rad/s] at its end, and the largest of the three over its
-    tolerance of :meth:`LearningResult.swung_up` (below 1: it swung up). inf when a trial leaves the
-    bounds or the learning cannot be set up.
-
-    The design judges the feedback on the first trial; this judges what the learning makes of it,
-    which differs between outputs where the feedback's requirements do not: on the emulated qbMove
-    experiments, outputs far from the actuated joint met every requirement of the design and then
-    diverged after three to eight trials, or tracked and ended moving.
-    """
-    bad = (math.inf, math.inf, math.inf, math.inf)
-    law = get_method(method)
-    problem = Problem(
-        nominal=nom,
-        C=C,
-        yd=yd,
-        dt=dt,
-        tf=tf,
-        u0=u0,
-        fb_gains=feedback.gains,
-        fb_scale=fb_scale * feedback.scale,
-        mode=mode,
-        bandwidth=bandwidth,
-        lab=lab,
-        fb_model=feedback.model,
-    )
-    if method == "norm-optimal" and getattr(options, "feedback", None) == "auto":
-        fb = scaled_feedback(feedback, fb_scale) if fb_scale != 1.0 else feedback
-        options = dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else fb)
-    arm = design_models(nom, uncertainty=0.0)[-1]
-    try:
-        setup = law.build(problem, options)
-        plant = SimulatedArm(
-            arm, reference=yd, dt=dt, output=C, feedback=setup.feedback, nominal=nom, noise=noise, seed=seed, lab=lab
-        )
-        for j in range(trials):
-            tr = plant.run(setup.learner.feedforward())
-            if not tr.ok:
-                return bad
-            if j + 1 < trials:
-                setup.learner.update(tr.record)
-    except ValueError:
-        return bad
-    track = tr.t <= tf + 1e-12
-    rms = float(np.sqrt(np.mean((yd[track, 0, :] - tr.y[track, 0, :]) ** 2)))
-    end_q = float(np.max(np.abs(tr.q[-1] - arm.upright())))
-    end_qd = float(np.max(np.abs(tr.qd[-1])))
-    score = max(rms / _CHECK_TOL[0], end_q / _CHECK_TOL[1], end_qd / _CHECK_TOL[2])
-    return rms, end_q, end_qd, score
-
-
-def _weights(n: int, alpha: float) -> np.ndarray:
-    w = np.full(n, float(alpha))
-    w[0] = 1.0
-    return w
 
 
 def check_run_size(
