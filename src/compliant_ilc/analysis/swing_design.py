@@ -8,7 +8,9 @@ closed loop of the trials (:func:`~compliant_ilc.simulate.kernels.closed_loop_sa
 plant, input held over a sample, the measured-mode filter and whatever else the sample holds),
 for a set of design models (the nominal model, its qbMove twin when the nominal is the
 linear-springs model of a qbMove arm, and draws of +-``uncertainty`` around each), along the
-first trial of the run (the initial guess plus the feedback), and at the upright.
+first trial of the run (the initial guess plus the feedback), and at the upright. For the
+linear-springs model of a qbMove arm, Gamma inverts D(x) of its qbMove twin (``gamma_model``),
+which carries the stiffening of the joints along the swing that Proposition 1 bounds.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from ..system.lab import as_lab
 from ._results import Summarized, _feedback_dict, _floats, _fmt_gains, _num
 from .stabilize import _constant_form, upright_zeros
 
-__all__ = ["SwingFeedbackDesign", "alpha_candidates", "design_swing_feedback", "design_models"]
+__all__ = ["SwingFeedbackDesign", "alpha_candidates", "alpha_weights", "design_swing_feedback", "design_models"]
 
 #: Coarse grid of the search: Ups_0, Ups_1, Ups_2 (Gamma = D^{-1}; Ups_2 enters through P = 1 + Ups_2).
 _GRID_UPS0 = (3.0, 6.0, 12.0, 24.0, 48.0, 96.0)
@@ -296,7 +298,8 @@ def design_models(nominal: ArmParams, *, uncertainty: float = 0.1, draws: int = 
     return out
 
 
-def _weights_family(n: int, alpha: float) -> np.ndarray:
+def alpha_weights(n: int, alpha: float) -> np.ndarray:
+    """The weights ``(1, alpha, ..., alpha)`` of ``y = q_1 + alpha (q_2 + ... + q_n)``, shape (n,)."""
     w = np.full(n, float(alpha))
     w[0] = 1.0
     return w
@@ -321,7 +324,7 @@ def _alpha_range(nominal: ArmParams, lo=0.0, hi=1.5, points=31, zero_margin=0.5)
     good = []
     for a in np.linspace(lo, hi, points):
         try:
-            z = upright_zeros(nominal, _weights_family(nominal.n, a)[None, :])
+            z = upright_zeros(nominal, alpha_weights(nominal.n, a)[None, :])
         except (ValueError, np.linalg.LinAlgError):
             continue
         if z.size == 0 or float(np.max(z.real)) < -zero_margin:
@@ -359,7 +362,7 @@ class _Evaluator:
         if hit is not None and (hit["full"] or not full):
             return hit
         n = self.nominal.n
-        w = _weights_family(n, alpha)
+        w = alpha_weights(n, alpha)
         C = w[None, :]
         try:
             fb = self.feedback(ups, C)
@@ -511,7 +514,10 @@ def _score(r, beta, min_margin, max_static):
     The decay is the mean of the worst-case margin and the mean decay along the swing (a loop
     that damps the whole swing, not only its worst window, leaves the learning less to
     correct); it counts up to :data:`_MARGIN_ENOUGH`; beyond, a smaller static gain (a smaller
-    offset of the upright for an offset of the input) is worth more than a faster decay.
+    offset of the upright for an offset of the input) is worth more than a faster decay, and a
+    softer feedback (half the stiffness change over beta) too: a lower static gain is bought with
+    stiffness, and the stiffness change measured along the first trial grows along the learned
+    ones (on a 30 deg qbMove arm the design's 1.86 N m/rad became 2.06 by the last trial).
     """
     if not r["ok"]:
         return -1e6 + 1e3 * r["fail_t"]
@@ -523,7 +529,8 @@ def _score(r, beta, min_margin, max_static):
     pen += 10.0 * max(0.0, r["static"] / max_static - 1.0)
     pen += 10.0 * max(0.0, min_margin - margin)
     pen += 10.0 * max(0.0, r["offset"] / _OFFSET_TOL - 1.0)
-    return min(decay, _MARGIN_ENOUGH) - r["static"] / max_static - r["offset"] / _OFFSET_TOL - pen
+    soft = 0.5 * r["stiffness"] / beta if beta > 0 else 0.0
+    return min(decay, _MARGIN_ENOUGH) - r["static"] / max_static - soft - r["offset"] / _OFFSET_TOL - pen
 
 
 def design_swing_feedback(
@@ -636,7 +643,9 @@ def design_swing_feedback(
     is ``-max`` of (ii) and (iii) over the models. The search screens a grid of
     ``(alpha, Ups)`` on (i), (iii) and (iv), evaluates the best few in full, and refines the best
     with Nelder-Mead (:func:`scipy.optimize.minimize`) on the margin with penalties for the
-    stiffness bound, the static gain and the required margin.
+    stiffness bound, the static gain and the required margin; the objective counts the mean of
+    the margin and of the mean decay along the trial (minus the mean window growth), so that of
+    two loops with the same worst window the one that damps the rest of the swing wins.
     """
     t_start = time.perf_counter()
     if not isinstance(nominal, ArmParams):

@@ -50,8 +50,9 @@ def _swingup_parser(sub):
         "--fb-gains",
         type=_gains_or_design("--fb-gains"),
         default=(200.0, 40.0, 1.0),
-        help="feedback Ups_0,Ups_1,Ups_2 (Table I), or 'design': chosen (with the output weight for "
-        "--output auto) on the sampled closed loop along the swing, printed before learning",
+        help="feedback Ups_0,Ups_1,Ups_2 (Table I), or 'design': chosen on the sampled closed loop along "
+        "the swing (with --output auto, one design per output weight and a learning check on the model "
+        "chooses among them), printed before learning",
     )
     p.add_argument(
         "--ff-gains",

@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from ..analysis.stabilize import scaled_feedback, upright_zeros
-from ..analysis.swing_design import alpha_candidates, design_models, design_swing_feedback
+from ..analysis.swing_design import alpha_candidates, alpha_weights, design_models, design_swing_feedback
 from ..simulate.plant import SimulatedArm
 from ..simulate.trial import time_grid
 from ..system.output import output_matrix
@@ -52,7 +52,7 @@ def designed_feedback(
     learning check chooses among them (:func:`learning_check`); the design's ``check`` lists it.
     """
     if isinstance(output, str) and output == "auto":
-        outputs = [_weights(arm.n, a) for a in alpha_candidates(nom)]
+        outputs = [alpha_weights(arm.n, a) for a in alpha_candidates(nom)]
     else:
         C0 = output_matrix(arm, output)
         if C0.shape[0] != 1:
@@ -188,9 +188,3 @@ def learning_check(
     end_qd = float(np.max(np.abs(tr.qd[-1])))
     score = max(rms / _CHECK_TOL[0], end_q / _CHECK_TOL[1], end_qd / _CHECK_TOL[2])
     return rms, end_q, end_qd, score
-
-
-def _weights(n: int, alpha: float) -> np.ndarray:
-    w = np.full(n, float(alpha))
-    w[0] = 1.0
-    return w

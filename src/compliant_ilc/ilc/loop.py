@@ -395,8 +395,12 @@ def swing_up(
         output's weight alpha) on the sampled closed loop of the trials along the swing, over
         the nominal model, its qbMove twin and draws around them
         (:func:`~compliant_ilc.analysis.swing_design.design_swing_feedback`); for an output
-        that is non-minimum phase at the nominal upright, with Gamma = -D^-1. The design's
-        summary is among the diagnostics before learning, and ``config["fb_design"]`` holds it.
+        that is non-minimum phase at the nominal upright, with Gamma = -D^-1; for the
+        linear-springs model of a qbMove arm, Gamma inverts the qbMove twin's D(x). With
+        ``output="auto"`` each candidate alpha gets its own design and a learning check (the
+        run's learner on the twin or the nominal, :func:`~compliant_ilc.ilc.designed.learning_check`)
+        chooses among them. The design's summary is among the diagnostics before learning, and
+        ``config["fb_design"]`` holds it.
     initial_guess : {"zero", "reference", "computed-torque"}
         u_0 (Sec. IV-A, eq. 40), computed from the nominal model.
     noise : float
