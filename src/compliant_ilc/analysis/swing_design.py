@@ -514,10 +514,7 @@ def _score(r, beta, min_margin, max_static):
     The decay is the mean of the worst-case margin and the mean decay along the swing (a loop
     that damps the whole swing, not only its worst window, leaves the learning less to
     correct); it counts up to :data:`_MARGIN_ENOUGH`; beyond, a smaller static gain (a smaller
-    offset of the upright for an offset of the input) is worth more than a faster decay, and a
-    softer feedback (half the stiffness change over beta) too: a lower static gain is bought with
-    stiffness, and the stiffness change measured along the first trial grows along the learned
-    ones (on a 30 deg qbMove arm the design's 1.86 N m/rad became 2.06 by the last trial).
+    offset of the upright for an offset of the input) is worth more than a faster decay.
     """
     if not r["ok"]:
         return -1e6 + 1e3 * r["fail_t"]
@@ -529,8 +526,7 @@ def _score(r, beta, min_margin, max_static):
     pen += 10.0 * max(0.0, r["static"] / max_static - 1.0)
     pen += 10.0 * max(0.0, min_margin - margin)
     pen += 10.0 * max(0.0, r["offset"] / _OFFSET_TOL - 1.0)
-    soft = 0.5 * r["stiffness"] / beta if beta > 0 else 0.0
-    return min(decay, _MARGIN_ENOUGH) - r["static"] / max_static - soft - r["offset"] / _OFFSET_TOL - pen
+    return min(decay, _MARGIN_ENOUGH) - r["static"] / max_static - r["offset"] / _OFFSET_TOL - pen
 
 
 def design_swing_feedback(

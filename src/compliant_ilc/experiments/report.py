@@ -820,7 +820,7 @@ def experiments_section(outdir, results) -> list[str]:
         'designed for this loop (`fb_gains="design"`): with the designed output, Γ = D⁻¹(x) of the qbMove twin of '
         "the linear-springs model (the same arm with qbMove joints at the presets of its springs), and the output "
         "weight chosen by a learning check: each candidate gets its own design, and the paper's law runs 15 trials "
-        "on the twin with each. Pass: final RMS ≤ 0.01 rad within 15 trials, "
+        "with each on the twin and on a ±10% draw around it. Pass: final RMS ≤ 0.01 rad within 15 trials, "
         "at the upright and at rest at the end of the last trial (max |q − q̄| ≤ 0.05 rad, max |q̇| ≤ 0.1 "
         "rad/s), upright after the 2 s settle (max |q − q̄| ≤ 0.05 rad over its last second), mean stiffness "
         "change ≤ β = 2 N m/rad; a row that fails says which criteria it misses. "

@@ -127,6 +127,8 @@ def designed_feedback(
 
 #: At most this many trials in the learning check that chooses the designed output.
 _CHECK_TRIALS = 15
+#: Parameter spread of the check's second arm (the design's: :func:`design_models`).
+_CHECK_UNCERTAINTY = 0.1
 #: The check's tolerances, those of :meth:`LearningResult.swung_up`: RMS [rad], end |q - q_up| [rad], end |qd| [rad/s].
 _CHECK_TOL = (1e-2, 0.05, 0.1)
 
@@ -137,8 +139,9 @@ def learning_check(
     """The swing-up that ``trials`` trials of the run's own learner make on the arm the nominal stands for.
 
     The arm is the qbMove twin for the linear-springs model of a qbMove arm
-    (:func:`~compliant_ilc.analysis.swing_design.design_models`), else the nominal itself; the trials
-    run with the designed feedback, the laboratory and the noise of the run. Returns
+    (:func:`~compliant_ilc.analysis.swing_design.design_models`), else the nominal itself, and a
+    draw of +-10% of its parameters around it (seeded by ``seed``); the trials run with the
+    designed feedback, the laboratory and the noise of the run. Returns, for the worse of the two,
     ``(rms, end_q, end_qd, score)`` of the last trial: the RMS over the transition [rad], the largest
     ``|q - q_up|`` [rad] and ``|qd|`` [rad/s] at its end, and the largest of the three over its
     tolerance of :meth:`LearningResult.swung_up` (below 1: it swung up). inf when a trial leaves the
@@ -169,22 +172,27 @@ def learning_check(
         fb = scaled_feedback(feedback, fb_scale) if fb_scale != 1.0 else feedback
         options = dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else fb)
     arm = design_models(nom, uncertainty=0.0)[-1]
-    try:
-        setup = law.build(problem, options)
-        plant = SimulatedArm(
-            arm, reference=yd, dt=dt, output=C, feedback=setup.feedback, nominal=nom, noise=noise, seed=seed, lab=lab
-        )
-        for j in range(trials):
-            tr = plant.run(setup.learner.feedforward())
-            if not tr.ok:
-                return bad
-            if j + 1 < trials:
-                setup.learner.update(tr.record)
-    except ValueError:
-        return bad
-    track = tr.t <= tf + 1e-12
-    rms = float(np.sqrt(np.mean((yd[track, 0, :] - tr.y[track, 0, :]) ** 2)))
-    end_q = float(np.max(np.abs(tr.q[-1] - arm.upright())))
-    end_qd = float(np.max(np.abs(tr.qd[-1])))
-    score = max(rms / _CHECK_TOL[0], end_q / _CHECK_TOL[1], end_qd / _CHECK_TOL[2])
-    return rms, end_q, end_qd, score
+    worst = (0.0, 0.0, 0.0, -math.inf)
+    # the arm and a draw of +-10% around it (the design's uncertainty): the worst of the two
+    for p in (arm, arm.perturbed(np.random.default_rng(seed), _CHECK_UNCERTAINTY)):
+        try:
+            setup = law.build(problem, options)
+            plant = SimulatedArm(
+                p, reference=yd, dt=dt, output=C, feedback=setup.feedback, nominal=nom, noise=noise, seed=seed, lab=lab
+            )
+            for j in range(trials):
+                tr = plant.run(setup.learner.feedforward())
+                if not tr.ok:
+                    return bad
+                if j + 1 < trials:
+                    setup.learner.update(tr.record)
+        except ValueError:
+            return bad
+        track = tr.t <= tf + 1e-12
+        rms = float(np.sqrt(np.mean((yd[track, 0, :] - tr.y[track, 0, :]) ** 2)))
+        end_q = float(np.max(np.abs(tr.q[-1] - p.upright())))
+        end_qd = float(np.max(np.abs(tr.qd[-1])))
+        score = max(rms / _CHECK_TOL[0], end_q / _CHECK_TOL[1], end_qd / _CHECK_TOL[2])
+        if score > worst[-1]:
+            worst = (rms, end_q, end_qd, score)
+    return worst
