@@ -97,9 +97,10 @@ class SwingFeedbackDesign(Summarized):
         When the output was chosen by a learning check (``swing_up(..., fb_gains="design",
         output="auto")``): per candidate, ``(alpha, rms, end_q, end_qd, score)`` of the last of
         ``check_trials`` trials of the run's learner on the arm the nominal stands for (its qbMove
-        twin, or the nominal itself): RMS over the transition [rad], ``max |q - q_up|`` [rad] and
-        ``max |qd|`` [rad/s] at its end, and the largest of the three over its tolerance
-        (0.01 rad, 0.05 rad, 0.1 rad/s; below 1: swung up); empty otherwise.
+        twin, or the nominal itself) and a +-10% draw around it, the worse of the two: RMS over
+        the transition [rad], ``max |q - q_up|`` [rad] and ``max |qd|`` [rad/s] at its end, and
+        the largest of the three over its tolerance (0.01 rad, 0.05 rad, 0.1 rad/s; below 1:
+        swung up); empty otherwise.
     check_trials : int
         Trials of that check (0 without one).
     stable, within_beta, static_ok, meets : bool
@@ -185,8 +186,8 @@ class SwingFeedbackDesign(Summarized):
             )
             lines.append(
                 f"  Output chosen by a learning check ({self.check_trials} trials of the run's learner, each alpha "
-                f"with its own design, on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'};"
-                f" the last trial): {runs}."
+                f"with its own design, on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'}"
+                f" and a +-10% draw around it; the worse last trial): {runs}."
             )
         if self.meets:
             lines.append("  These gains meet the margin, the static gain and the stiffness bound.")

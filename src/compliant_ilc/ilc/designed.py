@@ -44,6 +44,7 @@ def designed_feedback(
     noise,
     lab,
     iterations,
+    phase=None,
 ):
     """``fb_gains="design"``: the design, and the gains, scale, output and options of the run it gives.
 
@@ -84,29 +85,32 @@ def designed_feedback(
         found.append((d, C, yd, u0))
     if len(found) > 1:
         trials = min(iterations, _CHECK_TRIALS)
-        check = [
-            learning_check(
-                nom,
-                C,
-                yd,
-                u0,
-                d.feedback,
-                trials=trials,
-                method=method,
-                options=options,
-                tf=tf,
-                dt=dt,
-                mode=mode,
-                bandwidth=bandwidth,
-                fb_scale=fb_scale,
-                lab=lab,
-                noise=noise,
-                seed=seed,
+        check = []
+        for i, (d, C, yd, u0) in enumerate(found):
+            if phase is not None:
+                phase(f"learning check of output {i + 1} of {len(found)}: {trials} trials on two models")
+            check.append(
+                learning_check(
+                    nom,
+                    C,
+                    yd,
+                    u0,
+                    d.feedback,
+                    trials=trials,
+                    method=method,
+                    options=options,
+                    tf=tf,
+                    dt=dt,
+                    mode=mode,
+                    bandwidth=bandwidth,
+                    fb_scale=fb_scale,
+                    lab=lab,
+                    noise=noise,
+                    seed=seed,
+                )
             )
-            for d, C, yd, u0 in found
-        ]
         # Proposition 1 first, then what the learning made of the swing-up
-        k = min(range(len(found)), key=lambda i: (not found[i][0].within_beta, check[i][-1]))
+        k = min(range(len(found)), key=lambda c: (not found[c][0].within_beta, check[c][-1]))
         d = dataclasses.replace(
             found[k][0],
             check=tuple((float(f[0].weights[1]), *c) for f, c in zip(found, check, strict=True)),

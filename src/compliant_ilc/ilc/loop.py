@@ -607,6 +607,7 @@ def swing_up(
             noise=noise,
             lab=lab,
             iterations=iterations,
+            phase=phase,
         )
     if engine == "mujoco":
         phase("loading MuJoCo and the compiled controller of its trials (compiled on the first run)")
