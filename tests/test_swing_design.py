@@ -240,3 +240,22 @@ def test_designed_output_is_chosen_by_a_learning_check():
     # a fixed output has no check
     fixed = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=1)
     assert fixed.config["fb_design"]["check"] == [] and fixed.config["weights"][0][1] == pytest.approx(0.3)
+
+
+def test_learning_check_scores_a_diverging_output_as_inf():
+    """A feedback of the wrong sign blows the check's trials up: the check says inf, not a number."""
+    from compliant_ilc.ilc.base import method_options
+    from compliant_ilc.ilc.designed import learning_check
+    from compliant_ilc.system.feedback import Feedback
+
+    arm = ArmParams.paper(2)
+    C = np.array([[1.0, 0.3]])
+    yd = _task(tf=2.0)
+    u0 = np.zeros((yd.shape[0], 1))
+    kw = dict(method="paper", options=method_options("paper"), tf=2.0, dt=1e-3, mode="model", bandwidth=40.0)
+    kw.update(fb_scale=1.0, lab=None, noise=0.0, seed=0)
+    good = learning_check(arm, C, yd, u0, Feedback(gains=(50.0, 8.0, 0.5)), trials=2, **kw)
+    assert all(math.isfinite(x) for x in good)
+    assert good[-1] == pytest.approx(max(good[0] / 1e-2, good[1] / 0.05, good[2] / 0.1))
+    bad = learning_check(arm, C, yd, u0, Feedback(gains=(50.0, 8.0, 0.5), scale=-1.0), trials=2, **kw)
+    assert bad == (math.inf,) * 4
