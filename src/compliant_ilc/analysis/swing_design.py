@@ -34,7 +34,14 @@ from ..system.lab import as_lab
 from ._results import Summarized, _feedback_dict, _floats, _fmt_gains, _num
 from .stabilize import _constant_form, upright_zeros
 
-__all__ = ["SwingFeedbackDesign", "alpha_candidates", "alpha_weights", "design_swing_feedback", "design_models"]
+__all__ = [
+    "SwingFeedbackDesign",
+    "alpha_candidates",
+    "alpha_weights",
+    "design_swing_feedback",
+    "design_models",
+    "qbmove_twin",
+]
 
 #: Coarse grid of the search: Ups_0, Ups_1, Ups_2 (Gamma = D^{-1}; Ups_2 enters through P = 1 + Ups_2).
 _GRID_UPS0 = (3.0, 6.0, 12.0, 24.0, 48.0, 96.0)
@@ -266,13 +273,30 @@ class SwingFeedbackDesign(Summarized):
         )
 
 
+def qbmove_twin(nominal: ArmParams) -> ArmParams | None:
+    """The qbMove arm a linear-springs model stands for, or None.
+
+    For a nominal with linear springs and a motor-equilibrium input (the linear-springs model of
+    a qbMove arm, Sec. IV-B): the same arm with qbMove joints at the presets whose
+    zero-deflection stiffness is the nominal spring's, whose stiffness changes along the swing
+    with the deflection as the hardware's does. None for any other nominal.
+    """
+    if nominal.elastic != "linear" or nominal.input != "equilibrium":
+        return None
+    assert nominal.stiffness is not None  # linear springs carry their stiffness
+    floor = 2 * _el.QBMOVE_KAPPA * _el.QBMOVE_IOTA
+    return nominal.replace(
+        elastic="qbmove",
+        stiffness=None,
+        theta_s=tuple(_el.qbmove_preset(max(float(k), floor)) for k in nominal.stiffness),
+    )
+
+
 def design_models(nominal: ArmParams, *, uncertainty: float = 0.1, draws: int = 1, seed: int = 0) -> list:
     """The models a design is judged on: the nominal, its qbMove twin, and draws around each.
 
-    The twin is added when the nominal has linear springs and a motor-equilibrium input (the
-    linear-springs model of a qbMove arm, Sec. IV-B): the same arm with qbMove joints at the
-    presets whose zero-deflection stiffness is the nominal spring's, whose stiffness changes
-    along the swing with the deflection as the hardware's does. Each base model gets ``draws``
+    The twin (:func:`qbmove_twin`) is added when the nominal is the linear-springs model of a
+    qbMove arm. Each base model gets ``draws``
     copies with every parameter scaled in ``[1 - uncertainty, 1 + uncertainty]``
     (:meth:`ArmParams.perturbed`, seeded).
     """
@@ -280,17 +304,8 @@ def design_models(nominal: ArmParams, *, uncertainty: float = 0.1, draws: int = 
     if uncertainty >= 1.0:
         raise ValueError(f"uncertainty must be in [0, 1), got {uncertainty!r}")
     draws = positive_int("draws", draws, minimum=0)
-    base = [nominal]
-    if nominal.elastic == "linear" and nominal.input == "equilibrium":
-        assert nominal.stiffness is not None  # linear springs carry their stiffness
-        floor = 2 * _el.QBMOVE_KAPPA * _el.QBMOVE_IOTA
-        base.append(
-            nominal.replace(
-                elastic="qbmove",
-                stiffness=None,
-                theta_s=tuple(_el.qbmove_preset(max(float(k), floor)) for k in nominal.stiffness),
-            )
-        )
+    twin = qbmove_twin(nominal)
+    base = [nominal] if twin is None else [nominal, twin]
     rng = np.random.default_rng(seed)
     out = list(base)
     if uncertainty > 0:
@@ -312,7 +327,11 @@ def alpha_candidates(nominal: ArmParams) -> list:
     Three quantiles (10%, 40%, 70%) of the alphas in [0, 1.5] whose upright zeros lie left of
     -0.5 1/s (Assumption A6 with margin); fewer when fewer qualify. ValueError when none does.
     """
-    alphas = _alpha_range(nominal)
+    return _picks(_alpha_range(nominal))
+
+
+def _picks(alphas: list) -> list:
+    """:func:`alpha_candidates` of the admissible ``alphas``."""
     if not alphas:
         raise ValueError("output='auto': no alpha in [0, 1.5] gives a minimum-phase output at the upright")
     if len(alphas) <= 2:
@@ -676,15 +695,14 @@ def design_swing_feedback(
         raise ValueError(f"window must not exceed the trial ({(yd.shape[0] - 1) * dt:g} s), got {window!r}")
     if isinstance(gamma_model, str):
         choice("gamma_model", gamma_model, ("auto",))
-        twins = design_models(nominal, uncertainty=0.0)
-        gamma_model = twins[1] if len(twins) > 1 else None
+        gamma_model = qbmove_twin(nominal)
     elif gamma_model is not None:
         if not isinstance(gamma_model, ArmParams):
             raise ValueError(f"gamma_model must be 'auto', an ArmParams or None, got {gamma_model!r}")
         Feedback(model=gamma_model).law_model(nominal)  # the nominal's joints, actuation and input kind
     if models is None:
         models = design_models(nominal, uncertainty=uncertainty, draws=draws, seed=seed)
-        base = len(design_models(nominal, uncertainty=0.0))
+        base = 1 if qbmove_twin(nominal) is None else 2
     else:
         base = 1
         models = list(models)
@@ -695,7 +713,7 @@ def design_swing_feedback(
     if isinstance(output, str):
         choice("output", output, ("auto",))
         alphas = _alpha_range(nominal)
-        pick = np.array(alpha_candidates(nominal))
+        pick = np.array(_picks(alphas))
         a_lo, a_hi = min(alphas), max(alphas)
         fixed_alpha = None
     else:

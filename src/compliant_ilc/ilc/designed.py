@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from ..analysis.stabilize import scaled_feedback, upright_zeros
-from ..analysis.swing_design import alpha_candidates, alpha_weights, design_models, design_swing_feedback
+from ..analysis.swing_design import alpha_candidates, alpha_weights, design_swing_feedback, qbmove_twin
 from ..simulate.plant import SimulatedArm
 from ..simulate.trial import time_grid
 from ..system.output import output_matrix
@@ -121,17 +121,23 @@ def designed_feedback(
     else:
         d = found[0][0]
     fb = d.feedback
-    weights = [float(x) for x in d.weights]
-    if method == "norm-optimal" and getattr(options, "feedback", None) == "auto":
-        chosen = scaled_feedback(fb, fb_scale) if fb_scale != 1.0 else fb  # a constant Gamma too
-        options = dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else chosen)
-    out = weights if isinstance(output, str) and output == "auto" else output
-    return d, fb.gains, fb_scale * fb.scale, out, options
+    out = [float(x) for x in d.weights] if isinstance(output, str) and output == "auto" else output
+    return d, fb.gains, fb_scale * fb.scale, out, _with_feedback(options, method, fb, fb_scale)
+
+
+def _with_feedback(options, method, fb, fb_scale):
+    """The norm-optimal method's options with ``feedback="auto"`` given the designed feedback ``fb``
+    (scaled by ``fb_scale``, a constant Gamma too; none for 0); other options as they are (the
+    paper's law builds its feedback from the gains, scale and model of the :class:`Problem`)."""
+    if method != "norm-optimal" or getattr(options, "feedback", None) != "auto":
+        return options
+    chosen = scaled_feedback(fb, fb_scale) if fb_scale != 1.0 else fb
+    return dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else chosen)
 
 
 #: At most this many trials in the learning check that chooses the designed output.
 _CHECK_TRIALS = 15
-#: Parameter spread of the check's second arm (the design's: :func:`design_models`).
+#: Parameter spread of the check's second arm (the design's draws: ``design_models``).
 _CHECK_UNCERTAINTY = 0.1
 #: The check's tolerances, those of :meth:`LearningResult.swung_up`: RMS [rad], end |q - q_up| [rad], end |qd| [rad/s].
 _CHECK_TOL = (1e-2, 0.05, 0.1)
@@ -143,7 +149,7 @@ def learning_check(
     """The swing-up that ``trials`` trials of the run's own learner make on the arm the nominal stands for.
 
     The arm is the qbMove twin for the linear-springs model of a qbMove arm
-    (:func:`~compliant_ilc.analysis.swing_design.design_models`), else the nominal itself, and a
+    (:func:`~compliant_ilc.analysis.swing_design.qbmove_twin`), else the nominal itself, and a
     draw of +-10% of its parameters around it (seeded by ``seed``); the trials run with the
     designed feedback, the laboratory and the noise of the run. Returns, for the worse of the two,
     ``(rms, end_q, end_qd, score)`` of the last trial: the RMS over the transition [rad], the largest
@@ -172,10 +178,9 @@ def learning_check(
         lab=lab,
         fb_model=feedback.model,
     )
-    if method == "norm-optimal" and getattr(options, "feedback", None) == "auto":
-        fb = scaled_feedback(feedback, fb_scale) if fb_scale != 1.0 else feedback
-        options = dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else fb)
-    arm = design_models(nom, uncertainty=0.0)[-1]
+    options = _with_feedback(options, method, feedback, fb_scale)
+    twin = qbmove_twin(nom)
+    arm = nom if twin is None else twin
     worst = (0.0, 0.0, 0.0, -math.inf)
     # the arm and a draw of +-10% around it (the design's uncertainty): the worst of the two
     for p in (arm, arm.perturbed(np.random.default_rng(seed), _CHECK_UNCERTAINTY)):

@@ -77,8 +77,11 @@ class SampledLoop:
     def set_feedback(self, feedback: Feedback | None):
         """Use ``feedback`` (None: open loop) from now on."""
         self.feedback = feedback
-        # the model the law evaluates (the feedback's own, else the controller's nominal)
-        self.pn = pack(self.nominal if feedback is None else feedback.law_model(self.nominal))
+        # the model the law evaluates (the feedback's own, else the controller's nominal), packed
+        # again only when it changes (a search sets many feedbacks of one model)
+        model = self.nominal if feedback is None else feedback.law_model(self.nominal)
+        if getattr(self, "_law_model", None) is not model:
+            self._law_model, self.pn = model, pack(model)
         self.law = _sk.controller_law(feedback, self.plant.m, self.dt, self.group)
         _, self.Ad, self.Bd = self.law[1]
         n, m = self.plant.n, self.plant.m
