@@ -80,6 +80,9 @@ def test_tip_output_reports_divergence(tmp_path):
         ["swingup", "--iterations", "-1"],
         ["swingup", "--fb-gains", "1,2"],
         ["swingup", "--ff-gains", "1,2,3,4"],
+        ["swingup", "--ff-gains", "50,5,1", "100,10,1"],  # candidates need --fb-gains design
+        ["swingup", "--fb-gains", "design", "--ff-gains", "50,5,1", "100,10"],
+        ["swingup", "--fb-gains", "design", "--method", "norm-optimal", "--ff-gains", "50,5,1", "100,10,1"],
         ["swingup", "--epsilon", "1"],
         ["swingup", "--epsilon", "-0.1"],
         ["swingup", "--noise", "-0.1"],

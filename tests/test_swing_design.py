@@ -242,6 +242,30 @@ def test_designed_output_is_chosen_by_a_learning_check():
     assert fixed.config["fb_design"]["check"] == [] and fixed.config["weights"][0][1] == pytest.approx(0.3)
 
 
+def test_learning_check_chooses_among_several_feedforward_gains():
+    """Several ff_gains with fb_gains="design": each is checked with the design, the run learns with
+    the one whose check came out best, and its record says which."""
+    import compliant_ilc as ci
+
+    cands = [(50.0, 5.0, 1.0), (200.0, 40.0, 1.0), (12.5, 1.25, 1.0)]
+    r = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=3, ff_gains=cands)
+    d = r.config["fb_design"]
+    assert [tuple(c["ff_gains"]) for c in d["check"]] == cands
+    assert all(c["alpha"] == pytest.approx(0.3) for c in d["check"])
+    scores = [c["score"] for c in d["check"]]
+    assert len(set(scores)) == 3  # the gains make a difference the check sees
+    best = cands[int(np.argmin(scores))]
+    assert tuple(d["ff_gains"]) == best and tuple(r.config["method_options"]["ff_gains"]) == best
+    assert any(x.startswith("Output and feedforward gains chosen") and "Chosen: Ups_ff" in x for x in r.diagnostics)
+    # one triple in a list is just the gains; several need the design and the paper's law
+    one = ci.swing_up(2, output=[1.0, 0.3], tf=2.0, iterations=1, ff_gains=[cands[1]])
+    assert tuple(one.config["method_options"]["ff_gains"]) == cands[1]
+    with pytest.raises(ValueError, match="ff_gains: several triples"):
+        ci.swing_up(2, tf=2.0, iterations=1, ff_gains=cands)
+    with pytest.raises(ValueError, match=r"ff_gains\[1\]"):
+        ci.swing_up(2, fb_gains="design", tf=2.0, iterations=1, ff_gains=[cands[0], (1.0, 2.0)])
+
+
 def test_learning_check_scores_a_diverging_output_as_inf():
     """A feedback of the wrong sign blows the check's trials up: the check says inf, not a number."""
     from compliant_ilc.ilc.base import method_options

@@ -100,16 +100,19 @@ class SwingFeedbackDesign(Summarized):
     elapsed : float
         Wall time of the design [s]; with a learning check, of every candidate output's design
         and the check.
-    check : tuple of (float, float, float, float, float)
-        When the output was chosen by a learning check (``swing_up(..., fb_gains="design",
-        output="auto")``): per candidate, ``(alpha, rms, end_q, end_qd, score)`` of the last of
+    check : tuple of (float, tuple or None, float, float, float, float)
+        When the output (or the paper's feedforward gains) was chosen by a learning check
+        (``swing_up(..., fb_gains="design")`` with ``output="auto"`` or several ``ff_gains``):
+        per candidate, ``(alpha, ff_gains, rms, end_q, end_qd, score)`` of the last of
         ``check_trials`` trials of the run's learner on the arm the nominal stands for (its qbMove
         twin, or the nominal itself) and a +-10% draw around it, the worse of the two: RMS over
         the transition [rad], ``max |q - q_up|`` [rad] and ``max |qd|`` [rad/s] at its end, and
         the largest of the three over its tolerance (0.01 rad, 0.05 rad, 0.1 rad/s; below 1:
-        swung up); empty otherwise.
+        swung up); ``ff_gains`` is None when they were not among the candidates. Empty otherwise.
     check_trials : int
         Trials of that check (0 without one).
+    ff_gains : tuple of 3 floats or None
+        The paper's feedforward gains the check chose (None when they were not among its candidates).
     stable, within_beta, static_ok, meets : bool
         Properties: margin >= min_margin; stiffness <= beta; static gain <= its bound; all three.
     """
@@ -134,6 +137,7 @@ class SwingFeedbackDesign(Summarized):
     elapsed: float
     check: tuple = ()
     check_trials: int = 0
+    ff_gains: tuple | None = None
 
     @property
     def stable(self) -> bool:
@@ -189,12 +193,16 @@ class SwingFeedbackDesign(Summarized):
         ]
         if self.check:
             runs = "; ".join(
-                f"alpha {a:.3g}: RMS {r:.2g} rad, end {q:.2g} rad, {qd:.2g} rad/s" for a, r, q, qd, _ in self.check
+                f"alpha {a:.3g}{'' if ff is None else ', Ups_ff ' + _fmt_gains(ff)}: RMS {r:.2g} rad, "
+                f"end {q:.2g} rad, {qd:.2g} rad/s"
+                for a, ff, r, q, qd, _ in self.check
             )
+            what = "Output" if all(ff is None for _, ff, *_ in self.check) else "Output and feedforward gains"
             lines.append(
-                f"  Output chosen by a learning check ({self.check_trials} trials of the run's learner, each alpha "
+                f"  {what} chosen by a learning check ({self.check_trials} trials of the run's learner, each alpha "
                 f"with its own design, on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'}"
                 f" and a +-10% draw around it; the worse last trial): {runs}."
+                + ("" if self.ff_gains is None else f" Chosen: Ups_ff = {_fmt_gains(self.ff_gains)}.")
             )
         if self.meets:
             lines.append("  These gains meet the margin, the static gain and the stiffness bound.")
@@ -221,7 +229,8 @@ class SwingFeedbackDesign(Summarized):
             ``growth``, ``decay``, ``abscissa`` [1/s], ``static_gain``, ``offset`` [rad], ``stiffness``,
             ``stiffness_max``, ``beta`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
             ``window_growth`` [1/s], ``models``, ``evaluated``, ``elapsed`` [s], ``check`` (alpha,
-            rms, end_q, end_qd, score per candidate output), ``check_trials`` and the verdicts
+            ff_gains, rms, end_q, end_qd, score per candidate), ``check_trials``, ``ff_gains`` (the
+            check's choice, or None) and the verdicts
             ``stable``, ``within_beta``, ``static_ok``, ``meets``.
         """
         return dict(
@@ -248,10 +257,18 @@ class SwingFeedbackDesign(Summarized):
             evaluated=int(self.evaluated),
             elapsed=float(self.elapsed),
             check=[
-                dict(alpha=float(a), rms=_num(r), end_q=_num(q), end_qd=_num(qd), score=_num(sc))
-                for a, r, q, qd, sc in self.check
+                dict(
+                    alpha=float(a),
+                    ff_gains=None if ff is None else _floats(ff),
+                    rms=_num(r),
+                    end_q=_num(q),
+                    end_qd=_num(qd),
+                    score=_num(sc),
+                )
+                for a, ff, r, q, qd, sc in self.check
             ],
             check_trials=int(self.check_trials),
+            ff_gains=None if self.ff_gains is None else _floats(self.ff_gains),
         )
 
     def plot(self, *, ax=None, **kw):

@@ -57,8 +57,10 @@ def _swingup_parser(sub):
     p.add_argument(
         "--ff-gains",
         type=_floats("--ff-gains", 3),
+        nargs="+",
         default=None,
-        help="feedforward Ups_0,Ups_1,Ups_2 (Table I; method paper, default 50,5,1)",
+        help="feedforward Ups_0,Ups_1,Ups_2 (Table I; method paper, default 50,5,1); with --fb-gains design, "
+        "several triples (space-separated) for the learning check to choose from",
     )
     p.add_argument(
         "--epsilon",
@@ -322,8 +324,19 @@ def _method_options(args) -> dict:
             v = None  # 0 switches the Q filter off
         if name == "refine":
             v = {"on": True, "off": False}.get(v, v)
+        if name == "ff_gains" and len(v) > 1 and args.fb_gains != "design":
+            raise UsageError(f"--ff-gains: {len(v)} triples (candidates of the learning check) need --fb-gains design")
+        if name == "ff_gains":
+            v = v[0] if len(v) == 1 else tuple(v)
         opts[name] = v
     return opts
+
+
+def _first_ff_gains(opts: dict) -> dict:
+    """``opts`` with the first of several ``ff_gains`` (the learning check's candidates; the
+    run's size does not depend on which it chooses)."""
+    g = opts.get("ff_gains")
+    return {**opts, "ff_gains": g[0]} if g is not None and isinstance(g[0], tuple) else opts
 
 
 #: Options of ``swingup`` that --resume may be combined with (they do not change the run).
@@ -417,7 +430,7 @@ def _cmd_swingup(args, out, err):
             iterations=args.iterations,
             settle=args.settle,
             method=args.method,
-            options=method_options(args.method, **opts),
+            options=method_options(args.method, **_first_ff_gains(opts)),
             noise=args.noise,
             mode=args.mode,
             keep_trials=args.keep_trials,

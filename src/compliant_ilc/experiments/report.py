@@ -756,8 +756,10 @@ def _passing(r) -> tuple[bool, str]:
     st = r.get("stiffness")
     misses = _misses(r)
     ok = not misses
+    ff = r.get("ff_gains")
+    ff_cell = "–" if not ff else "[" + ", ".join(f"{x:.3g}" for x in ff) + "]"
     cells = (
-        f"{_gains(r)} | {_fmt(_final(r))} | {r.get('iterations_to_1e2') or '–'} | "
+        f"{_gains(r)} | {ff_cell} | {_fmt(_final(r))} | {r.get('iterations_to_1e2') or '–'} | "
         f"{_fmt(r.get('settle_error'), '.3f')} | "
         + (f"{st[0]:.3g} / {st[1]:.3g}" if st else "–")
         + (" | yes" if ok else f" | no ({'; '.join(misses)})")
@@ -768,9 +770,9 @@ def _passing(r) -> tuple[bool, str]:
 def _pass_table(first: str, labelled, prefix: str) -> list[str]:
     """The pass table of experiment runs ``labelled`` ((label, run) pairs) and its count per configuration."""
     L = [
-        f"| {first} | configuration | Υ_fb | final RMS [rad] | trials to ≤ 0.01 | settle max\\|q − q̄\\| [rad] "
+        f"| {first} | configuration | Υ_fb | Υ_ff | final RMS [rad] | trials to ≤ 0.01 | settle max\\|q − q̄\\| [rad] "
         "| stiffness change mean / max [N m/rad] | pass |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     npass: dict = defaultdict(int)
     total: dict = defaultdict(int)
@@ -795,7 +797,8 @@ def beyond_section(results) -> list[str]:
     L.append(
         "Other payloads, presets and transition times within the qbMove's range, run exactly as Table I's "
         "rows (the testbed, the designed feedback, 15 trials, seed 0), with the feedforward gains of the "
-        "first 5 s row (t_f ≥ 4 s) or the first 3 s row (shorter); the same pass criteria.\n"
+        "first 5 s row (t_f ≥ 4 s) or the first 3 s row (shorter; the designed output's check chooses among "
+        "them and their doubled and quadrupled variants, as for Table I); the same pass criteria.\n"
     )
     return L + _pass_table("case", ((r["case"], r) for r in runs), "Passing: ")
 
@@ -819,8 +822,10 @@ def experiments_section(outdir, results) -> list[str]:
         + " The paper's configuration runs Table I's feedback gains; ours run the feedback "
         'designed for this loop (`fb_gains="design"`): with the designed output, Γ = D⁻¹(x) of the qbMove twin of '
         "the linear-springs model (the same arm with qbMove joints at the presets of its springs), and the output "
-        "weight chosen by a learning check: each candidate gets its own design, and the paper's law runs 15 trials "
-        "with each on the twin and on a ±10% draw around it. Pass: final RMS ≤ 0.01 rad within 15 trials, "
+        "weight and the feedforward gains chosen by a learning check: each candidate weight gets its own design, "
+        "is paired with Table I's Υ_ff and with the same Υ_ff with Υ_ff,0 and Υ_ff,1 doubled and quadrupled, and "
+        "the paper's law runs 15 trials with each pair on the twin and on a ±10% draw around it. "
+        "Pass: final RMS ≤ 0.01 rad within 15 trials, "
         "at the upright and at rest at the end of the last trial (max |q − q̄| ≤ 0.05 rad, max |q̇| ≤ 0.1 "
         "rad/s), upright after the 2 s settle (max |q − q̄| ≤ 0.05 rad over its last second), mean stiffness "
         "change ≤ β = 2 N m/rad; a row that fails says which criteria it misses. "

@@ -89,6 +89,7 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
         stiffness=_stiffness(res),
         fb_design=_design_digest(d["config"].get("fb_design")),
         feedback=d["config"].get("feedback"),
+        ff_gains=(d["config"].get("method_options") or {}).get("ff_gains"),
     )
     if draw == 0 and res.trials:
         last = res.trials[-1]

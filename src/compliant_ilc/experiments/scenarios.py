@@ -194,6 +194,19 @@ def _config_kwargs(config: str) -> dict:
     return dict(output="tip", method="norm-optimal", hold=2.0)
 
 
+#: Multipliers of Ups_ff,0 and Ups_ff,1 in the candidates of the designed output's learning check.
+FF_WEIGHTS = (1.0, 2.0, 4.0)
+
+
+def ff_choices(gains) -> tuple:
+    """The feedforward gains the designed output's learning check chooses from: ``gains`` (Table I's)
+    and the same with the position and velocity weights ``Ups_ff,0``, ``Ups_ff,1`` scaled by
+    :data:`FF_WEIGHTS` (faster learning of the slow error components; ``Ups_ff,2`` and epsilon,
+    which set the Theorem 2 rate, unchanged)."""
+    g0, g1, g2 = (float(x) for x in gains)
+    return tuple((k * g0, k * g1, g2) for k in FF_WEIGHTS)
+
+
 def _kwargs(ck: dict, **kw) -> dict:
     """``swing_up`` keywords of a run: the configuration's plus ``kw``, with the feedforward gains of Table I
     only for the paper's law (the norm-optimal law has no such option)."""
@@ -329,7 +342,7 @@ def _experiment(name, fig, case, config, ck, its, payload, deg, tf, row, index) 
             tf=tf,
             # ours: the feedback designed for the loop that runs; the paper: Table I's
             fb_gains=row.fb_gains if config == "paper" else "design",
-            ff_gains=row.ff_gains,
+            ff_gains=ff_choices(row.ff_gains) if config == "ours-output" else row.ff_gains,
             initial_guess="reference",
             noise=ENCODER_NOISE,
             mode="measured",

@@ -2,8 +2,9 @@
 
 :func:`designed_feedback` designs the in-trial feedback on the sampled closed loop
 (:func:`~compliant_ilc.analysis.swing_design.design_swing_feedback`); with ``output="auto"``
-every candidate output gets its own design and :func:`learning_check` runs the run's own
-learner on the model for each, keeping the output whose swing-up came out best.
+every candidate output gets its own design, with several ``ff_gains`` of the paper's law every
+design is paired with each, and :func:`learning_check` runs the run's own learner on the model
+for each candidate, keeping the one whose swing-up came out best.
 """
 
 from __future__ import annotations
@@ -44,13 +45,16 @@ def designed_feedback(
     noise,
     lab,
     iterations,
+    ff_choices=None,
     phase=None,
 ):
     """``fb_gains="design"``: the design, and the gains, scale, output and options of the run it gives.
 
     With ``output="auto"`` each candidate weight alpha of ``y = q_1 + alpha (q_2 + ...)``
-    (:func:`~compliant_ilc.analysis.swing_design.alpha_candidates`) gets its own design, and a
-    learning check chooses among them (:func:`learning_check`); the design's ``check`` lists it.
+    (:func:`~compliant_ilc.analysis.swing_design.alpha_candidates`) gets its own design; with
+    ``ff_choices`` (several ``ff_gains`` triples of the paper's law) each design is paired with
+    each triple. A learning check chooses among the pairs (:func:`learning_check`), and the
+    returned options carry the chosen ``ff_gains``; the design's ``check`` lists it.
     """
     if isinstance(output, str) and output == "auto":
         outputs = [alpha_weights(arm.n, a) for a in alpha_candidates(nom)]
@@ -83,12 +87,16 @@ def designed_feedback(
             lab=lab,
         )
         found.append((d, C, yd, u0))
-    if len(found) > 1:
+    ffs = (None,) if ff_choices is None else tuple(tuple(float(x) for x in g) for g in ff_choices)
+    pairs = [(i, ff) for i in range(len(found)) for ff in ffs]
+    if len(pairs) > 1:
         trials = min(iterations, _CHECK_TRIALS)
         check = []
-        for i, (d, C, yd, u0) in enumerate(found):
+        for c, (i, ff) in enumerate(pairs):
+            d, C, yd, u0 = found[i]
             if phase is not None:
-                phase(f"learning check of output {i + 1} of {len(found)}: {trials} trials on two models")
+                what = "output" if ff is None else ("feedforward gains" if len(found) == 1 else "output and gains")
+                phase(f"learning check of {what} {c + 1} of {len(pairs)}: {trials} trials on two models")
             check.append(
                 learning_check(
                     nom,
@@ -98,7 +106,7 @@ def designed_feedback(
                     d.feedback,
                     trials=trials,
                     method=method,
-                    options=options,
+                    options=options if ff is None else dataclasses.replace(options, ff_gains=ff),
                     tf=tf,
                     dt=dt,
                     mode=mode,
@@ -110,11 +118,15 @@ def designed_feedback(
                 )
             )
         # Proposition 1 first, then what the learning made of the swing-up
-        k = min(range(len(found)), key=lambda c: (not found[c][0].within_beta, check[c][-1]))
+        k = min(range(len(pairs)), key=lambda c: (not found[pairs[c][0]][0].within_beta, check[c][-1]))
+        ff = pairs[k][1]
+        if ff is not None:
+            options = dataclasses.replace(options, ff_gains=ff)
         d = dataclasses.replace(
-            found[k][0],
-            check=tuple((float(f[0].weights[1]), *c) for f, c in zip(found, check, strict=True)),
+            found[pairs[k][0]][0],
+            check=tuple((_alpha(found[i][0].weights), g, *c) for (i, g), c in zip(pairs, check, strict=True)),
             check_trials=trials,
+            ff_gains=ff,
             evaluated=sum(f[0].evaluated for f in found),
             elapsed=time.perf_counter() - t_start,
         )
@@ -123,6 +135,12 @@ def designed_feedback(
     fb = d.feedback
     out = [float(x) for x in d.weights] if isinstance(output, str) and output == "auto" else output
     return d, fb.gains, fb_scale * fb.scale, out, _with_feedback(options, method, fb, fb_scale)
+
+
+def _alpha(w) -> float:
+    """The weight alpha of ``y = q_1 + alpha (q_2 + ...)`` (NaN for one link)."""
+    w = np.ravel(w)
+    return float(w[1] / w[0]) if w.size > 1 else math.nan
 
 
 def _with_feedback(options, method, fb, fb_scale):

@@ -343,6 +343,28 @@ _SWING_UP_KEYWORDS = (
 NOMINALS = ("plant", "linear-springs")
 
 
+def _ff_choices(method_opts: dict, method: str, fb_gains) -> tuple | None:
+    """Several ``ff_gains`` triples: the candidates of the learning check of ``fb_gains="design"``.
+
+    Takes them out of ``method_opts`` (the law's options get the first until the check
+    chooses); ``None`` for a single triple or none.
+    """
+    g = method_opts.get("ff_gains")
+    seq = (list, tuple, np.ndarray)
+    if not isinstance(g, seq) or not any(isinstance(c, seq) for c in g):
+        return None
+    choices = tuple(float_tuple(f"ff_gains[{i}]", c, length=3, nonnegative=True) for i, c in enumerate(g))
+    method_opts["ff_gains"] = choices[0]
+    if len(choices) == 1:
+        return None
+    if method != "paper" or not (isinstance(fb_gains, str) and fb_gains == "design"):
+        raise ValueError(
+            f"ff_gains: several triples (candidates of the learning check) need method='paper' and "
+            f"fb_gains='design', got method={method!r}, fb_gains={fb_gains!r}"
+        )
+    return choices
+
+
 def swing_up(
     arm: ArmParams | int = 2,
     *,
@@ -462,7 +484,9 @@ def swing_up(
     **method_opts
         Options of the learning law: the fields of its options dataclass
         (:class:`~compliant_ilc.ilc.paper.PaperOptions`: ``ff_gains``, ``epsilon``, ``gain_rule``,
-        ``derivatives``, ``q_filter``; :class:`~compliant_ilc.ilc.norm_optimal.NormOptimalOptions`;
+        ``derivatives``, ``q_filter``; with ``fb_gains="design"``, ``ff_gains`` may be several
+        triples, and the learning check chooses one of them with the output;
+        :class:`~compliant_ilc.ilc.norm_optimal.NormOptimalOptions`;
         the classic laws' :class:`~compliant_ilc.ilc.classic.PTypeOptions`, ``PDTypeOptions``,
         ``GradientOptions``, ``InversionOptions``).
 
@@ -495,6 +519,7 @@ def swing_up(
     if not isinstance(arm, ArmParams):
         raise ValueError(f"arm must be an ArmParams or a number of links, got {arm!r}")
     law = get_method(method)
+    ff_choices = _ff_choices(method_opts, method, fb_gains)
     try:
         options = method_options(method, **method_opts)
     except TypeError as exc:
@@ -607,6 +632,7 @@ def swing_up(
             noise=noise,
             lab=lab,
             iterations=iterations,
+            ff_choices=ff_choices,
             phase=phase,
         )
     if engine == "mujoco":
