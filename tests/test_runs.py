@@ -79,6 +79,50 @@ def test_interrupt_at_a_random_trial_then_resume_gives_the_same_numbers(tmp_path
     assert int(data["iterations"]) == ref.iterations
 
 
+@pytest.mark.parametrize("method, kw", [("paper", PAPER), ("norm-optimal", NORM_OPTIMAL)])
+@pytest.mark.parametrize("keep", ["all", "ends"])
+def test_a_finished_run_extended_gives_the_numbers_of_the_longer_run(tmp_path, method, kw, keep):
+    """resume_learning(run, iterations=N): a run that completed J trials learns from its last one
+    and goes on to N, with the numbers of a run started with N (and its continuation at the end)."""
+    J, N = 2, kw["iterations"]
+    ref = ci.swing_up(2, method=method, seed=3, keep_trials=keep, **kw)
+    with RunDirectory(tmp_path / "run") as rd:
+        short = ci.swing_up(
+            2, method=method, seed=3, keep_trials=keep, on_trial=rd.checkpoint, **dict(kw, iterations=J)
+        )
+        rd.write(short, plots=False)
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        run_ = rd.load()
+        assert run_.done == J and run_.finished
+        res = ci.resume_learning(run_, iterations=N, on_trial=rd.checkpoint)
+        rd.write(res, plots=False)
+    assert res.iterations == N and res.stop_reason == f"completed {N} iterations"
+    np.testing.assert_allclose(res.rms, ref.rms, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.trials[-1].u, ref.trials[-1].u, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.continuation.q, ref.continuation.q, rtol=0, atol=1e-9)
+    assert res.trial_iterations == ref.trial_iterations
+    # the record says the new length, and can be resumed again
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["iterations"] == N
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        again = ci.resume_learning(rd.load())
+    np.testing.assert_allclose(again.rms, ref.rms, rtol=0, atol=1e-9)
+
+
+def test_extending_refuses_a_diverged_run_and_fewer_iterations():
+    seen = []
+    ci.swing_up(2, output=[1.0, 0.5], tf=2.0, iterations=3, on_trial=seen.append)
+    run_ = seen[-1]
+    with pytest.raises(ValueError, match="at least the 3 trials"):
+        run_.extend(2)
+    with pytest.raises(ValueError, match="iterations"):
+        run_.extend(0)
+    bad = []
+    res = ci.swing_up(2, output="tip", tf=2.0, iterations=6, on_trial=bad.append)  # the paper's law diverges
+    assert res.diverged
+    with pytest.raises(ValueError, match="cannot be extended"):
+        bad[-1].extend(10)
+
+
 def test_lean_runs_keep_the_first_and_the_last_trial(tmp_path):
     res = ci.swing_up(2, output=[1.0, 0.5], tf=2.0, iterations=5, keep_trials="ends", settle=0.0)
     assert res.trial_iterations == [1, 5] and len(res.trials) == 2
@@ -122,12 +166,17 @@ def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeyp
     monkeypatch.setattr(cli._Progress, "trial", original)
     code, out, err = run(["swingup", "--resume", str(tmp_path / "run"), "--quiet", "--no-plots"])
     assert code == 0, err
-    assert "Resuming the run" in out
+    assert "Resuming the run" in out and "extended" not in out
     a = json.loads((tmp_path / "ref" / "summary.json").read_text())
     b = json.loads((tmp_path / "run" / "summary.json").read_text())
     np.testing.assert_allclose(b["rms"], a["rms"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(b["final_q"], a["final_q"], rtol=0, atol=1e-9)
     assert b["interrupted"] is False and b["swung_up"] is True
+    code, out, err = run(["swingup", "--resume", str(tmp_path / "run"), "--iterations", "7", "--quiet", "--no-plots"])
+    assert code == 0, err
+    assert "after trial 5 of 5, extended to 7 iterations" in out
+    c = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert len(c["rms"]) == 7 and c["rms"][:5] == pytest.approx(b["rms"], abs=1e-12)
 
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
@@ -138,8 +187,10 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
     d = tmp_path / "run"
     code, _, err = run(["swingup", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"])
     assert code in (0, 1), err
-    code, _, err = run(["swingup", "--resume", str(d), "--iterations", "3"])
-    assert code == 2 and "--iterations" in one_error_line(err)
+    code, _, err = run(["swingup", "--resume", str(d), "--tf", "3"])
+    assert code == 2 and "--tf" in one_error_line(err)
+    code, _, err = run(["swingup", "--resume", str(d), "--iterations", "1"])  # fewer than were run
+    assert code == 2 and "at least the 2 trials" in one_error_line(err)
     cfg = json.loads((d / "config.json").read_text())
     (d / "config.json").write_text(json.dumps(dict(cfg, iterations=9)))
     code, _, err = run(["swingup", "--resume", str(d)])

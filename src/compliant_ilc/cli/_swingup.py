@@ -42,7 +42,12 @@ def _swingup_parser(sub):
         help="auto (designed minimum-phase output), tip (q1+...+qn, eq. 37) or comma-separated weights",
     )
     p.add_argument("--method", choices=_method_names(), default="paper", help="learning law (registered name)")
-    p.add_argument("--iterations", type=_int("--iterations", 1), default=15)
+    p.add_argument(
+        "--iterations",
+        type=_int("--iterations", 1),
+        default=None,
+        help="number of trials (default 15); with --resume, a new total, e.g. more trials for a finished run",
+    )
     p.add_argument("--tf", type=_float("--tf"), default=5.0, help="transition time [s]")
     p.add_argument("--hold", type=_float("--hold"), default=0.0, help="hold at the upright after tf [s]")
     p.add_argument("--dt", type=_float("--dt"), default=1e-3, help="sample time [s]")
@@ -266,6 +271,8 @@ def _nominal(value):
 
 
 def _validate_swingup(args):
+    if args.iterations is None:
+        args.iterations = 15
     if args.tf <= 0:
         raise UsageError(f"--tf must be positive, got {args.tf}")
     if args.hold < 0:
@@ -339,8 +346,9 @@ def _first_ff_gains(opts: dict) -> dict:
     return {**opts, "ff_gains": g[0]} if g is not None and isinstance(g[0], tuple) else opts
 
 
-#: Options of ``swingup`` that --resume may be combined with (they do not change the run).
-_RESUME_OK = {"resume", "json", "no_plots", "quiet", "func", "_parser", "command"}
+#: Options of ``swingup`` that --resume may be combined with (they do not change the run, or
+#: for --iterations, only its length).
+_RESUME_OK = {"resume", "iterations", "json", "no_plots", "quiet", "func", "_parser", "command"}
 
 
 def _refuse_options_with_resume(args):
@@ -441,13 +449,17 @@ def _cmd_swingup(args, out, err):
     with rd:
         if args.resume is not None:
             run = rd.load()
+            planned = run.iterations
+            if args.iterations is not None:
+                run.extend(args.iterations)  # refused (exit 2) before anything is written
             text.write(
                 _header(
                     run.arm, run.method, run.tf, float(run.config.get("hold", 0.0)), run.config.get("engine", "ours")
                 )
             )
             text.write(
-                f"Resuming the run in {directory} from its checkpoint after trial {run.done} of {run.iterations}.\n"
+                f"Resuming the run in {directory} from its checkpoint after trial {run.done} of {planned}"
+                + (f", extended to {run.iterations} iterations.\n" if run.iterations != planned else ".\n")
             )
             seen.extend(run.diagnostics)
         else:

@@ -295,16 +295,21 @@ def run_learning(
 def resume_learning(
     run: LearningRun,
     *,
+    iterations: int | None = None,
     progress: Callable[[int, int, float], None] | None = None,
     on_trial: Callable[[LearningRun], None] | None = None,
 ) -> LearningResult:
     """Continue a learning run (from :func:`run_learning`'s ``on_trial``, or a checkpoint) to its end.
 
     A run restored from a checkpoint taken after a trial gives the numbers of the run that
-    was not stopped. Parameters and errors as in :func:`run_learning`.
+    was not stopped. ``iterations`` sets a new number of iterations, e.g. more trials for a run
+    that completed (:meth:`LearningRun.extend`); the trials then are those of a run started
+    with that number. Other parameters and errors as in :func:`run_learning`.
     """
     if not isinstance(run, LearningRun):
         raise TypeError(f"run must be a LearningRun, got {type(run).__name__}")
+    if iterations is not None:
+        run.extend(iterations)
     res = run.run(progress=progress, on_trial=on_trial)
     if res.diverged and run.report is not None:
         res.diagnostics.extend(explain_stop(run.nominal, run.C, run.report))

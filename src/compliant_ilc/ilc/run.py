@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import choice
+from .._checks import choice, positive_int
 from .._limits import TRIAL_BUDGET
 from ..model.params import ArmParams
 from ..simulate.plant import Plant, SimulatedArm
@@ -192,6 +192,41 @@ class LearningRun:
                 return
         self.done = j + 1
         self.finished = self.done >= self.iterations
+
+    def extend(self, iterations: int) -> None:
+        """Raise the run's number of iterations to ``iterations``: :meth:`run` then continues with more trials.
+
+        A run that completed its iterations learns from its last trial first (a run does not
+        update after its last trial), so the next trial is the one the longer run would have
+        made; the continuation after the last trial is run again at the new end.
+
+        Raises
+        ------
+        ValueError
+            When ``iterations`` is below the trials already run, when the run stopped (diverged)
+            instead of completing, or when its last trial is not kept (it is, with every
+            ``keep_trials`` choice, unless the run was changed by hand).
+        """
+        iterations = positive_int("iterations", iterations)
+        if iterations < self.done:
+            raise ValueError(f"iterations must be at least the {self.done} trials already run, got {iterations}")
+        if self.status != "ok":
+            raise ValueError(f"the run stopped ({self.reason}): it cannot be extended")
+        if iterations == self.iterations:
+            return
+        if self.done == self.iterations and self.done > 0:  # completed: learn from the last trial
+            if not self.trial_iterations or self.trial_iterations[-1] != self.done:
+                raise ValueError("the run's last trial is not kept: it cannot be extended")
+            try:
+                self.learner.update(as_record(self.trials[-1], "the run's last trial"))
+            except ValueError as exc:
+                raise ValueError(f"the update after trial {self.done} failed: {exc}") from None
+        self.iterations = iterations
+        self.finished = self.done >= iterations
+        self.reason = f"completed {iterations} iterations"
+        self.config["iterations"] = iterations
+        self.continuation = None
+        self._continued = False
 
     def _stop(self, status: str, reason: str) -> None:
         self.status, self.reason = status, reason

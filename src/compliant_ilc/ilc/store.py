@@ -87,6 +87,7 @@ class RunDirectory:
         self._trial_files: set[str] = set()
         self._data_at = -1e9
         self._data_cost = 0.0
+        self._config_text: str | None = None  # config.json as last written (a resumed run may extend it)
         if not self.resume:
             self._clear()
 
@@ -161,8 +162,10 @@ class RunDirectory:
 
     def _write(self, res: LearningResult, *, plots: bool, data: bool = True) -> list[str]:
         written = []
-        if not os.path.exists(self.file("config.json")):
-            atomic_json(self.file("config.json"), res.config)
+        text = json_text(res.config)
+        if text != self._config_text or not os.path.exists(self.file("config.json")):
+            atomic_write(self.file("config.json"), text)
+            self._config_text = text
         written.append("config.json")
         if data:
             t0 = time.perf_counter()

@@ -214,13 +214,14 @@ class MujocoArm(SimulatedArm):
         """MuJoCo's ``MjModel`` of the arm (built from :attr:`mjcf` on first use)."""
         return self._engine()[1]
 
-    def _trial(self, c: dict, uff: np.ndarray) -> Trial:
+    def _trial(self, c: dict, uff: np.ndarray, *, rng=None) -> Trial:
         """The trial loop: the compiled controller per sample, MuJoCo's RK4 over it (module notes)."""
         mujoco, model, data, passive = self._engine()
         K, m = uff.shape
         n = self.arm.n
-        W = _noise(self._rng, self._noise, K, n)  # the encoder noise, then the input noise (as SimulatedArm)
-        V = _lab_noise(self._rng, c, K, m)
+        rng = self._rng if rng is None else rng
+        W = _noise(rng, self._noise, K, n)  # the encoder noise, then the input noise (as SimulatedArm)
+        V = _lab_noise(rng, c, K, m)
         w = _lab.lab_initial(c["group"], c["q0"], uff[0])
         nw = w.shape[0]
         Q, QD, QDD, QM = np.empty((K, n)), np.empty((K, n)), np.empty((K, n)), np.empty((K, n))

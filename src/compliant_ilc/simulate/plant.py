@@ -10,6 +10,8 @@ is :class:`SimulatedArm`; a robot is a user's class with the same method.
 
 from __future__ import annotations
 
+import copy
+
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -166,8 +168,10 @@ class SimulatedArm:
     def continuation(self, u, duration: float, *, q0, qd0) -> Trial:
         """``duration`` seconds more with the input ``u`` (m,) held and the feedback on, from (q0, qd0).
 
-        The reference stays at its final value; the noise continues from the same generator.
-        This is how a run checks that the arm stays at the upright with the learned equilibrium input.
+        The reference stays at its final value; the noise continues from a copy of the trials'
+        generator, so trials run after it (a run extended with more iterations) draw the noise
+        they would have drawn without it. This is how a run checks that the arm stays at the
+        upright with the learned equilibrium input.
         """
         duration = finite_float("duration", duration, positive=True)
         m = self.arm.m
@@ -179,8 +183,9 @@ class SimulatedArm:
         c = _setup(
             self.arm, K, dt=self.dt, output=self.C, reference=yd, feedback=self.feedback, q0=q0, qd0=qd0, **self._bounds
         )
-        return self._trial(c, np.repeat(u, K, axis=0))
+        return self._trial(c, np.repeat(u, K, axis=0), rng=copy.deepcopy(self._rng))
 
-    def _trial(self, c: dict, uff: np.ndarray) -> Trial:
-        """One trial of the prepared set-up ``c`` with feedforward ``uff``: the engine's part of a plant."""
-        return run_prepared(*self._packs, c, uff, self._rng, self._noise)
+    def _trial(self, c: dict, uff: np.ndarray, *, rng=None) -> Trial:
+        """One trial of the prepared set-up ``c`` with feedforward ``uff``: the engine's part of a plant
+        (noise from ``rng``, by default the trials' generator)."""
+        return run_prepared(*self._packs, c, uff, self._rng if rng is None else rng, self._noise)
