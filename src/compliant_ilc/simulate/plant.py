@@ -11,7 +11,6 @@ is :class:`SimulatedArm`; a robot is a user's class with the same method.
 from __future__ import annotations
 
 import copy
-
 from typing import Protocol, runtime_checkable
 
 import numpy as np
