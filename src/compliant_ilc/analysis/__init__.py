@@ -39,6 +39,7 @@ from .design import AlphaInterval, OutputDesign, design_output, straight_path
 from .excitation import Excitation, Information, design_excitation, expected_information
 from .feedback_design import FeedbackDesign, design_feedback, paper_form
 from .identification import IdentificationResult, base_parameters, identify, prediction_error
+from .internal import IdealTracking, ideal_tracking
 from .linear import (
     ClosedLoop,
     Linearization,
@@ -58,6 +59,7 @@ __all__ = [
     "FINDING_CODES",
     "AlphaInterval",
     "AnalysisReport",
+    "IdealTracking",
     "Assumption6",
     "ClosedLoop",
     "ConvergenceCheck",
@@ -90,6 +92,7 @@ __all__ = [
     "feedback_gamma",
     "feedback_input",
     "gershgorin",
+    "ideal_tracking",
     "identify",
     "linearize",
     "paper_form",

@@ -800,7 +800,31 @@ def beyond_section(results) -> list[str]:
         "first 5 s row (t_f ≥ 4 s) or the first 3 s row (shorter; the designed output's check chooses among "
         "them and their doubled and quadrupled variants, as for Table I); the same pass criteria.\n"
     )
-    return L + _pass_table("case", ((r["case"], r) for r in runs), "Passing: ")
+    labelled = [(r["case"], r) for r in runs]
+    return L + _pass_table("case", labelled, "Passing: ") + _ideal_lines(labelled)
+
+
+def _ideal_lines(labelled) -> list[str]:
+    """What perfect tracking of each designed output would leave on the plant (markdown lines)."""
+    items = []
+    for label, r in labelled:
+        ideal = r.get("ideal")
+        if r["config"] != "ours-output" or not ideal:
+            continue
+        out = r.get("output") or "its output"
+        if ideal.get("ok"):
+            items.append(f"{label} ({out}): {ideal['end_qd']:.2g} rad/s, {ideal['end_q']:.2g} rad off")
+        else:
+            items.append(f"{label} ({out}): cannot be tracked to the end ({ideal.get('message')})")
+    if not items:
+        return []
+    return [
+        "Perfect tracking of the designed output on the plant (`analysis.ideal_tracking`: the internal motion "
+        "that the output's reference leaves, which no learning of that output changes) would end the trial "
+        "moving at, and off the upright by (max over the joints): " + "; ".join(items) + ". Above 0.1 rad/s "
+        "no learning of that output can end at rest; below it, a row that ends moving does so from the "
+        "tracking error its learning leaves (not converged, or the noise and the testbed).\n"
+    ]
 
 
 def experiments_section(outdir, results) -> list[str]:
@@ -840,6 +864,7 @@ def experiments_section(outdir, results) -> list[str]:
         _fig_experiment(plt, runs, os.path.join(outdir, name), f"{case}, t_f = {5 if fig == 'fig4' else 3} s")
         labelled += [(f"{case}, t_f = {5 if fig == 'fig4' else 3} s", runs[c]) for c in CONFIGS if c in runs]
     L += _pass_table("experiment", labelled, "Rows passing: ")
+    L += _ideal_lines(labelled)
     L.append("Per experiment, every configuration: RMS per trial, tracking error, θ_e and the deflections.\n")
     L += [f"![{name}]({name})\n" for name in names]
     return L

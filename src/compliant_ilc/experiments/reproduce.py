@@ -21,7 +21,7 @@ from typing import Any
 from .._files import DirectoryLock, atomic_json, check_directory
 from .._progress import ProgressLine
 from .._version import __version__
-from ..analysis import stiffness_change
+from ..analysis import ideal_tracking, stiffness_change
 from ..ilc import AssumptionWarning, swing_up
 from ..model import ArmParams
 from .identification import identified_arm
@@ -91,6 +91,9 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
         feedback=d["config"].get("feedback"),
         ff_gains=(d["config"].get("method_options") or {}).get("ff_gains"),
     )
+    if sc.config == "ours-output" and sc.figure in ("fig4", "fig5", "beyond") and draw == 0:
+        # where perfect tracking of the chosen output would leave the plant: what no learning changes
+        out["ideal"] = ideal_tracking(arm, res.C, res.yd, dt=float(sc.kwargs.get("dt", 1e-3)), tf=res.tf).to_dict()
     if draw == 0 and res.trials:
         last = res.trials[-1]
         first = res.trials[0]
