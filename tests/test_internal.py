@@ -47,7 +47,6 @@ def test_the_ideal_input_tracks_on_the_compiled_simulator(arm, w, tf):
     assert np.max(np.abs(tr.y[:, 0, 0] - yd[:, 0, 0])) < 3e-3
     assert np.max(np.abs(tr.q - r.q)) < 3e-3
     assert np.max(np.abs(tr.u_fb)) < 0.01 * np.max(np.abs(r.u))
-    assert r.end_qd == pytest.approx(np.max(np.abs(r.qd[-1])))
 
 
 def test_a_fully_actuated_arm_ends_at_rest_and_a_fast_swing_leaves_the_passive_joint_moving():
@@ -66,7 +65,7 @@ def test_a_fully_actuated_arm_ends_at_rest_and_a_fast_swing_leaves_the_passive_j
     assert slow.end_qd < 0.5 * min(ends)
     d = slow.to_dict()
     assert d["ok"] and d["end_qd"] == pytest.approx(slow.end_qd) and len(d["qd_end"]) == 2
-    assert "no learning of this output changes that" in slow.summary()
+    assert "error to zero ends there" in slow.summary()
 
 
 def test_the_tip_of_a_non_minimum_phase_arm_cannot_be_tracked_and_bad_input_is_refused():

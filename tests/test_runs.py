@@ -108,6 +108,45 @@ def test_a_finished_run_extended_gives_the_numbers_of_the_longer_run(tmp_path, m
     np.testing.assert_allclose(again.rms, ref.rms, rtol=0, atol=1e-9)
 
 
+def test_an_extended_run_interrupted_in_its_next_trial_resumes(tmp_path):
+    """The extended run is checkpointed before its next trial: Ctrl-C there leaves a record that
+    resumes (config.json and the checkpoint agree) to the numbers of the longer run."""
+    kw = dict(PAPER, iterations=5)
+    ref = ci.swing_up(2, seed=3, **kw)
+    with RunDirectory(tmp_path / "run") as rd:
+        rd.write(ci.swing_up(2, seed=3, on_trial=rd.checkpoint, **dict(kw, iterations=2)), plots=False)
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        with pytest.raises(ci.LearningInterrupted) as info:
+            ci.resume_learning(rd.load(), iterations=5, on_trial=rd.checkpoint, progress=interrupt_at(3))
+        rd.write(info.value.result, plots=False)
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        run_ = rd.load()
+        assert run_.iterations == 5 and run_.done == 2
+        res = ci.resume_learning(run_, on_trial=rd.checkpoint)
+    np.testing.assert_allclose(res.rms, ref.rms, rtol=0, atol=1e-9)
+
+
+def test_a_run_shortened_then_lengthened_learns_once_from_each_trial():
+    """Stopped after trial 2 of 4, shortened to 2 and extended to 4 again: the norm-optimal
+    learner (whose update depends on its state) gives the numbers of the 4-iteration run."""
+    ref = ci.swing_up(2, method="norm-optimal", seed=3, **NORM_OPTIMAL)
+    seen = []
+
+    def stop_after_two(run_):
+        seen.append(run_)
+        if run_.done == 2 and not run_.finished:
+            raise KeyboardInterrupt
+
+    with pytest.raises(ci.LearningInterrupted):
+        ci.swing_up(2, method="norm-optimal", seed=3, on_trial=stop_after_two, **NORM_OPTIMAL)
+    run_ = seen[-1]
+    run_.extend(2)
+    short = ci.resume_learning(run_)
+    assert short.iterations == 2
+    res = ci.resume_learning(run_, iterations=4)
+    np.testing.assert_allclose(res.rms, ref.rms, rtol=0, atol=1e-9)
+
+
 def test_extending_refuses_a_diverged_run_and_fewer_iterations():
     seen = []
     ci.swing_up(2, output=[1.0, 0.5], tf=2.0, iterations=3, on_trial=seen.append)

@@ -256,7 +256,7 @@ def test_learning_check_chooses_among_several_feedforward_gains():
     assert len(set(scores)) == 3  # the gains make a difference the check sees
     best = cands[int(np.argmin(scores))]
     assert tuple(d["ff_gains"]) == best and tuple(r.config["method_options"]["ff_gains"]) == best
-    assert any(x.startswith("Output and feedforward gains chosen") and "Chosen: Ups_ff" in x for x in r.diagnostics)
+    assert any(x.startswith("Feedforward gains chosen") and "Chosen: Ups_ff" in x for x in r.diagnostics)
     # one triple in a list is just the gains; several need the design and the paper's law
     one = ci.swing_up(2, output=[1.0, 0.3], tf=2.0, iterations=1, ff_gains=[cands[1]])
     assert tuple(one.config["method_options"]["ff_gains"]) == cands[1]

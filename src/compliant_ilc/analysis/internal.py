@@ -4,7 +4,8 @@ With ``y = C q`` held exactly on ``y_d(t)``, the arm has ``n - m`` degrees of fr
 their motion is fixed by the reference and the initial state alone (the zero dynamics of eq. 30,
 here nonlinear and along the whole reference, not linearized at the upright). No learning of
 that output can change it: a learning law that drives the tracking error to zero ends the trial
-in the state computed here. :func:`ideal_tracking` integrates it, and gives the input that
+in the state computed here (on the arm alone: a laboratory's friction, servo and sampling are
+not in it). :func:`ideal_tracking` integrates it, and gives the input that
 produces it, so a user can tell, before any trial, whether an output can end a swing-up at rest.
 
 The equations: eq. (1) with the actuated joints' spring torques ``w`` as the unknowns,
@@ -74,7 +75,7 @@ class IdealTracking(Summarized):
         return (
             f"Perfect tracking of the output leaves the arm, at t = {self.t[-1]:g} s, "
             f"{self.end_q:.3g} rad from the upright (max over the joints) and moving at {self.end_qd:.3g} rad/s: "
-            "no learning of this output changes that."
+            "a learning that drives this output's error to zero ends there."
         )
 
     def to_dict(self) -> dict:
@@ -163,9 +164,8 @@ def ideal_tracking(arm: ArmParams, C, yd, *, dt: float, tf: float | None = None,
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging motion is reported, not warned about
         ok, msg = _integrate(arm, C, yd, dt, q, qd, Q, QD, U)
     t = np.arange(K) * dt
-    last = K - 1 if ok else max(0, int(np.max(np.nonzero(np.isfinite(Q[:, 0]))[0])))
-    end_q = float(np.max(np.abs(Q[last] - arm.upright()))) if ok else np.nan
-    end_qd = float(np.max(np.abs(QD[last]))) if ok else np.nan
+    end_q = float(np.max(np.abs(Q[-1] - arm.upright()))) if ok else np.nan
+    end_qd = float(np.max(np.abs(QD[-1]))) if ok else np.nan
     return IdealTracking(t=t, q=Q, qd=QD, u=U, tf=float(tf), end_q=end_q, end_qd=end_qd, ok=ok, message=msg)
 
 

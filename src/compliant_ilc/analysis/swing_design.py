@@ -192,15 +192,23 @@ class SwingFeedbackDesign(Summarized):
             f"max {self.stiffness_max:.3g} N m/rad (beta = {self.beta:g} on the mean).",
         ]
         if self.check:
+
+            def label(a, ff) -> str:
+                parts = ([f"alpha {a:.3g}"] if math.isfinite(a) else []) + (
+                    [] if ff is None else [f"Ups_ff {_fmt_gains(ff)}"]
+                )
+                return ", ".join(parts)
+
             runs = "; ".join(
-                f"alpha {a:.3g}{'' if ff is None else ', Ups_ff ' + _fmt_gains(ff)}: RMS {r:.2g} rad, "
-                f"end {q:.2g} rad, {qd:.2g} rad/s"
-                for a, ff, r, q, qd, _ in self.check
+                f"{label(a, ff)}: RMS {r:.2g} rad, end {q:.2g} rad, {qd:.2g} rad/s" for a, ff, r, q, qd, _ in self.check
             )
-            what = "Output" if all(ff is None for _, ff, *_ in self.check) else "Output and feedforward gains"
+            alphas = {a for a, *_ in self.check}
+            gains = any(ff is not None for _, ff, *_ in self.check)
+            what = ("Output and feedforward gains" if len(alphas) > 1 else "Feedforward gains") if gains else "Output"
+            each = ", each alpha with its own design," if len(alphas) > 1 else ""
             lines.append(
-                f"  {what} chosen by a learning check ({self.check_trials} trials of the run's learner, each alpha "
-                f"with its own design, on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'}"
+                f"  {what} chosen by a learning check ({self.check_trials} trials of the run's learner{each} "
+                f"on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'}"
                 f" and a +-10% draw around it; the worse last trial): {runs}."
                 + ("" if self.ff_gains is None else f" Chosen: Ups_ff = {_fmt_gains(self.ff_gains)}.")
             )
@@ -258,7 +266,7 @@ class SwingFeedbackDesign(Summarized):
             elapsed=float(self.elapsed),
             check=[
                 dict(
-                    alpha=float(a),
+                    alpha=_num(a),
                     ff_gains=None if ff is None else _floats(ff),
                     rms=_num(r),
                     end_q=_num(q),

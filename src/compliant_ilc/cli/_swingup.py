@@ -459,7 +459,11 @@ def _cmd_swingup(args, out, err):
             )
             text.write(
                 f"Resuming the run in {directory} from its checkpoint after trial {run.done} of {planned}"
-                + (f", extended to {run.iterations} iterations.\n" if run.iterations != planned else ".\n")
+                + (
+                    f", {'extended' if run.iterations > planned else 'shortened'} to {run.iterations} iterations.\n"
+                    if run.iterations != planned
+                    else ".\n"
+                )
             )
             seen.extend(run.diagnostics)
         else:

@@ -819,10 +819,11 @@ def _ideal_lines(labelled) -> list[str]:
     if not items:
         return []
     return [
-        "Perfect tracking of the designed output on the plant (`analysis.ideal_tracking`: the internal motion "
-        "that the output's reference leaves, which no learning of that output changes) would end the trial "
+        "Perfect tracking of the designed output on the plant's arm, without the laboratory's friction, servo "
+        "and sampling (`analysis.ideal_tracking`: the internal motion that the output's reference leaves, "
+        "where any learning that drives the output's error to zero ends) would end the trial "
         "moving at, and off the upright by (max over the joints): " + "; ".join(items) + ". Above 0.1 rad/s "
-        "no learning of that output can end at rest; below it, a row that ends moving does so from the "
+        "no such learning of that output can end at rest; below it, a row that ends moving does so from the "
         "tracking error its learning leaves (not converged, or the noise and the testbed).\n"
     ]
 

@@ -91,9 +91,14 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
         feedback=d["config"].get("feedback"),
         ff_gains=(d["config"].get("method_options") or {}).get("ff_gains"),
     )
-    if sc.config == "ours-output" and sc.figure in ("fig4", "fig5", "beyond") and draw == 0:
-        # where perfect tracking of the chosen output would leave the plant: what no learning changes
-        out["ideal"] = ideal_tracking(arm, res.C, res.yd, dt=float(sc.kwargs.get("dt", 1e-3)), tf=res.tf).to_dict()
+    if sc.config == "ours-output" and sc.figure in ("fig4", "fig5", "beyond") and draw == 0 and res.t.size > 1:
+        # where perfect tracking of the chosen output would leave the plant's arm (without the
+        # laboratory): what no learning that drives the output's error to zero changes
+        try:
+            ideal = ideal_tracking(arm, res.C, res.yd, dt=float(res.t[1] - res.t[0]), tf=res.tf)
+            out["ideal"] = ideal.to_dict()
+        except ValueError as exc:
+            out["ideal"] = dict(ok=False, message=str(exc))
     if draw == 0 and res.trials:
         last = res.trials[-1]
         first = res.trials[0]

@@ -57,7 +57,11 @@ def designed_feedback(
     returned options carry the chosen ``ff_gains``; the design's ``check`` lists it.
     """
     if isinstance(output, str) and output == "auto":
-        outputs = [alpha_weights(arm.n, a) for a in alpha_candidates(nom)]
+        outputs = []
+        for a in alpha_candidates(nom):  # distinct weights only (one link has a single output)
+            w = alpha_weights(arm.n, a)
+            if not any(np.array_equal(w, o) for o in outputs):
+                outputs.append(w)
     else:
         C0 = output_matrix(arm, output)
         if C0.shape[0] != 1:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .._checks import choice, positive_int
-from .._limits import TRIAL_BUDGET
+from .._limits import TRIAL_BUDGET, require_memory
 from ..model.params import ArmParams
 from ..simulate.plant import Plant, SimulatedArm
 from ..simulate.record import as_record
@@ -108,6 +108,9 @@ class LearningRun:
         self.settle, self.divergence_factor = float(settle), float(divergence_factor)
         self.diagnostics, self.config, self.method = list(diagnostics), dict(config), method
         self.keep = choice("keep_trials", keep, KEEP_TRIALS)
+        self._keep_asked = self.keep  # "auto" is resolved at the first trial, and again by extend()
+        self._learned = 0  # the last trial the learner has learned from
+        self._extended = False
         self.done = 0
         self.finished = False
         self.rms: list[float] = []
@@ -190,22 +193,30 @@ class LearningRun:
             except ValueError as exc:
                 self._stop("diverged", f"update after trial {j + 1} failed: {exc}")
                 return
+            self._learned = j + 1
         self.done = j + 1
         self.finished = self.done >= self.iterations
 
     def extend(self, iterations: int) -> None:
-        """Raise the run's number of iterations to ``iterations``: :meth:`run` then continues with more trials.
+        """Set the run's number of iterations to ``iterations``: :meth:`run` then continues to it.
 
         A run that completed its iterations learns from its last trial first (a run does not
         update after its last trial), so the next trial is the one the longer run would have
-        made; the continuation after the last trial is run again at the new end.
+        made; the continuation after the last trial is run again at the new end. With
+        ``keep_trials="auto"`` the choice of the trials kept is made again for the new length
+        (the first and the last only, once all of them would pass the budget). :meth:`run`
+        checkpoints the extended run (``on_trial``) before its next trial, so an interrupt
+        during that trial leaves a run that resumes. What was decided before the first trial
+        stays as it was, e.g. the designed feedback of ``fb_gains="design"`` and the trials
+        of its learning check (``min(iterations, 15)`` of the first length).
 
         Raises
         ------
         ValueError
             When ``iterations`` is below the trials already run, when the run stopped (diverged)
-            instead of completing, or when its last trial is not kept (it is, with every
-            ``keep_trials`` choice, unless the run was changed by hand).
+            instead of completing, when its last trial is not kept (it is, with every
+            ``keep_trials`` choice, unless the run was changed by hand), when the update after
+            the last trial fails, or when the trials kept would not fit in the memory available.
         """
         iterations = positive_int("iterations", iterations)
         if iterations < self.done:
@@ -214,19 +225,38 @@ class LearningRun:
             raise ValueError(f"the run stopped ({self.reason}): it cannot be extended")
         if iterations == self.iterations:
             return
-        if self.done == self.iterations and self.done > 0:  # completed: learn from the last trial
+        keep = self.keep
+        if self._keep_asked == "auto" and self.trials:
+            keep = "all" if _nbytes(self.trials[0]) * iterations <= TRIAL_BUDGET else "ends"
+        if keep == "all" and self.trials:
+            require_memory(
+                f"extending the run to {iterations} iterations",
+                _nbytes(self.trials[0]) * iterations,
+                detail="every trial kept",
+                hint="keep fewer trials (keep_trials='ends')",
+            )
+        # the learner has learned from every trial but the last of a completed run (and from
+        # that one too if the run was completed at a longer length and shortened since)
+        learned = self._learned
+        if self.done > learned:
             if not self.trial_iterations or self.trial_iterations[-1] != self.done:
                 raise ValueError("the run's last trial is not kept: it cannot be extended")
             try:
                 self.learner.update(as_record(self.trials[-1], "the run's last trial"))
             except ValueError as exc:
                 raise ValueError(f"the update after trial {self.done} failed: {exc}") from None
+            self._learned = self.done
+        if keep == "ends" and len(self.trials) > 2:
+            self.trials = [self.trials[0], self.trials[-1]]
+            self.trial_iterations = [self.trial_iterations[0], self.trial_iterations[-1]]
+        self.keep = keep
         self.iterations = iterations
         self.finished = self.done >= iterations
         self.reason = f"completed {iterations} iterations"
         self.config["iterations"] = iterations
         self.continuation = None
         self._continued = False
+        self._extended = True
 
     def _stop(self, status: str, reason: str) -> None:
         self.status, self.reason = status, reason
@@ -271,8 +301,9 @@ class LearningRun:
         """
         t0 = time.perf_counter()
         try:
-            if on_trial is not None and self.done == 0 and not self.trials:
-                on_trial(self)
+            if on_trial is not None and ((self.done == 0 and not self.trials) or self._extended):
+                on_trial(self)  # before the first trial, or of a run just extended (its new length)
+            self._extended = False
             while not self.finished:
                 self.step(progress)
                 if on_trial is not None:
