@@ -83,8 +83,8 @@ class SwingFeedbackDesign(Summarized):
         Offset of the upright [rad] that the measurement noise held in the equilibrium input
         causes: the static gain times two standard deviations of the noise part of u_fb.
     stiffness, stiffness_max : float
-        Proposition 1's ``|S d tau_fb / dq|`` along the nominal model's first trial, mean and
-        maximum [N m/rad].
+        Proposition 1's ``|S d tau_fb / dq|`` along the first trial, mean and maximum [N m/rad]:
+        the largest over the design models (the nominal, its twin and the draws around them).
     beta : float
         The bound on the mean stiffness change [N m/rad].
     min_margin : float
@@ -146,7 +146,7 @@ class SwingFeedbackDesign(Summarized):
 
     @property
     def within_beta(self) -> bool:
-        """The mean stiffness change along the nominal first trial is within beta (Proposition 1)."""
+        """The mean stiffness change along the first trial of every design model is within beta (Proposition 1)."""
         return bool(self.stiffness <= self.beta * (1.0 + 1e-9))
 
     @property
@@ -188,7 +188,8 @@ class SwingFeedbackDesign(Summarized):
             f"{self.decay:.3g} 1/s; static gain at the upright "
             f"{self.static_gain:.3g} (allowed {self.max_static_gain:g}), offset from the noise held in the input "
             f"{self.offset:.2g} rad.",
-            f"  Stiffness change |S d tau_fb/dq| along the nominal first trial: mean {self.stiffness:.3g}, "
+            "  Stiffness change |S d tau_fb/dq| along the first trial, worst over the models: "
+            f"mean {self.stiffness:.3g}, "
             f"max {self.stiffness_max:.3g} N m/rad (beta = {self.beta:g} on the mean).",
         ]
         if self.check:
@@ -380,11 +381,9 @@ def _alpha_range(nominal: ArmParams, lo=0.0, hi=1.5, points=31, zero_margin=0.5)
 class _Evaluator:
     """Cost of candidates on the design models, with a cache."""
 
-    def __init__(
-        self, nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, gamma, lab, model
-    ):
+    def __init__(self, nominal, models, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, gamma, lab, model):
         self.noise, self.gamma, self.lab, self.model = noise, gamma, lab, model
-        self.nominal, self.models, self.base, self.yd, self.u0 = nominal, models, base, yd, u0
+        self.nominal, self.models, self.yd, self.u0 = nominal, models, yd, u0
         self.dt, self.mode, self.bandwidth, self.sign = dt, mode, bandwidth, sign
         self.nw = max(2, int(round(window / dt)))
         self.beta = beta
@@ -449,7 +448,7 @@ class _Evaluator:
         loops = [SampledLoop(p, self.nominal, C, fb, self.dt, lab=self.lab) for p in self.models]
         # Proposition 1 is a property of the law: its stiffness is taken without the laboratory
         # (whose delay would hide the law's dependence on the current angles)
-        laws = [SampledLoop(p, self.nominal, C, fb, self.dt) for p in self.models[: self.base]]
+        laws = [SampledLoop(p, self.nominal, C, fb, self.dt) for p in self.models]
         ab, st = -math.inf, 0.0
         for lp in loops:
             try:
@@ -462,10 +461,11 @@ class _Evaluator:
             except (ValueError, np.linalg.LinAlgError):
                 ab, st = math.inf, math.inf
         r.update(abscissa=ab, static=st, offset=st * 2.0 * self._noise_input(loops[0]))
-        # Proposition 1 on the base models (the nominal and its qbMove twin, whose stiffness
-        # grows with the deflection as the hardware's): the worst mean along their first trials
+        # Proposition 1 over the nominal model's uncertainty: the worst mean along the first
+        # trials of every design model (the nominal, its qbMove twin, whose stiffness grows with
+        # the deflection as the hardware's, and the draws around them)
         smean, smax = 0.0, 0.0
-        for lp, tr in zip(laws, trials[: self.base], strict=True):
+        for lp, tr in zip(laws, trials, strict=True):
             ks = np.arange(0, tr.t.size, max(1, tr.t.size // 200))
             Z0, YD0 = self._law_inputs(lp, tr)
             try:
@@ -680,8 +680,8 @@ def design_swing_feedback(
     included) multiplied over windows, ``ln rho(F_{k+W-1} ... F_k) / (W dt)``: the frozen-time
     spectrum would miss the growth of a loop that changes along the swing; (iii) the sampled
     loop at the upright, ``max Re ln(lambda) / dt`` and the static gain ``(I - F)^{-1} G``;
-    (iv) Proposition 1's ``|S d tau_fb/dq|`` along the nominal model's first trial. The margin
-    is ``-max`` of (ii) and (iii) over the models. The search screens a grid of
+    (iv) Proposition 1's ``|S d tau_fb/dq|`` along the first trial, its mean the largest over the
+    models. The margin is ``-max`` of (ii) and (iii) over the models. The search screens a grid of
     ``(alpha, Ups)`` on (i), (iii) and (iv), evaluates the best few in full, and refines the best
     with Nelder-Mead (:func:`scipy.optimize.minimize`) on the margin with penalties for the
     stiffness bound, the static gain and the required margin; the objective counts the mean of
@@ -727,9 +727,7 @@ def design_swing_feedback(
         Feedback(model=gamma_model).law_model(nominal)  # the nominal's joints, actuation and input kind
     if models is None:
         models = design_models(nominal, uncertainty=uncertainty, draws=draws, seed=seed)
-        base = 1 if qbmove_twin(nominal) is None else 2
     else:
-        base = 1
         models = list(models)
         if not models or not all(isinstance(p, ArmParams) for p in models):
             raise ValueError(f"models must be a non-empty sequence of ArmParams, got {models!r}")
@@ -750,9 +748,7 @@ def design_swing_feedback(
         a_lo = a_hi = fixed_alpha
 
     def search(form):
-        ev = _Evaluator(
-            nominal, models, base, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, form, lab, gamma_model
-        )
+        ev = _Evaluator(nominal, models, yd, u0, dt, mode, bandwidth, sign, window, beta, noise, form, lab, gamma_model)
         screened = []
         for a in pick:
             for g0 in _GRID_UPS0:
