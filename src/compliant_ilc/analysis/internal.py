@@ -92,22 +92,31 @@ class IdealTracking(Summarized):
         )
 
 
-def _accel(p: ArmParams, C: np.ndarray, q: np.ndarray, qd: np.ndarray, ydd: np.ndarray):
-    """(q'', w) of the constrained dynamics at (q, qd) with C q'' = ydd."""
-    n, m = p.n, p.m
-    a = list(p.actuated)
-    coeff, kappa = p.elastic_coefficients
-    passive = np.ones(n, dtype=bool)
-    passive[a] = False
-    tp = np.zeros(n)
-    tp[passive] = _el.elastic_torque(q[passive], coeff[passive], kappa[passive])
-    rest = _dyn.coriolis(p, q, qd) + _dyn.gravity_torque(p, q) + np.asarray(p.damping) * qd + tp
-    A = np.zeros((n + m, n + m))
-    A[:n, :n] = _dyn.mass_matrix(p, q)
-    A[:n, n:] = -p.S
-    A[n:, :n] = C
-    sol = np.linalg.solve(A, np.concatenate([-rest, ydd]))
-    return sol[:n], sol[n:]
+class _Constrained:
+    """The constrained dynamics of ``p`` with ``C q'' = ydd``: what does not depend on the state, once."""
+
+    def __init__(self, p: ArmParams, C: np.ndarray):
+        n, m = p.n, p.m
+        self.p, self.n = p, n
+        coeff, kappa = p.elastic_coefficients
+        self.passive = np.ones(n, dtype=bool)
+        self.passive[list(p.actuated)] = False
+        self.cp, self.kp = coeff[self.passive], kappa[self.passive]
+        self.damping = np.asarray(p.damping, dtype=float)
+        self.A = np.zeros((n + m, n + m))  # [[M(q), -S], [C, 0]]; M is filled per call
+        self.A[:n, n:] = -p.S
+        self.A[n:, :n] = C
+        self.rhs = np.zeros(n + m)
+
+    def accel(self, q: np.ndarray, qd: np.ndarray, ydd: np.ndarray):
+        """(q'', w) at (q, qd)."""
+        p, n = self.p, self.n
+        rest = _dyn.coriolis(p, q, qd) + _dyn.gravity_torque(p, q) + self.damping * qd
+        rest[self.passive] += _el.elastic_torque(q[self.passive], self.cp, self.kp)
+        self.A[:n, :n] = _dyn.mass_matrix(p, q)
+        self.rhs[:n], self.rhs[n:] = -rest, ydd
+        sol = np.linalg.solve(self.A, self.rhs)
+        return sol[:n], sol[n:]
 
 
 def _input(p: ArmParams, q: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -182,9 +191,10 @@ def _integrate(arm, C, yd, dt, q, qd, Q, QD, U) -> tuple[bool, str]:
     """
     K = yd.shape[0]
     mids = 0.5 * (yd[:-1] + yd[1:])
+    dyn = _Constrained(arm, C)
 
     def acc(q, qd, r):
-        return _accel(arm, C, q, qd, r[2] + 2 * _PULL * (r[1] - C @ qd) + _PULL**2 * (r[0] - C @ q))
+        return dyn.accel(q, qd, r[2] + 2 * _PULL * (r[1] - C @ qd) + _PULL**2 * (r[0] - C @ q))
 
     for k in range(K):
         Q[k], QD[k] = q, qd

@@ -448,7 +448,7 @@ class _Evaluator:
         loops = [SampledLoop(p, self.nominal, C, fb, self.dt, lab=self.lab) for p in self.models]
         # Proposition 1 is a property of the law: its stiffness is taken without the laboratory
         # (whose delay would hide the law's dependence on the current angles)
-        laws = [SampledLoop(p, self.nominal, C, fb, self.dt) for p in self.models]
+        laws = loops if self.lab is None else [SampledLoop(p, self.nominal, C, fb, self.dt) for p in self.models]
         ab, st = -math.inf, 0.0
         for lp in loops:
             try:

@@ -23,6 +23,7 @@ from ..system.output import output_matrix
 from ..system.reference import MinimumJerk
 from .base import Problem, get_method
 from .guesses import initial_guess as make_initial_guess
+from .run import LearningRun
 
 __all__ = ["designed_feedback", "learning_check"]
 
@@ -211,18 +212,29 @@ def learning_check(
             plant = SimulatedArm(
                 p, reference=yd, dt=dt, output=C, feedback=setup.feedback, nominal=nom, noise=noise, seed=seed, lab=lab
             )
-            for j in range(trials):
-                tr = plant.run(setup.learner.feedforward())
-                if not tr.ok:
-                    return bad
-                if j + 1 < trials:
-                    setup.learner.update(tr.record)
+            # the run's own loop, without its stop on growth (the score tells a diverging candidate)
+            res = LearningRun(
+                plant,
+                setup.learner,
+                C=C,
+                yd=yd,
+                tf=tf,
+                iterations=trials,
+                nominal=nom,
+                feedback=setup.feedback,
+                arm=p,
+                settle=0.0,
+                divergence_factor=math.inf,
+                diagnostics=[],
+                config={},
+                method=method,
+                keep="ends",
+            ).run()
         except ValueError:
             return bad
-        track = tr.t <= tf + 1e-12
-        rms = float(np.sqrt(np.mean((yd[track, 0, :] - tr.y[track, 0, :]) ** 2)))
-        end_q = float(np.max(np.abs(tr.q[-1] - p.upright())))
-        end_qd = float(np.max(np.abs(tr.qd[-1])))
+        if res.diverged:  # a trial left the bounds, or an update failed
+            return bad
+        rms, end_q, end_qd = float(res.rms[-1]), res.upright_error, res.velocity_error
         score = max(rms / _CHECK_TOL[0], end_q / _CHECK_TOL[1], end_qd / _CHECK_TOL[2])
         if score > worst[-1]:
             worst = (rms, end_q, end_qd, score)

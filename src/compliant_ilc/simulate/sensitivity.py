@@ -23,6 +23,7 @@ from ..system.lab import Lab, as_lab
 from . import _lab
 from . import kernels as _sk
 from ._parallel import in_parallel
+from .trial import law_model
 
 __all__ = ["SampledLoop"]
 
@@ -79,7 +80,7 @@ class SampledLoop:
         self.feedback = feedback
         # the model the law evaluates (the feedback's own, else the controller's nominal), packed
         # again only when it changes (a search sets many feedbacks of one model)
-        model = self.nominal if feedback is None else feedback.law_model(self.nominal)
+        model = law_model(feedback, self.nominal)
         if getattr(self, "_law_model", None) is not model:
             self._law_model, self.pn = model, pack(model)
         self.law = _sk.controller_law(feedback, self.plant.m, self.dt, self.group)
