@@ -38,7 +38,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from compliant_ilc.analysis import stiffness_change  # noqa: E402
-from compliant_ilc.ilc.loop import swing_up  # noqa: E402
+from compliant_ilc.ilc.phases import swing_up  # noqa: E402
 from compliant_ilc.system.feedback import (
     Feedback,  # noqa: E402
     paper_feedback,  # noqa: E402

@@ -234,16 +234,17 @@ def test_laboratory_and_perturbation_cases_map_onto_swing_up():
     cases = {c.name: c for c in st.cases}
     from compliant_ilc.system.lab import Lab
 
-    _, kw = cp._kwargs(cp.RunSpec("paper", "auto", cases["delay-40ms"], 0, st.run_settings()))
-    assert kw["lab"] == Lab(delay=0.04) and "disturbance" not in kw
-    _, kw = cp._kwargs(cp.RunSpec("paper", "auto", cases["servo-25"], 0, st.run_settings()))
-    assert kw["lab"] == Lab(servo_bandwidth=25.0)
-    _, kw = cp._kwargs(cp.RunSpec("paper", "auto", cases["input-noise-0.02"], 3, st.run_settings()))
-    assert kw["lab"] == Lab(input_noise=0.02) and kw["seed"] == 3 and cases["input-noise-0.02"].stochastic
-    arm, kw = cp._kwargs(cp.RunSpec("p-type", "auto", cases["perturbation-0.1"], 2, st.run_settings()))
-    d = kw["disturbance"]
-    assert d.amplitude == 0.1 and arm == kw["nominal"]
-    _, kw2 = cp._kwargs(cp.RunSpec("paper", "auto", cases["perturbation-0.1"], 2, st.run_settings()))
-    assert kw2["disturbance"] == d  # the same pulses for every method: seeded by case and draw
-    arm, kw = cp._kwargs(cp.RunSpec("paper", "auto", cases["damping-0.75x"], 0, st.run_settings()))
-    assert arm.damping == tuple(0.75 * f for f in kw["nominal"].damping)
+    def spec(method, case, draw):
+        return cp.CampaignRun(method, "auto", cases[case], draw, st.run_settings()).spec()
+
+    s = spec("paper", "delay-40ms", 0)
+    assert s.lab == Lab(delay=0.04) and s.disturbance is None and s.feedback.mode == "measured"
+    assert spec("paper", "servo-25", 0).lab == Lab(servo_bandwidth=25.0)
+    s = spec("paper", "input-noise-0.02", 3)
+    assert s.lab == Lab(input_noise=0.02) and s.run.seed == 3 and cases["input-noise-0.02"].stochastic
+    s = spec("p-type", "perturbation-0.1", 2)
+    d = s.disturbance
+    assert d.amplitude == 0.1 and s.arm == s.nominal
+    assert spec("paper", "perturbation-0.1", 2).disturbance == d  # the same pulses for every method
+    s = spec("paper", "damping-0.75x", 0)
+    assert s.arm.damping == tuple(0.75 * f for f in s.nominal.damping)

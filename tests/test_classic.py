@@ -114,7 +114,7 @@ def test_classic_laws_swing_up_the_designed_output(method):
     res = _run(2, method, 10, hold=1.0, settle=1.0)
     assert res.swung_up(), (method, res.rms)
     assert res.rms[-1] < 1e-3
-    assert res.config["method"] == method
+    assert res.config["learning"]["method"] == method
 
 
 def test_classic_options_are_checked():

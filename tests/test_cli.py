@@ -121,7 +121,7 @@ def test_nominal_from_a_json_file(tmp_path):
     code, out, err = run(argv + ["--out", str(tmp_path / "a"), "--nominal", str(tmp_path / "fit.json")])
     assert code in (0, 1), err
     d = json.loads(js.read_text())
-    assert d["config"]["nominal"] == "given" and d["config"]["nominal_arm"]["masses"] == [0.6, 0.6]
+    assert d["config"]["nominal"]["masses"] == [0.6, 0.6]
     code, out, err = run(argv + ["--out", str(tmp_path / "b"), "--nominal", str(tmp_path / "missing.json")])
     assert code == 2 and "--nominal" in err and err.count("\n") == 1
     (tmp_path / "bad.json").write_text('{"arm": {"masses": [1.0]}}')

@@ -177,7 +177,7 @@ def test_a_new_law_is_one_registration(setup2):
             ci.Learner,
         )
         res = ci.swing_up(2, output=[1.0, 0.5], method=name, iterations=3, tf=2.0, gain=2.0)
-        assert res.method == name and res.config["method_options"] == {"gain": 2.0}
+        assert res.method == name and res.design["method_options"] == {"gain": 2.0}
         assert res.rms.size == 3
         with pytest.raises(TypeError, match="'epsilon'"):
             ci.swing_up(2, method=name, epsilon=0.5)
@@ -188,7 +188,8 @@ def test_a_new_law_is_one_registration(setup2):
 def test_assumption_warning_comes_from_the_structured_check():
     arm = ci.ArmParams.paper(2)
     C = ci.output_matrix(arm, "tip")
-    rep, sentences = ci.ilc.pre_run_analysis(arm, C, np.zeros((11, 3, 1)), (200, 40, 1), ci.paper_feedback())
+    checks = ci.ilc.pre_run_analysis(arm, C, np.zeros((11, 3, 1)), (200, 40, 1), ci.paper_feedback())
+    rep, sentences = checks.report, checks.sentences
     assert rep.minimum_phase is False and rep.closed_loop_stable is False
     assert {f.code for f in rep.problems()} >= {"A6", "closed-loop-unstable"}
     assert sentences == list(rep.diagnostics)

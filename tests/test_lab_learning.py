@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 
 from compliant_ilc import ArmParams, Lab, swing_up
-from compliant_ilc.cli import _LAB_EFFECTS, _LAB_SCALABLE, main
+from compliant_ilc.cli import main
 from compliant_ilc.experiments.scenarios import TABLE_I
 from compliant_ilc.ilc.lifted import clip_input
 from compliant_ilc.model.elastic import QBMOVE_IOTA, QBMOVE_KAPPA
-from compliant_ilc.system import lab as lab_module
 
 ROW = TABLE_I[2]  # the first emulated experiment: qbMove joints, theta_e input
 
@@ -51,7 +50,7 @@ def test_a_testbed_run_learns_within_the_servo_limits():
     """The testbed: measured-mode feedback, every feedforward in the servo's range and rate, a sat column."""
     lab = Lab.testbed().scaled(servo_rate=0.125)  # 1 rad/s: below the reference's peak speed
     res = _run(lab)
-    assert res.config["mode"] == "measured" and res.config["nominal"] == "linear-springs"
+    assert res.config["feedback"]["mode"] == "measured" and res.config["nominal"] == "linear-springs"
     assert res.config["lab"]["servo_rate"] == 1.0
     lo, hi = lab.servo_range
     for tr in res.trials:
@@ -114,7 +113,6 @@ def _cli(argv):
 
 
 def test_cli_lab_flags(tmp_path):
-    assert _LAB_EFFECTS == tuple(lab_module.EFFECTS) and _LAB_SCALABLE == lab_module._SCALABLE
     base = ["swingup", "--plant", "qbmove", "--theta-s", "20", "--tf", "3", "--quiet", "--no-plots"]
     js = tmp_path / "s.json"
     code, out, err = _cli(
@@ -125,7 +123,7 @@ def test_cli_lab_flags(tmp_path):
     )
     assert code in (0, 1), err
     cfg = json.loads(js.read_text())["config"]
-    assert cfg["mode"] == "measured" and cfg["lab"]["delay"] == pytest.approx(4e-3)
+    assert cfg["feedback"]["mode"] == "measured" and cfg["lab"]["delay"] == pytest.approx(4e-3)
     assert cfg["lab"]["coulomb_friction"] == 0.0 and cfg["nominal"] == "linear-springs"
     for bad, word in [
         (["--lab-scale", "delay=2"], "need --lab"),
@@ -152,7 +150,7 @@ def test_norm_optimal_linearizes_through_the_laboratory():
         settle=0.0,
         warm_start=1,
     )
-    assert res.config["mode"] == "measured" and all(tr.ok for tr in res.trials)
+    assert res.config["feedback"]["mode"] == "measured" and all(tr.ok for tr in res.trials)
     assert res.trials[0].lab_state.shape[1] == 1 + 2 * 2 + 1 + 1  # servo, delay line, command, counter
     assert res.rms[-1] < res.rms[0]
     assert res.model_estimates == []  # refine='auto' leaves the model alone under a laboratory

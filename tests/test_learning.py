@@ -208,7 +208,7 @@ def test_qbmove_plant_with_linear_nominal_runs():
         ff_gains=(50, 20, 0.5),
         settle=0.0,
     )
-    assert res.trials and res.config["input"] == "equilibrium"
+    assert res.trials and res.config["arm"]["input"] == "equilibrium"
     assert np.all(np.isfinite(res.rms))
     assert res.rms[-1] < res.rms[0]
 

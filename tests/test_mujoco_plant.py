@@ -23,7 +23,7 @@ import pytest
 
 from compliant_ilc import ArmParams
 from compliant_ilc.cli import main
-from compliant_ilc.ilc.loop import swing_up
+from compliant_ilc.ilc.phases import swing_up
 from compliant_ilc.model.mjcf import MJ_MINVAL, to_mjcf
 from compliant_ilc.simulate.mujoco_plant import MujocoArm
 from compliant_ilc.simulate.plant import SimulatedArm

@@ -9,7 +9,7 @@ import pytest
 from compliant_ilc import ArmParams
 from compliant_ilc.analysis import stabilize, stiffness_change
 from compliant_ilc.ilc import Problem, get_method, lifted, method_options, norm_optimal
-from compliant_ilc.ilc.loop import swing_up
+from compliant_ilc.ilc.phases import swing_up
 from compliant_ilc.simulate.trial import simulate
 from compliant_ilc.system.feedback import Feedback, paper_feedback
 from compliant_ilc.system.reference import MinimumJerk
@@ -204,8 +204,8 @@ def test_tip_swing_up_2dof_reaches_1e3_in_8_iterations():
     assert res.fb_share[-1] < 0.05  # the learned input is feedforward
     assert any("non-minimum phase" in d for d in res.diagnostics)
     assert any("warm start" in d for d in res.diagnostics)
-    assert res.config["method_options"]["warm_start"] > 0
-    fb = Feedback(**res.config["feedback"])  # the run's feedback, rebuilt from its JSON-ready configuration
+    assert res.design["method_options"]["warm_start"] > 0
+    fb = Feedback(**res.design["feedback"])  # the run's feedback, rebuilt from its JSON-ready configuration
     assert fb.gains[0] == 200.0 and fb.gamma_matrix(1)[0, 0] > 0  # s < 0 and D(x_up) < 0
 
 

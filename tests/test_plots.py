@@ -16,7 +16,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from compliant_ilc import ArmParams  # noqa: E402
-from compliant_ilc.ilc.loop import swing_up  # noqa: E402
+from compliant_ilc.ilc.phases import swing_up  # noqa: E402
 from compliant_ilc.plots import COMPARE_KINDS, KINDS, animate_swing_up, compare_runs, plot_learning, save_figures  # noqa: E402
 
 

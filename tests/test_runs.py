@@ -102,7 +102,7 @@ def test_a_finished_run_extended_gives_the_numbers_of_the_longer_run(tmp_path, m
     np.testing.assert_allclose(res.continuation.q, ref.continuation.q, rtol=0, atol=1e-9)
     assert res.trial_iterations == ref.trial_iterations
     # the record says the new length, and can be resumed again
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["iterations"] == N
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["run"]["iterations"] == N
     with RunDirectory(tmp_path / "run", resume=True) as rd:
         again = ci.resume_learning(rd.load())
     np.testing.assert_allclose(again.rms, ref.rms, rtol=0, atol=1e-9)
@@ -231,7 +231,7 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
     code, _, err = run(["swingup", "--resume", str(d), "--iterations", "1"])  # fewer than were run
     assert code == 2 and "at least the 2 trials" in one_error_line(err)
     cfg = json.loads((d / "config.json").read_text())
-    (d / "config.json").write_text(json.dumps(dict(cfg, iterations=9)))
+    (d / "config.json").write_text(json.dumps(dict(cfg, run=dict(cfg["run"], iterations=9))))
     code, _, err = run(["swingup", "--resume", str(d)])
     assert code == 2 and "does not match" in one_error_line(err)
     (d / "config.json").write_text(json.dumps(cfg))
@@ -535,9 +535,10 @@ def test_unstable_sampled_loop_is_named_with_the_dt_it_needs():
     arm = ci.ArmParams.paper(2)
     C = ci.output_matrix(arm, [1.0, 0.5])
     fb = ci.paper_feedback((1e6, 1e5, 1.0))
-    rep, sentences = ci.ilc.pre_run_analysis(arm, C, np.zeros((11, 3, 1)), fb.gains, fb, dt=1e-3)
-    assert rep.closed_loop_stable  # the continuous loop is stable ...
-    note = [s for s in sentences if "sampled closed loop" in s]
+    checks = ci.ilc.pre_run_analysis(arm, C, np.zeros((11, 3, 1)), fb.gains, fb, dt=1e-3)
+    assert checks.report.closed_loop_stable  # the continuous loop is stable ...
+    note = [s for s in checks.sentences if "sampled closed loop" in s]
+    assert note == [checks.sampled]
     assert note and "dt = 0.001 s" in note[0] and "It is stable at dt = " in note[0]  # ... the sampled one is not
     h = float(note[0].split("It is stable at dt = ")[1].split(" s")[0])
     assert h < 1e-3 and ci.ilc.sampled_loop_check(arm, C, fb, h) is None

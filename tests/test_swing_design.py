@@ -118,8 +118,10 @@ def test_cli_prints_the_design_before_learning(tmp_path):
     text = out.getvalue()
     assert code in (0, 1), err.getvalue()
     assert text.index("Feedback designed on the sampled closed loop") < text.index("iter ")
-    cfg = json.loads(js.read_text())["config"]
-    assert cfg["fb_gains"] == "design" and cfg["fb_design"]["feedback"]["gains"] == cfg["feedback"]["gains"]
+    summary = json.loads(js.read_text())
+    cfg, design = summary["config"], summary["design"]
+    assert cfg["feedback"]["gains"] == "design"
+    assert design["fb_design"]["feedback"]["gains"] == design["feedback"]["gains"]
     code = main(["swingup", "--fb-gains", "designed"], out=io.StringIO(), err=err)
     assert code == 2
 
@@ -227,7 +229,7 @@ def test_designed_output_is_chosen_by_a_learning_check():
     from compliant_ilc.analysis.swing_design import alpha_candidates
 
     r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3)
-    d = r.config["fb_design"]
+    d = r.design["fb_design"]
     alphas = alpha_candidates(ArmParams.paper(2))
     assert [c["alpha"] for c in d["check"]] == pytest.approx(alphas) and len(alphas) == 3
     assert d["check_trials"] == 3
@@ -235,11 +237,11 @@ def test_designed_output_is_chosen_by_a_learning_check():
     assert d["within_beta"] and d["weights"][1] == pytest.approx(best["alpha"])
     for c in d["check"]:  # the score is the worst criterion over its tolerance
         assert c["score"] == pytest.approx(max(c["rms"] / 1e-2, c["end_q"] / 0.05, c["end_qd"] / 0.1))
-    assert r.config["weights"][0][1] == pytest.approx(best["alpha"])
+    assert r.design["weights"][0][1] == pytest.approx(best["alpha"])
     assert any(x.startswith("Output chosen by a learning check") for x in r.diagnostics)
     # a fixed output has no check
     fixed = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=1)
-    assert fixed.config["fb_design"]["check"] == [] and fixed.config["weights"][0][1] == pytest.approx(0.3)
+    assert fixed.design["fb_design"]["check"] == [] and fixed.design["weights"][0][1] == pytest.approx(0.3)
 
 
 def test_learning_check_chooses_among_several_feedforward_gains():
@@ -249,17 +251,17 @@ def test_learning_check_chooses_among_several_feedforward_gains():
 
     cands = [(50.0, 5.0, 1.0), (200.0, 40.0, 1.0), (12.5, 1.25, 1.0)]
     r = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=3, ff_gains=cands)
-    d = r.config["fb_design"]
+    d = r.design["fb_design"]
     assert [tuple(c["ff_gains"]) for c in d["check"]] == cands
     assert all(c["alpha"] == pytest.approx(0.3) for c in d["check"])
     scores = [c["score"] for c in d["check"]]
     assert len(set(scores)) == 3  # the gains make a difference the check sees
     best = cands[int(np.argmin(scores))]
-    assert tuple(d["ff_gains"]) == best and tuple(r.config["method_options"]["ff_gains"]) == best
+    assert tuple(d["ff_gains"]) == best and tuple(r.design["method_options"]["ff_gains"]) == best
     assert any(x.startswith("Feedforward gains chosen") and "Chosen: Ups_ff" in x for x in r.diagnostics)
     # one triple in a list is just the gains; several need the design and the paper's law
     one = ci.swing_up(2, output=[1.0, 0.3], tf=2.0, iterations=1, ff_gains=[cands[1]])
-    assert tuple(one.config["method_options"]["ff_gains"]) == cands[1]
+    assert tuple(one.design["method_options"]["ff_gains"]) == cands[1]
     with pytest.raises(ValueError, match="ff_gains: several triples"):
         ci.swing_up(2, tf=2.0, iterations=1, ff_gains=cands)
     with pytest.raises(ValueError, match=r"ff_gains\[1\]"):

@@ -73,6 +73,8 @@ _EXPORTS = {
     **dict.fromkeys(("CampaignResult", "run_campaign"), ".experiments.campaign"),
     **dict.fromkeys(("Case", "Study", "get_study"), ".experiments.studies"),
     "LearningRun": ".ilc.run",
+    **dict.fromkeys(("FeedbackSpec", "LearningSpec", "RunSettings", "SwingUpSpec", "TaskSpec"), ".ilc.spec"),
+    "ENGINES": ".simulate.engines",
     "initial_guess": ".ilc.guesses",
     **dict.fromkeys(
         ("QBMOVE_IOTA", "QBMOVE_KAPPA", "THETA_S_RANGE", "ArmParams", "qbmove_preset", "qbmove_stiffness"), ".model"
@@ -144,6 +146,12 @@ __all__ = [
     "AssumptionWarning",
     "run_learning",
     "swing_up",
+    "SwingUpSpec",
+    "TaskSpec",
+    "LearningSpec",
+    "FeedbackSpec",
+    "RunSettings",
+    "ENGINES",
     "default_output",
     "LearningInterrupted",
     "LearningRun",
@@ -237,11 +245,13 @@ if TYPE_CHECKING:  # the names as type checkers see them
     from .ilc.classic import ClassicLearner, GradientOptions, InversionOptions, PDTypeOptions, PTypeOptions
     from .ilc.guesses import initial_guess
     from .ilc.run import LearningRun
+    from .ilc.spec import FeedbackSpec, LearningSpec, RunSettings, SwingUpSpec, TaskSpec
     from .ilc.store import RunDirectory
     from .model import QBMOVE_IOTA, QBMOVE_KAPPA, THETA_S_RANGE, ArmParams, qbmove_preset, qbmove_stiffness
     from .plots import animate_swing_up, compare_runs, plot_learning, plot_record, save_figures
     from .simulate import STATUSES, Plant, Record, SimulatedArm, Trial, simulate, simulate_batch, time_grid
     from .simulate.disturbance import InputDisturbance
+    from .simulate.engines import ENGINES
     from .simulate.mujoco_plant import MujocoArm
     from .system import Feedback, MinimumJerk, SampledReference, describe_output, output_matrix, paper_feedback
     from .system.lab import Lab

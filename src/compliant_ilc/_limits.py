@@ -113,7 +113,7 @@ def swing_up_bytes(
     iterations: int,
     *,
     keep: str = "all",
-    method: str = "paper",
+    linearized: bool = False,
     continuation: int = 0,
     noise: bool = False,
     measured: bool = False,
@@ -131,9 +131,10 @@ def swing_up_bytes(
         Trials J.
     keep : {"all", "ends"}
         Keep every trial, or only the first and the last.
-    method : str
-        ``"norm-optimal"`` adds its linearization along a trial (K (nx + m) nx floats) and its
-        normal matrices; other laws a few arrays of K samples.
+    linearized : bool
+        The learning law keeps the closed loop linearized along a trial (K (nx + m) nx floats)
+        and its normal matrices (the norm-optimal method: ``Method.linearizes_trial``); other
+        laws need a few arrays of K samples.
     continuation : int
         Samples of the continuation after the last trial.
     noise, measured : bool
@@ -147,7 +148,7 @@ def swing_up_bytes(
     total = (2 * kept + 1) * trial + 8 * samples * n
     total += 8 * samples * (9 * m + 1)  # reference, its filtered copy, the time grid
     total += 8 * samples * (12 * m + 3 * m * m + 2 * n)  # the update's derivatives, gains, next input
-    if method == "norm-optimal":
+    if linearized:
         nx = 2 * n + (3 * m if measured else 0)
         nt = m * max(nbasis, 1)
         total += 8 * samples * nx * (nx + m) + 8 * (4 * nt * nt + 2 * nx * nt) + 16 * 4 * samples * m

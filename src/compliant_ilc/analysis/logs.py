@@ -99,44 +99,14 @@ def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
     return [read_log(p) for p in paths], [os.path.basename(p) for p in paths]
 
 
-_ARM_FIELDS = (
-    "masses",
-    "inertias",
-    "lengths",
-    "com",
-    "damping",
-    "stiffness",
-    "elastic",
-    "theta_s",
-    "actuated",
-    "input",
-    "gravity",
-)
-
-
 def arm_to_dict(arm: ArmParams) -> dict[str, Any]:
-    """The fields of an :class:`ArmParams` as JSON-ready values (read back by :func:`arm_from_dict`)."""
-    out: dict[str, Any] = {}
-    for f in _ARM_FIELDS:
-        v = getattr(arm, f)
-        out[f] = list(v) if isinstance(v, tuple) else v
-    return out
+    """The fields of an :class:`ArmParams` as JSON-ready values (:meth:`ArmParams.to_dict`)."""
+    return arm.to_dict()
 
 
 def arm_from_dict(d: dict, name: str = "arm") -> ArmParams:
-    """An :class:`ArmParams` from a dict of its fields (or one holding it under ``"arm"``, as ``identify`` writes)."""
-    if isinstance(d, dict) and isinstance(d.get("arm"), dict):
-        d = d["arm"]
-    if not isinstance(d, dict):
-        raise ValueError(f"{name}: expected a JSON object with the fields of ArmParams")
-    bad = sorted(set(d) - set(_ARM_FIELDS))
-    if bad:
-        raise ValueError(f"{name}: unknown field {bad[0]!r} (fields: {', '.join(_ARM_FIELDS)})")
-    kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
-    try:
-        return ArmParams(**kw)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: {exc}") from None
+    """An :class:`ArmParams` from a dict of its fields (:meth:`ArmParams.from_dict`)."""
+    return ArmParams.from_dict(d, name)
 
 
 def read_arm(path: str | os.PathLike) -> ArmParams:

@@ -16,8 +16,6 @@ from ._commands import _analyze_parser, _campaign_parser, _identify_parser, _rep
 from ._common import EPILOG, PROG, UsageError, _Parser
 from ._common import EXIT_CODES as EXIT_CODES
 from ._common import _Progress as _Progress
-from ._swingup import _LAB_EFFECTS as _LAB_EFFECTS
-from ._swingup import _LAB_SCALABLE as _LAB_SCALABLE
 from ._swingup import _swingup_parser
 
 __all__ = ["EXIT_CODES", "PROG", "UsageError", "build_parser", "console", "main"]

@@ -99,13 +99,20 @@ def _output(s):
 
 
 # ----------------------------------------------------------------------------- arm options
-def _add_arm_options(p):
-    p.add_argument("--dofs", type=_int("--dofs", 1), default=2, help="number of links (default 2, at most 40)")
+def _add_arm_options(p, *, defaults: bool = True):
+    """The arm's flags; ``defaults=False`` leaves them None when not given (``swingup --config``
+    keeps the spec's arm unless one is given)."""
+    p.add_argument(
+        "--dofs",
+        type=_int("--dofs", 1),
+        default=2 if defaults else None,
+        help="number of links (default 2, at most 40)",
+    )
     p.add_argument(
         "--plant",
         choices=("linear", "qbmove"),
-        default="linear",
-        help="elastic law of the simulated arm: linear springs K = 1 N m/rad (torque input) or "
+        default="linear" if defaults else None,
+        help="elastic law of the simulated arm: linear springs K = 1 N m/rad (torque input; the default) or "
         "qbMove Advanced (motor-equilibrium input theta_e)",
     )
     p.add_argument(
@@ -118,14 +125,21 @@ def _add_arm_options(p):
 
 
 def _arm(args):
+    from .._limits import MAX_DOFS
     from ..model import ArmParams
 
-    if args.plant == "linear":
+    dofs = 2 if args.dofs is None else args.dofs
+    if dofs > MAX_DOFS:
+        raise UsageError(
+            f"--dofs {dofs}: the analysis at the upright is limited to {MAX_DOFS} links "
+            "(its 2n x 2n linearization loses accuracy beyond)"
+        )
+    if args.plant in (None, "linear"):
         if args.theta_s is not None:
             raise UsageError("--theta-s is only used with --plant qbmove")
-        return ArmParams.paper(args.dofs, payload=args.payload)
+        return ArmParams.paper(dofs, payload=args.payload)
     ts = None if args.theta_s is None else math.radians(args.theta_s)
-    return ArmParams.paper(args.dofs, elastic="qbmove", theta_s=ts, payload=args.payload)
+    return ArmParams.paper(dofs, elastic="qbmove", theta_s=ts, payload=args.payload)
 
 
 # ----------------------------------------------------------------------------- swingup

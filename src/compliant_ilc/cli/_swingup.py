@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 
 from ._common import (
     EPILOG,
@@ -34,28 +35,43 @@ def _swingup_parser(sub):
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    _add_arm_options(p)
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="the run's spec from a TOML file (--print-config writes one) or a run's config.json; the options "
+        "given besides it change it",
+    )
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the run's spec as TOML (the defaults, --config and the options given) and exit",
+    )
+    _add_arm_options(p, defaults=False)
     p.add_argument(
         "--output",
         type=_output,
-        default="auto",
-        help="auto (designed minimum-phase output), tip (q1+...+qn, eq. 37) or comma-separated weights",
+        default=None,
+        help="auto (designed minimum-phase output; the default), tip (q1+...+qn, eq. 37) or comma-separated weights",
     )
-    p.add_argument("--method", choices=_method_names(), default="paper", help="learning law (registered name)")
+    p.add_argument(
+        "--method", choices=_method_names(), default=None, help="learning law (registered name; default paper)"
+    )
     p.add_argument(
         "--iterations",
         type=_int("--iterations", 1),
         default=None,
         help="number of trials (default 15); with --resume, a new total, e.g. more trials for a finished run",
     )
-    p.add_argument("--tf", type=_float("--tf"), default=5.0, help="transition time [s]")
-    p.add_argument("--hold", type=_float("--hold"), default=0.0, help="hold at the upright after tf [s]")
-    p.add_argument("--dt", type=_float("--dt"), default=1e-3, help="sample time [s]")
+    p.add_argument("--tf", type=_float("--tf"), default=None, help="transition time [s] (default 5)")
+    p.add_argument("--hold", type=_float("--hold"), default=None, help="hold at the upright after tf [s] (default 0)")
+    p.add_argument("--dt", type=_float("--dt"), default=None, help="sample time [s] (default 0.001)")
     p.add_argument(
         "--fb-gains",
         type=_gains_or_design("--fb-gains"),
-        default=(200.0, 40.0, 1.0),
-        help="feedback Ups_0,Ups_1,Ups_2 (Table I), or 'design': chosen on the sampled closed loop along "
+        default=None,
+        help="feedback Ups_0,Ups_1,Ups_2 (Table I; default 200,40,1), or 'design': chosen on the sampled closed "
+        "loop along "
         "the swing (with --output auto, one design per output weight and a learning check on the model "
         "chooses among them), printed before learning",
     )
@@ -91,10 +107,18 @@ def _swingup_parser(sub):
         default=None,
         help="Tikhonov weight relative to ||G||^2 (inversion)",
     )
-    p.add_argument("--initial-guess", choices=("zero", "reference", "computed-torque"), default="zero")
-    p.add_argument("--noise", type=_float("--noise"), default=0.0, help="position noise std [rad]")
     p.add_argument(
-        "--uncertainty", type=_float("--uncertainty"), default=0.0, help="nominal-model uncertainty delta in [0, 1)"
+        "--initial-guess",
+        choices=("zero", "reference", "computed-torque"),
+        default=None,
+        help="the first trial's input (default zero)",
+    )
+    p.add_argument("--noise", type=_float("--noise"), default=None, help="position noise std [rad] (default 0)")
+    p.add_argument(
+        "--uncertainty",
+        type=_float("--uncertainty"),
+        default=None,
+        help="nominal-model uncertainty delta in [0, 1) (default 0)",
     )
     p.add_argument(
         "--mode",
@@ -113,7 +137,7 @@ def _swingup_parser(sub):
     )
     p.add_argument(
         "--lab",
-        choices=("ideal", "testbed"),
+        choices=_lab_names(),
         default=None,
         help="laboratory effects of the trials: testbed (the paper's qbMove testbed: servo lag, rate and range "
         "of theta_e, 2 ms delay, encoder ticks and noise, Coulomb friction, 2 ms controller period) or ideal",
@@ -124,15 +148,15 @@ def _swingup_parser(sub):
         default=None,
         metavar="EFFECT=FACTOR",
         help="multiply a field of the --lab by a factor, e.g. delay=2, servo_bandwidth=0.5, input_noise=3 "
-        "(repeatable; fields: " + ", ".join(_LAB_SCALABLE) + ")",
+        "(repeatable; fields: " + ", ".join(_lab_tables()[1]) + ")",
     )
     p.add_argument(
         "--lab-without",
         action="append",
         default=None,
-        choices=_LAB_EFFECTS,
+        choices=_lab_tables()[0],
         metavar="EFFECT",
-        help="switch an effect of the --lab off (repeatable): " + ", ".join(_LAB_EFFECTS),
+        help="switch an effect of the --lab off (repeatable): " + ", ".join(_lab_tables()[0]),
     )
     p.add_argument(
         "--lab-input-noise",
@@ -153,26 +177,28 @@ def _swingup_parser(sub):
         help="refit the model on the recent trials before each update (method norm-optimal, default auto: "
         "after trials whose RMS exceeds 1e-3 rad)",
     )
-    p.add_argument("--seed", type=_int("--seed", 0), default=0)
+    p.add_argument(
+        "--seed", type=_int("--seed", 0), default=None, help="seeds the model draw and the noise (default 0)"
+    )
     p.add_argument(
         "--settle",
         type=_float("--settle"),
-        default=2.0,
-        help="seconds of continuation after the last trial (0 to skip)",
+        default=None,
+        help="seconds of continuation after the last trial (0 to skip; default 2)",
     )
     p.add_argument(
         "--keep-trials",
         choices=("auto", "all", "ends"),
-        default="auto",
+        default=None,
         help="trials whose arrays are kept in memory and in data.npz: auto (every trial while all of "
         "them fit in 256 MiB, else the first and the last), all, or ends (the first and the last)",
     )
     p.add_argument(
         "--engine",
-        choices=("ours", "mujoco"),
-        default="ours",
-        help="what integrates the trials: the library's compiled simulator, or MuJoCo from the arm's MJCF "
-        "(written to the output directory as arm.xml; needs the mujoco extra)",
+        choices=_engine_names(),
+        default=None,
+        help="what integrates the trials: ours (the library's compiled simulator; the default), or mujoco "
+        "(MuJoCo from the arm's MJCF, written to the output directory as arm.xml; needs the mujoco extra)",
     )
     p.add_argument(
         "--out",
@@ -195,35 +221,32 @@ def _swingup_parser(sub):
     p.set_defaults(func=_cmd_swingup, _parser=p)
 
 
-#: The names of :data:`compliant_ilc.system.lab.EFFECTS` and the fields :meth:`Lab.scaled` takes
-#: (kept here so that parsing imports no numerics; a test holds them equal).
-_LAB_EFFECTS = (
-    "servo",
-    "range",
-    "delay",
-    "quantization",
-    "encoder_noise",
-    "friction",
-    "controller_period",
-    "input_noise",
-)
-_LAB_SCALABLE = (
-    "servo_bandwidth",
-    "servo_rate",
-    "servo_range",
-    "torque_limit",
-    "delay",
-    "encoder_resolution",
-    "encoder_noise",
-    "coulomb_friction",
-    "viscous_friction",
-    "friction_velocity",
-    "controller_period",
-    "input_noise",
-)
+def _lab_tables() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The effects :meth:`Lab.without` switches off and the fields :meth:`Lab.scaled` multiplies."""
+    from ..system.lab import EFFECTS, SCALABLE
+
+    return tuple(EFFECTS), tuple(SCALABLE)
 
 
-def _lab(args):
+def _lab_names() -> tuple[str, ...]:
+    from ..system.lab import LABS
+
+    return tuple(LABS)
+
+
+def _engine_names() -> tuple[str, ...]:
+    from ..simulate.engines import ENGINES
+
+    return tuple(ENGINES)
+
+
+def _method_names():
+    from ..ilc import method_names
+
+    return method_names()
+
+
+def _lab(args, dt: float | None):
     """The Lab of --lab, --lab-scale, --lab-without and --lab-input-noise (None without --lab)."""
     import dataclasses
 
@@ -235,6 +258,7 @@ def _lab(args):
             raise UsageError("--lab-scale, --lab-without and --lab-input-noise need --lab (ideal or testbed)")
         return None
     lab = as_lab(args.lab)
+    assert lab is not None  # a name of LABS (argparse's choices)
     try:
         if args.lab_input_noise is not None:
             lab = dataclasses.replace(lab, input_noise=args.lab_input_noise)
@@ -249,8 +273,9 @@ def _lab(args):
             lab = lab.scaled(**{name.strip(): factor})
         if args.lab_without:
             lab = lab.without(*args.lab_without)
-        lab.samples("delay", args.dt)
-        lab.samples("controller_period", args.dt)
+        if dt is not None:
+            lab.samples("delay", dt)
+            lab.samples("controller_period", dt)
     except (TypeError, ValueError) as exc:
         raise UsageError(f"--lab: {exc}") from None
     return lab
@@ -270,36 +295,6 @@ def _nominal(value):
         raise UsageError(f"--nominal: {exc}") from None
 
 
-def _validate_swingup(args):
-    if args.iterations is None:
-        args.iterations = 15
-    if args.tf <= 0:
-        raise UsageError(f"--tf must be positive, got {args.tf}")
-    if args.hold < 0:
-        raise UsageError(f"--hold must be non-negative, got {args.hold}")
-    if args.dt <= 0:
-        raise UsageError(f"--dt must be positive, got {args.dt}")
-    if args.epsilon is not None and not 0 <= args.epsilon < 1:
-        raise UsageError(f"--epsilon must be in [0, 1), got {args.epsilon}")
-    if args.noise < 0:
-        raise UsageError(f"--noise must be non-negative, got {args.noise}")
-    if not 0 <= args.uncertainty < 1:
-        raise UsageError(f"--uncertainty must be in [0, 1), got {args.uncertainty}")
-    if args.settle < 0:
-        raise UsageError(f"--settle must be non-negative, got {args.settle}")
-    if not isinstance(args.output, str):
-        if len(args.output) != args.dofs:
-            raise UsageError(f"--output needs {args.dofs} weights (one per joint), got {len(args.output)}")
-        if all(w == 0 for w in args.output):
-            raise UsageError("--output weights must not all be zero")
-
-
-def _method_names():
-    from ..ilc import method_names
-
-    return method_names()
-
-
 #: Command-line options that set a learning law's options: flag attribute -> (method, option name).
 _METHOD_FLAGS = {
     "ff_gains": ("paper", "ff_gains"),
@@ -315,35 +310,93 @@ _METHOD_FLAGS = {
 }
 
 
-def _method_options(args) -> dict:
-    """The options of ``args.method`` given on the command line; a flag of another law is refused."""
+def _method_options(args, method: str) -> dict:
+    """The options of ``method`` given on the command line; a flag of another law is refused."""
     opts = {}
-    for attr, (method, name) in _METHOD_FLAGS.items():
+    for attr, (owner, name) in _METHOD_FLAGS.items():
         v = getattr(args, attr)
         if v is None:
             continue
-        owners = method if isinstance(method, tuple) else (method,)
-        if args.method not in owners:
+        owners = owner if isinstance(owner, tuple) else (owner,)
+        if method not in owners:
             raise UsageError(
-                f"--{attr.replace('_', '-')} is an option of --method {' or '.join(owners)}, not of {args.method}"
+                f"--{attr.replace('_', '-')} is an option of --method {' or '.join(owners)}, not of {method}"
             )
         if attr == "q_filter" and v <= 0:
             v = None  # 0 switches the Q filter off
         if name == "refine":
             v = {"on": True, "off": False}.get(v, v)
-        if name == "ff_gains" and len(v) > 1 and args.fb_gains != "design":
-            raise UsageError(f"--ff-gains: {len(v)} triples (candidates of the learning check) need --fb-gains design")
         if name == "ff_gains":
             v = v[0] if len(v) == 1 else tuple(v)
         opts[name] = v
     return opts
 
 
-def _first_ff_gains(opts: dict) -> dict:
-    """``opts`` with the first of several ``ff_gains`` (the learning check's candidates; the
-    run's size does not depend on which it chooses)."""
-    g = opts.get("ff_gains")
-    return {**opts, "ff_gains": g[0]} if g is not None and isinstance(g[0], tuple) else opts
+#: swingup flags that set a field of the run's spec, by their destination (the keywords of
+#: :meth:`SwingUpSpec.from_keywords`); the arm's, the laboratory's, the nominal's and the law's
+#: options are read apart.
+_SPEC_FLAGS = (
+    "output",
+    "method",
+    "iterations",
+    "tf",
+    "hold",
+    "dt",
+    "fb_gains",
+    "initial_guess",
+    "noise",
+    "uncertainty",
+    "mode",
+    "seed",
+    "settle",
+    "keep_trials",
+    "engine",
+)
+_ARM_FLAGS = ("dofs", "plant", "theta_s", "payload")
+
+
+def _flag_error(exc: Exception) -> UsageError:
+    """A spec's error as the command line says it: its leading parameter name as the flag."""
+    text = str(exc)
+    m = re.match(r"(\w+)", text)
+    if m and (m.group(1) in _SPEC_FLAGS or m.group(1) in _METHOD_FLAGS or m.group(1) in ("fb_gains", "nominal")):
+        text = "--" + m.group(1).replace("_", "-") + text[m.end() :]
+    return UsageError(text)
+
+
+def _spec(args):
+    """The run's :class:`~compliant_ilc.ilc.spec.SwingUpSpec`: --config's (or the defaults), changed by the flags."""
+    import dataclasses
+
+    from ..ilc.spec import SwingUpSpec
+
+    given = {k: getattr(args, k) for k in _SPEC_FLAGS if getattr(args, k) is not None}
+    base = None
+    if args.config is not None:
+        try:
+            base = SwingUpSpec.from_file(args.config)
+        except ValueError as exc:
+            raise UsageError(f"--config: {exc}") from None
+    method = given.get("method", base.learning.method if base is not None else "paper")
+    options = _method_options(args, method)
+    dt = given.get("dt", base.task.dt if base is not None else None)
+    lab = _lab(args, dt)
+    if lab is not None:
+        given["lab"] = lab
+    if args.nominal is not None:
+        given["nominal"] = _nominal(args.nominal)
+    try:
+        if base is None:
+            return SwingUpSpec.from_keywords(_arm(args), **given, **options)
+        if any(getattr(args, k) is not None for k in _ARM_FLAGS):
+            given["arm"] = _arm(args)
+        spec = base.replace(**given)
+        if options or spec.learning.method != base.learning.method:
+            kept = base.learning.options if spec.learning.method == base.learning.method else {}
+            spec = dataclasses.replace(spec, learning=dataclasses.replace(spec.learning, options={**kept, **options}))
+        return spec
+    except (TypeError, ValueError) as exc:
+        raise _flag_error(exc) from None
 
 
 #: Options of ``swingup`` that --resume may be combined with (they do not change the run, or
@@ -364,99 +417,72 @@ def _refuse_options_with_resume(args):
             )
 
 
-def _header(arm, method, tf, hold, engine="ours"):
+def _header(arm, method: str, tf: float, hold: float, engine: str) -> str:
+    from ..simulate.engines import get_engine
+
+    extra = get_engine(engine).header
     return (
         f"compliant-ilc swing-up: {arm.n}-DoF arm ({arm.elastic} springs, {arm.input} input), "
         f"method {method}, t_f = {tf:g} s"
         + (f" + {hold:g} s hold" if hold else "")
-        + (", trials in MuJoCo" if engine == "mujoco" else "")
+        + (f", {extra}" if extra else "")
         + "\n"
     )
 
 
-#: The MJCF of the arm that a swing-up with --engine mujoco writes to its output directory.
-ENGINE_MODEL = "arm.xml"
-
-
-def _engine_model(engine: str, arm, dt: float) -> str | None:
-    """The MJCF text of ``arm`` for --engine mujoco (None for ours); refused before any work."""
-    if engine != "mujoco":
-        return None
-    from ..simulate.mujoco_plant import import_mujoco
-
-    try:
-        import_mujoco()
-    except ImportError:
-        raise UsageError("--engine mujoco needs MuJoCo, which is not installed: pip install -e '.[mujoco]'") from None
-    try:
-        return arm.to_mjcf(dt=dt)
-    except ValueError as exc:
-        raise UsageError(f"--engine mujoco: {exc}") from None
-
-
-def _write_engine_model(rd, mjcf: str | None) -> None:
-    """Write the MJCF of a MuJoCo run (``arm.xml``) to the run directory; remove an earlier run's otherwise."""
+def _write_engine_files(rd, spec) -> list[str]:
+    """Write the files of the run's engine (MuJoCo's ``arm.xml``) to the run directory, remove other engines'."""
     import contextlib
 
     from .._files import atomic_write
+    from ..simulate.engines import ENGINES, get_engine
 
-    path = rd.file(ENGINE_MODEL)
-    if mjcf is None:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(path)
-    else:
-        atomic_write(path, mjcf)
+    files = get_engine(spec.engine).files(spec.arm, spec.task.dt)
+    for engine in ENGINES.values():
+        for name in engine.file_names:
+            if name not in files:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(rd.file(name))
+    for name, text in files.items():
+        atomic_write(rd.file(name), text)
+    return list(files)
 
 
 def _cmd_swingup(args, out, err):
     import warnings
 
-    from ..ilc.base import method_options
-    from ..ilc.loop import AssumptionWarning, LearningInterrupted, check_run_size, resume_learning, swing_up
+    from ..ilc import AssumptionWarning, LearningInterrupted, check_run_size, resume_learning, swing_up
     from ..ilc.store import RunDirectory
 
     if args.resume is not None:
         _refuse_options_with_resume(args)
+        spec = None
     else:
-        _validate_swingup(args)
+        spec = _spec(args)
+        if args.print_config:
+            try:
+                out.write(spec.to_toml())
+            except ValueError as exc:
+                raise UsageError(f"--print-config: {exc}") from None
+            return 0
     text = err if args.json == "-" else out
     json_path = _check_json(args.json)
     progress = _Progress(err, args.quiet)
-    if args.resume is None:
-        arm = _arm(args)
-        args.nominal = _nominal(args.nominal)
-        opts = _method_options(args)
-        lab = _lab(args)
-        if args.mode is None:
-            args.mode = "measured" if lab is not None and not lab.ideal else "model"
-        mjcf = _engine_model(args.engine, arm, args.dt)
-        check_run_size(
-            arm,
-            tf=args.tf,
-            hold=args.hold,
-            dt=args.dt,
-            iterations=args.iterations,
-            settle=args.settle,
-            method=args.method,
-            options=method_options(args.method, **_first_ff_gains(opts)),
-            noise=args.noise,
-            mode=args.mode,
-            keep_trials=args.keep_trials,
-        )
+    if spec is not None:
+        check_run_size(spec)
     directory = args.out if args.resume is None else args.resume
     rd = RunDirectory(directory, resume=args.resume is not None, name="--out" if args.resume is None else "--resume")
     seen: list = []
+    engine_files: list[str] = []
     with rd:
-        if args.resume is not None:
+        if spec is None:
             run = rd.load()
             planned = run.iterations
             if args.iterations is not None:
                 run.extend(args.iterations)  # refused (exit 2) before anything is written
-            text.write(
-                _header(
-                    run.arm, run.method, run.tf, float(run.config.get("hold", 0.0)), run.config.get("engine", "ours")
-                )
-            )
+            cfg = run.config
+            task = cfg.get("task", {})
+            text.write(_header(run.arm, run.method, run.tf, float(task.get("hold", 0.0)), cfg.get("engine", "ours")))
             text.write(
                 f"Resuming the run in {directory} from its checkpoint after trial {run.done} of {planned}"
                 + (
@@ -467,8 +493,8 @@ def _cmd_swingup(args, out, err):
             )
             seen.extend(run.diagnostics)
         else:
-            text.write(_header(arm, args.method, args.tf, args.hold, args.engine))
-            _write_engine_model(rd, mjcf)
+            text.write(_header(spec.arm, spec.learning.method, spec.task.tf, spec.task.hold, spec.engine))
+            engine_files = _write_engine_files(rd, spec)
         text.flush()
 
         def before(diags):
@@ -482,33 +508,11 @@ def _cmd_swingup(args, out, err):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", AssumptionWarning)  # printed above instead
-                if args.resume is not None:
+                if spec is None:
                     res = resume_learning(run, progress=progress.trial, on_trial=rd.checkpoint)
                 else:
                     res = swing_up(
-                        arm,
-                        output=args.output,
-                        iterations=args.iterations,
-                        tf=args.tf,
-                        hold=args.hold,
-                        dt=args.dt,
-                        fb_gains=args.fb_gains,
-                        initial_guess=args.initial_guess,
-                        noise=args.noise,
-                        uncertainty=args.uncertainty,
-                        seed=args.seed,
-                        method=args.method,
-                        mode=args.mode,
-                        nominal=args.nominal,
-                        lab=lab,
-                        settle=args.settle,
-                        progress=progress.trial,
-                        on_start=before,
-                        on_trial=rd.checkpoint,
-                        on_phase=progress.phase,
-                        keep_trials=args.keep_trials,
-                        engine=args.engine,
-                        **opts,
+                        spec, progress=progress.trial, on_start=before, on_trial=rd.checkpoint, on_phase=progress.phase
                     )
         except LearningInterrupted as exc:
             progress.done()
@@ -518,7 +522,7 @@ def _cmd_swingup(args, out, err):
             if json_path is not None:
                 _write_json_out(json_path, res.to_dict(), out)
             err.write(
-                f"{PROG}: interrupted after {res.iterations} of {res.config.get('iterations', '?')} "
+                f"{PROG}: interrupted after {res.iterations} of {_planned(res.config)} "
                 f"iterations; the record is in {directory} (continue with: {PROG} swingup --resume "
                 f"{directory})\n"
             )
@@ -532,13 +536,14 @@ def _cmd_swingup(args, out, err):
             for d in after:
                 text.write(f"  - {d}\n")
         text.write(verdict + "\n")
-        files = rd.write(res, plots=not args.no_plots)
-        if res.config.get("engine") == "mujoco":
-            files.append(ENGINE_MODEL)
+        files = rd.write(res, plots=not args.no_plots) + engine_files
         text.write(f"wrote {', '.join(files)} to {directory}\n")
         if json_path is not None:
             _write_json_out(json_path, res.to_dict(), out)
     return 0 if res.swung_up() else 1
 
 
-# ----------------------------------------------------------------------------- analyze
+def _planned(config: dict):
+    """The iterations a run's configuration plans (a spec's ``run.iterations``)."""
+    run = config.get("run")
+    return run.get("iterations", "?") if isinstance(run, dict) else config.get("iterations", "?")

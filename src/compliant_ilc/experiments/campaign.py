@@ -31,14 +31,14 @@ import numpy as np
 
 from .._files import DirectoryLock, atomic_json, check_directory
 from .._progress import ProgressLine
-from ..ilc import AssumptionWarning, get_method, swing_up
+from ..ilc import AssumptionWarning, SwingUpSpec, get_method, swing_up
 from ..model import ArmParams
 from ..simulate.disturbance import InputDisturbance
 from .pool import cap_jobs, run_pool
 from .reproduce import _stiffness
-from .studies import LEARNING_GAIN, Case, Study, get_study
+from .studies import Case, Study, get_study
 
-__all__ = ["COLUMNS", "CampaignInterrupted", "CampaignResult", "RunSpec", "run_campaign", "run_one", "scores"]
+__all__ = ["COLUMNS", "CampaignInterrupted", "CampaignResult", "CampaignRun", "run_campaign", "run_one", "scores"]
 
 #: Columns of ``runs.csv``, in order.
 COLUMNS = (
@@ -81,7 +81,7 @@ def _lab_class():
 
 
 @dataclass(frozen=True)
-class RunSpec:
+class CampaignRun:
     """One run of a campaign: a method on a case with a draw (picklable; the unit of work).
 
     Attributes
@@ -92,7 +92,7 @@ class RunSpec:
         The output it tracks.
     case : Case
     draw : int
-        Seeds the run: ``swing_up(seed=draw)`` (model draw, noise) and the perturbation pulses.
+        Seeds the run (``run.seed`` of its spec: model draw, noise) and the perturbation pulses.
     settings : dict
         The study's shared swing_up keywords (``dofs`` picks the paper arm, default 2).
     """
@@ -107,6 +107,31 @@ class RunSpec:
     def key(self) -> tuple[str, str, int]:
         """``(method, case, draw)``, the identity of a row."""
         return (self.method, self.case.name, self.draw)
+
+    def spec(self) -> SwingUpSpec:
+        """The run's :class:`~compliant_ilc.SwingUpSpec`: the paper arm of ``dofs`` links with the
+        case's parameters scaled, the unscaled arm as the controller's model, the study's settings,
+        the case's options and laboratory, the draw as the seed."""
+        settings = dict(self.settings)
+        dofs = int(settings.pop("dofs", 2))
+        nominal = ArmParams.paper(dofs)
+        arm = nominal
+        c = self.case
+        if c.scale:
+            arm = arm.replace(**{p: tuple(float(v) * f for v in getattr(arm, p)) for p, f in c.scale.items()})
+        kw = {**settings, **c.options}
+        kw.update(method=self.method, output=self.output, seed=self.draw, nominal=nominal)
+        if c.gain != 1.0:
+            kw.update(get_method(self.method).learning_gain(c.gain))
+        if c.perturbation > 0:
+            seed = zlib.crc32(f"{c.name}:{self.draw}".encode())
+            kw["disturbance"] = InputDisturbance(amplitude=c.perturbation, seed=seed)
+        if c.lab:
+            lab = _lab_class()
+            if lab is None:
+                raise ValueError(f"case {c.name!r} needs laboratory effects, which this simulator does not have")
+            kw["lab"] = lab(**c.lab)
+        return SwingUpSpec.from_keywords(arm, **kw)
 
 
 def _worker_name() -> str:
@@ -123,39 +148,16 @@ def _worker_name() -> str:
     return f"local:{os.getpid()}"
 
 
-def _kwargs(spec: RunSpec) -> tuple[ArmParams, dict]:
-    settings = dict(spec.settings)
-    dofs = int(settings.pop("dofs", 2))
-    nominal = ArmParams.paper(dofs)
-    arm = nominal
-    c = spec.case
-    if c.scale:
-        arm = arm.replace(**{p: tuple(float(v) * f for v in getattr(arm, p)) for p, f in c.scale.items()})
-    kw = {**settings, **c.options}
-    kw.update(method=spec.method, output=spec.output, seed=spec.draw, nominal=nominal)
-    if c.gain != 1.0:
-        kw.update(LEARNING_GAIN(spec.method, c.gain))
-    if c.perturbation > 0:
-        seed = zlib.crc32(f"{c.name}:{spec.draw}".encode())
-        kw["disturbance"] = InputDisturbance(amplitude=c.perturbation, seed=seed)
-    if c.lab:
-        lab = _lab_class()
-        if lab is None:
-            raise ValueError(f"case {c.name!r} needs laboratory effects, which this simulator does not have")
-        kw["lab"] = lab(**c.lab)
-    return arm, kw
-
-
-def run_one(spec: RunSpec) -> dict:
+def run_one(run: CampaignRun) -> dict:
     """Run one (method, case, draw) and return its row (:data:`COLUMNS`); never raises for a failed run."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = dict(method=spec.method, case=spec.case.name, category=spec.case.category, draw=spec.draw)
+    row: dict[str, Any] = dict(method=run.method, case=run.case.name, category=run.case.category, draw=run.draw)
     try:
-        arm, kw = _kwargs(spec)
+        spec = run.spec()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", AssumptionWarning)
             warnings.simplefilter("ignore", RuntimeWarning)
-            res = swing_up(arm, **kw)
+            res = swing_up(spec)
         rms = float(res.rms[-1]) if res.rms.size else math.nan
         st = _stiffness(res)
         row.update(
@@ -371,8 +373,12 @@ class CampaignResult:
 # the campaign
 
 
-def plan(study: Study, methods=None, draws: int | None = None) -> tuple[list[RunSpec], list[str]]:
-    """The runs of a campaign (method-major), and the cases left out with the reason."""
+def plan(study: Study, methods=None, draws: int | None = None) -> tuple[list[CampaignRun], list[str]]:
+    """The runs of a campaign (method-major), and the cases left out with the reason.
+
+    Each method's spec on each case is built once here (its first draw), so that a study whose
+    settings or cases a run cannot take is refused (ValueError naming the case) before any run.
+    """
     methods = tuple(study.methods if methods is None else methods)
     if not methods:
         raise ValueError("methods must name at least one learning method")
@@ -392,13 +398,19 @@ def plan(study: Study, methods=None, draws: int | None = None) -> tuple[list[Run
     if not cases:
         raise ValueError(f"study {study.name!r} has no case this simulator can run")
     settings = study.run_settings()
-    specs = [
-        RunSpec(m, study.output_of(m), c, d, settings)
+    runs = [
+        CampaignRun(m, study.output_of(m), c, d, settings)
         for m in methods
         for c in cases
         for d in range(draws if c.stochastic else 1)
     ]
-    return specs, skipped
+    for r in runs:
+        if r.draw == 0:
+            try:
+                r.spec()
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"study {study.name!r}, case {r.case.name!r}, method {r.method!r}: {exc}") from None
+    return runs, skipped
 
 
 def _connect(scheduler: str):

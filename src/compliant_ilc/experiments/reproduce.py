@@ -48,17 +48,16 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     arm = _arm(sc.arm)
     t0 = time.perf_counter()
     identified = None
-    nominal: ArmParams | None
+    nominal: ArmParams | None = None
     if sc.nominal == "identified":
         nominal, identified = identified_arm(arm, lab=sc.kwargs.get("lab"))
-    else:
-        nominal = arm.linearized_springs() if sc.nominal == "linear-springs" else None
     err = None
     try:
+        spec = sc.spec(draw, nominal)
         with warnings.catch_warnings():
             # the paper's configuration fails its assumptions on purpose; the report says so
             warnings.simplefilter("ignore", AssumptionWarning)
-            res = swing_up(arm, nominal=nominal, seed=draw, **sc.kwargs)
+            res = swing_up(spec)
     except ValueError as exc:  # a configuration that cannot even start is a result too
         res, err = None, str(exc)
     out: dict[str, Any]  # JSON-ready
@@ -87,9 +86,9 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
         iterations_to_1e3=res.iterations_to(1e-3),
         iterations_to_1e2=res.iterations_to(1e-2),
         stiffness=_stiffness(res),
-        fb_design=_design_digest(d["config"].get("fb_design")),
-        feedback=d["config"].get("feedback"),
-        ff_gains=(d["config"].get("method_options") or {}).get("ff_gains"),
+        fb_design=_design_digest(d["design"].get("fb_design")),
+        feedback=d["design"].get("feedback"),
+        ff_gains=(d["design"].get("method_options") or {}).get("ff_gains"),
     )
     if sc.config == "ours-output" and sc.figure in ("fig4", "fig5", "beyond") and draw == 0 and res.t.size > 1:
         # where perfect tracking of the chosen output would leave the plant's arm (without the

@@ -13,6 +13,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..ilc import SwingUpSpec
+from ..model import ArmParams
+
 
 @dataclass(frozen=True)
 class TableRow:
@@ -181,6 +184,23 @@ class Scenario:
     draws: int = 1
     row: int | None = None
     extra: dict = field(default_factory=dict)
+
+    def spec(self, draw: int = 0, nominal: ArmParams | None = None) -> SwingUpSpec:
+        """The :class:`~compliant_ilc.SwingUpSpec` of draw ``draw`` (its seed).
+
+        ``nominal`` is the controller's model of an ``"identified"`` scenario (fitted to
+        recordings on the arm first, :func:`~compliant_ilc.experiments.identification.identified_arm`);
+        the other scenarios name theirs (``"plant"``, ``"linear-springs"``).
+        """
+        arm = dict(self.arm)
+        plant = ArmParams.paper(arm.pop("dofs"), **arm)
+        model: ArmParams | str | None = nominal
+        if self.nominal == "identified":
+            if nominal is None:
+                raise ValueError(f"scenario {self.name!r} learns on an identified model: give it as nominal")
+        elif nominal is None:
+            model = self.nominal
+        return SwingUpSpec.from_keywords(plant, nominal=model, seed=draw, **self.kwargs)
 
 
 CONFIGS = ("paper", "ours-output", "ours-tip")

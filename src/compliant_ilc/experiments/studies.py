@@ -15,7 +15,7 @@ A :class:`Study` is a list of :class:`Case` objects (one perturbation of the tas
     case is their baseline without any effect.
 ``gains``
     A grid of in-trial feedback scale (``fb_scale``) by learning-gain factor (each method's
-    own learning gain, :data:`LEARNING_GAIN`).
+    own learning gain, registered with the law: :class:`~compliant_ilc.ilc.base.Method`).
 
 User studies come from a TOML file (:func:`load_study`), e.g.::
 
@@ -42,54 +42,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .._checks import choice, finite_float, positive_int
+from ..ilc.base import get_method
 
-__all__ = [
-    "Case",
-    "LEARNING_GAIN",
-    "METHOD_OUTPUTS",
-    "SCALED_PARAMETERS",
-    "STUDIES",
-    "Study",
-    "get_study",
-    "load_study",
-    "study_names",
-]
+__all__ = ["Case", "SCALED_PARAMETERS", "STUDIES", "Study", "get_study", "load_study", "study_names"]
 
 #: Plant parameters a case may scale (fields of :class:`~compliant_ilc.model.params.ArmParams`).
 SCALED_PARAMETERS = ("masses", "inertias", "lengths", "com", "damping", "stiffness")
-
-#: The output each method tracks in a campaign unless a study says otherwise: the non-causal
-#: norm-optimal method the tip angle (eq. 37), the others the designed minimum-phase output.
-METHOD_OUTPUTS = {"norm-optimal": "tip"}
 
 #: Settings of every run unless a study overrides them (:func:`compliant_ilc.swing_up` keywords).
 DEFAULT_SETTINGS: dict[str, Any] = dict(iterations=10, tf=5.0, hold=1.0, dt=1e-3, settle=1.0)
 
 #: Keywords a case or a study's settings may not set (the campaign sets them).
 _RESERVED = ("method", "seed", "progress", "on_start", "on_trial", "on_phase", "arm", "nominal", "disturbance", "lab")
-
-
-def _scaled_gain(method: str, factor: float) -> dict:
-    """Options of ``method`` with its learning gain multiplied by ``factor``."""
-    if method == "paper":  # Gamma_ff = (1 - epsilon) D^-1 / Ups_2, default epsilon = 0.9
-        return dict(epsilon=max(0.0, 1.0 - 0.1 * factor))
-    if method == "p-type":
-        return dict(kp=20.0 * factor)
-    if method == "pd-type":
-        return dict(kp=20.0 * factor, kd=4.0 * factor)
-    if method == "gradient":
-        return dict(step=min(1.0 * factor, 1.9))
-    if method == "inversion":
-        return dict(regularization=1e-4 / factor)
-    if method == "norm-optimal":
-        return dict(radius=1.0 * factor, max_radius=max(20.0, 1.0 * factor))
-    return {}
-
-
-#: Each method's learning gain as options for a factor (the ``gains`` study's second axis):
-#: the paper's (1 - epsilon), the P- and PD-type kp (and kd), the gradient step, the inverse
-#: of the inversion's regularization, the norm-optimal trust radius.
-LEARNING_GAIN = _scaled_gain
 
 
 @dataclass(frozen=True)
@@ -116,7 +80,8 @@ class Case:
         Fields of the laboratory effects (``swing_up(lab=Lab(**lab))``): ``delay``,
         ``servo_bandwidth``, ``input_noise``, ...; runs only when the simulator has them.
     gain : float
-        Factor on each method's learning gain (:data:`LEARNING_GAIN`); 1: its defaults.
+        Factor on each method's learning gain (its registered ``learning_gain``,
+        :class:`~compliant_ilc.ilc.base.Method`); 1: its defaults.
     stochastic : bool or None
         Whether draws differ (a noise, a model draw or a perturbation is drawn from the seed);
         a deterministic case runs draw 0 only. None: decided from the case.
@@ -182,7 +147,8 @@ class Study:
     settings : dict
         :func:`~compliant_ilc.swing_up` keywords shared by every run (over :data:`DEFAULT_SETTINGS`).
     outputs : dict
-        Method -> output (``"auto"``, ``"tip"`` or weights) over :data:`METHOD_OUTPUTS`.
+        Method -> output (``"auto"``, ``"tip"`` or weights) over each law's registered
+        ``default_output`` (:class:`~compliant_ilc.ilc.base.Method`).
     description : str
     """
 
@@ -214,7 +180,7 @@ class Study:
 
     def output_of(self, method: str):
         """The output ``method`` tracks in this study."""
-        return self.outputs.get(method, METHOD_OUTPUTS.get(method, "auto"))
+        return self.outputs.get(method, get_method(method).default_output)
 
     @property
     def categories(self) -> tuple[str, ...]:

@@ -1,4 +1,4 @@
-"""Learning laws behind one contract, their registry, and the learning loop.
+"""Learning laws behind one contract, their registry, the run spec, and the learning run in its phases.
 
 Each law is a module that registers itself (:func:`~compliant_ilc.ilc.base.register`); the
 imports below make the registry complete before the loop picks laws by name.
@@ -10,22 +10,46 @@ from .classic import ClassicLearner, GradientOptions, InversionOptions, PDTypeOp
 from .loop import (
     AssumptionWarning,
     LearningInterrupted,
-    check_run_size,
+    PreRunChecks,
     default_output,
     pre_run_analysis,
     resume_learning,
     run_learning,
     sampled_loop_check,
-    swing_up,
 )
 from .norm_optimal import NormOptimalLearner, NormOptimalOptions
 from .paper import PaperLearner, PaperOptions
+from .phases import (
+    Callbacks,
+    Controller,
+    Design,
+    build_controller,
+    build_plant,
+    check_run_size,
+    design_run,
+    run_phase,
+    swing_up,
+)
 from .result import LearningResult
 from .run import LearningRun
+from .spec import FeedbackSpec, LearningSpec, RunSettings, SwingUpSpec, TaskSpec
 from .store import RunDirectory
 
 __all__ = [
     "AssumptionWarning",
+    "Callbacks",
+    "Controller",
+    "Design",
+    "FeedbackSpec",
+    "LearningSpec",
+    "PreRunChecks",
+    "RunSettings",
+    "SwingUpSpec",
+    "TaskSpec",
+    "build_controller",
+    "build_plant",
+    "design_run",
+    "run_phase",
     "ClassicLearner",
     "GradientOptions",
     "InversionOptions",

@@ -148,6 +148,18 @@ class Method:
     needs_minimum_phase : bool
         The law is causal and model-free enough that it needs Assumption A6 (a minimum-phase
         output) and a stabilizing in-trial feedback: a run warns before it starts when these fail.
+    default_output : str
+        The output a campaign gives the law unless a study says otherwise: ``"auto"`` (the
+        designed minimum-phase output) or ``"tip"`` (eq. 37, for a law that handles a
+        non-minimum-phase output).
+    learning_gain : callable
+        ``learning_gain(factor)``: the law's options with its learning gain multiplied by
+        ``factor`` (the ``gains`` study's axis); ``{}`` for a law without one.
+    linearizes_trial : bool
+        The law keeps the closed loop linearized along a trial (K (nx + m) nx floats) and its
+        normal matrices: counted in a run's memory estimate.
+    setup_text : str
+        What its set-up does beyond building the learner, for the progress line (e.g. a warm start).
     """
 
     name: str
@@ -155,21 +167,48 @@ class Method:
     build: Callable[[Problem, Any], Setup]
     summary: str
     needs_minimum_phase: bool = False
+    default_output: str = "auto"
+    learning_gain: Callable[[float], dict] = lambda factor: {}
+    linearizes_trial: bool = False
+    setup_text: str = ""
 
 
 _REGISTRY: dict[str, Method] = {}
 
 
-def register(name: str, *, options: type, summary: str, needs_minimum_phase: bool = False):
-    """Decorator registering ``build(problem, options) -> Setup`` as the learning law ``name``."""
+def register(
+    name: str,
+    *,
+    options: type,
+    summary: str,
+    needs_minimum_phase: bool = False,
+    default_output: str = "auto",
+    learning_gain: Callable[[float], dict] | None = None,
+    linearizes_trial: bool = False,
+    setup_text: str = "",
+):
+    """Decorator registering ``build(problem, options) -> Setup`` as the learning law ``name``.
+
+    The keywords are the attributes of :class:`Method`.
+    """
     if not dataclasses.is_dataclass(options) or not options.__dataclass_params__.frozen:  # type: ignore[attr-defined]
         raise TypeError(f"the options of method {name!r} must be a frozen dataclass")
+    if default_output not in ("auto", "tip"):
+        raise ValueError(f"default_output of method {name!r} must be 'auto' or 'tip', got {default_output!r}")
 
     def deco(build):
         if name in _REGISTRY:
             raise ValueError(f"a learning method named {name!r} is already registered")
         _REGISTRY[name] = Method(
-            name=name, options=options, build=build, summary=summary, needs_minimum_phase=needs_minimum_phase
+            name=name,
+            options=options,
+            build=build,
+            summary=summary,
+            needs_minimum_phase=needs_minimum_phase,
+            default_output=default_output,
+            learning_gain=learning_gain if learning_gain is not None else (lambda factor: {}),
+            linearizes_trial=linearizes_trial,
+            setup_text=setup_text,
         )
         return build
 

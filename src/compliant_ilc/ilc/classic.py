@@ -630,6 +630,7 @@ def _build(problem: Problem, options) -> Setup:
 
 @register(
     "p-type",
+    learning_gain=lambda factor: dict(kp=20.0 * factor),
     options=PTypeOptions,
     needs_minimum_phase=True,
     summary="Arimoto P-type: u_j + kp Dbar^-1 e_j(t + lead), zero-phase Q filter",
@@ -641,6 +642,7 @@ def build_p_type(problem: Problem, options: PTypeOptions) -> Setup:
 
 @register(
     "pd-type",
+    learning_gain=lambda factor: dict(kp=20.0 * factor, kd=4.0 * factor),
     options=PDTypeOptions,
     needs_minimum_phase=True,
     summary="Arimoto PD-type: u_j + Dbar^-1 (kp e_j + kd e_j')(t + lead), zero-phase Q filter",
@@ -652,6 +654,7 @@ def build_pd_type(problem: Problem, options: PDTypeOptions) -> Setup:
 
 @register(
     "gradient",
+    learning_gain=lambda factor: dict(step=min(1.0 * factor, 1.9)),
     options=GradientOptions,
     summary="steepest-descent lifted ILC: Q[u_ff + gamma G^T e_j], gamma = step / ||G||^2 (nominal closed loop)",
 )
@@ -662,6 +665,7 @@ def build_gradient(problem: Problem, options: GradientOptions) -> Setup:
 
 @register(
     "inversion",
+    learning_gain=lambda factor: dict(regularization=1e-4 / factor),
     options=InversionOptions,
     summary="regularized lifted model inversion: Q[u_ff + (G^T G + lambda I)^-1 G^T e_j] (nominal closed loop)",
 )

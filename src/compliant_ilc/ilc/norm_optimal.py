@@ -703,6 +703,10 @@ def _choose_feedback(
 @register(
     "norm-optimal",
     options=NormOptimalOptions,
+    default_output="tip",
+    learning_gain=lambda factor: dict(radius=1.0 * factor, max_radius=max(20.0, 1.0 * factor)),
+    linearizes_trial=True,
+    setup_text="feedback design and warm start on the nominal model",
     summary="trust-region norm-optimal ILC on the nominal closed loop linearized along the best trial "
     "(non-causal: works for non-minimum-phase outputs)",
 )

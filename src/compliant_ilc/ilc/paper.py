@@ -277,6 +277,8 @@ class PaperLearner:
     "paper",
     options=PaperOptions,
     needs_minimum_phase=True,
+    # Gamma_ff = (1 - epsilon) D^-1 / Ups_2: the default epsilon = 0.9 gives the gain 0.1
+    learning_gain=lambda factor: dict(epsilon=max(0.0, 1.0 - 0.1 * factor)),
     summary="the paper's mixed law (eqs. 7-8): causal update u_j + Gamma_ff e_j, feedback Gamma_fb e_j+1 "
     "(Theorem 2 or Remark 4 gains)",
 )

@@ -59,7 +59,12 @@ class LearningResult:
     tf, hold : float
         Tracking and hold durations [s].
     config : dict
-        The run's configuration (JSON-ready).
+        The run's configuration (JSON-ready): for :func:`~compliant_ilc.swing_up`, the dict of its
+        :class:`~compliant_ilc.ilc.spec.SwingUpSpec` (``SwingUpSpec.from_dict(config)`` gives the run back).
+    design : dict
+        What the run's design chose (JSON-ready): the output's weights, the feedback's gains
+        and scale, the law's options, the in-trial feedback, the feedback design
+        (:meth:`~compliant_ilc.ilc.phases.Design.to_dict`); empty for a loop run by hand.
     elapsed : float
         Wall time of the run [s].
     feedback : Feedback or None
@@ -111,6 +116,7 @@ class LearningResult:
     trial_iterations: list[int] = field(default_factory=list)
     model_estimates: list[dict] = field(default_factory=list)
     saturation: np.ndarray | None = None
+    design: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not self.trial_iterations:
@@ -252,6 +258,7 @@ class LearningResult:
             "output_weights": [f(r) for r in self.C],
             "elapsed_s": float(self.elapsed),
             "config": self.config,
+            "design": self.design,
             "model_estimates": [_estimate_dict(e) for e in self.model_estimates],
         }
 

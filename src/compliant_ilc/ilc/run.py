@@ -100,6 +100,7 @@ class LearningRun:
         config: dict,
         method: str,
         keep: str = "all",
+        design: dict | None = None,
     ):
         self.plant = plant
         self.learner = learner
@@ -107,6 +108,7 @@ class LearningRun:
         self.nominal, self.feedback, self.arm = nominal, feedback, arm
         self.settle, self.divergence_factor = float(settle), float(divergence_factor)
         self.diagnostics, self.config, self.method = list(diagnostics), dict(config), method
+        self.design = dict(design or {})
         self.keep = choice("keep_trials", keep, KEEP_TRIALS)
         self._keep_asked = self.keep  # "auto" is resolved at the first trial, and again by extend()
         self._learned = 0  # the last trial the learner has learned from
@@ -253,7 +255,10 @@ class LearningRun:
         self.iterations = iterations
         self.finished = self.done >= iterations
         self.reason = f"completed {iterations} iterations"
-        self.config["iterations"] = iterations
+        if isinstance(self.config.get("run"), dict):  # a spec's dict (SwingUpSpec.to_dict)
+            self.config["run"] = dict(self.config["run"], iterations=iterations)
+        else:
+            self.config["iterations"] = iterations
         self.continuation = None
         self._continued = False
         self._extended = True
@@ -361,6 +366,7 @@ class LearningRun:
             tf=self.tf,
             hold=hold,
             config=dict(self.config),
+            design=dict(getattr(self, "design", {})),
             plant=self.arm,
             nominal=self.nominal,
             feedback=self.feedback,

@@ -16,6 +16,20 @@ ELASTIC_LAWS = ("linear", "qbmove")
 INPUT_KINDS = ("torque", "equilibrium")
 #: Range of the qbMove Advanced stiffness preset theta_s [rad]: 0 to 45 degrees (see :class:`ArmParams`).
 THETA_S_RANGE = (0.0, math.radians(45.0))
+#: The fields of :class:`ArmParams`, in order (what :meth:`ArmParams.to_dict` writes).
+ARM_FIELDS = (
+    "masses",
+    "inertias",
+    "lengths",
+    "com",
+    "damping",
+    "stiffness",
+    "elastic",
+    "theta_s",
+    "actuated",
+    "input",
+    "gravity",
+)
 
 
 @dataclass(frozen=True)
@@ -197,6 +211,35 @@ class ArmParams:
     def replace(self, **changes) -> ArmParams:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON-ready values (tuples as lists), read back by :meth:`from_dict`."""
+        out: dict[str, Any] = {}
+        for f in ARM_FIELDS:
+            v = getattr(self, f)
+            out[f] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, d, name: str = "arm") -> ArmParams:
+        """An arm from a dict of its fields (:meth:`to_dict`; missing optional fields take their defaults).
+
+        A dict that holds the fields under ``"arm"`` (as ``identify`` writes its fit) is read too.
+        ``name`` is what an error names (a file, a key). Raises ValueError for an unknown field or
+        an unacceptable value.
+        """
+        if isinstance(d, dict) and isinstance(d.get("arm"), dict):
+            d = d["arm"]
+        if not isinstance(d, dict):
+            raise ValueError(f"{name}: expected a JSON object with the fields of ArmParams, got {type(d).__name__}")
+        bad = sorted(set(d) - set(ARM_FIELDS))
+        if bad:
+            raise ValueError(f"{name}: unknown field {bad[0]!r} (fields: {', '.join(ARM_FIELDS)})")
+        kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
+        try:
+            return cls(**kw)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: {exc}") from None
 
     def perturbed(self, rng: np.random.Generator, delta: float) -> ArmParams:
         """A copy with every physical parameter multiplied by a factor drawn in [1-delta, 1+delta].

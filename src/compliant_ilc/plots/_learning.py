@@ -195,7 +195,7 @@ def draw_guesses(result: LearningResult, ax: Axes) -> list:
     """The first trial's feedforward, i.e. the initial guess u_0."""
     tr = result.trials[0]
     p = result.plant
-    name = result.config.get("initial_guess")
+    name = (result.config.get("learning") or {}).get("initial_guess")
     how = f" ({name})" if name else ""
     lines = []
     for c in range(p.m):

@@ -44,7 +44,7 @@ import numpy as np
 
 from .._checks import choice, finite_float
 
-__all__ = ["EFFECTS", "LABS", "Lab", "as_lab"]
+__all__ = ["EFFECTS", "LABS", "SCALABLE", "Lab", "as_lab"]
 
 #: Effects that :meth:`Lab.without` switches off, and the fields each one sets.
 EFFECTS: dict[str, tuple[str, ...]] = {
@@ -59,7 +59,7 @@ EFFECTS: dict[str, tuple[str, ...]] = {
 }
 
 #: Fields that :meth:`Lab.scaled` multiplies (the range scales about its centre).
-_SCALABLE = (
+SCALABLE = (
     "servo_bandwidth",
     "servo_rate",
     "servo_range",
@@ -240,8 +240,8 @@ class Lab:
         """
         changes: dict[str, Any] = {}
         for name, factor in factors.items():
-            if name not in _SCALABLE:
-                raise TypeError(f"scaled() got an unexpected effect {name!r}; choose from {', '.join(_SCALABLE)}")
+            if name not in SCALABLE:
+                raise TypeError(f"scaled() got an unexpected effect {name!r}; choose from {', '.join(SCALABLE)}")
             k = finite_float(name, factor, nonnegative=True)
             v = getattr(self, name)
             if name == "servo_range":
@@ -300,6 +300,27 @@ class Lab:
             return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
 
         return {f.name: js(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d, name: str = "lab") -> Lab:
+        """A laboratory from the fields of :meth:`to_dict` (``"inf"``/``"-inf"`` strings or floats;
+        a field left out keeps its ideal value). ValueError naming ``name`` and the field otherwise."""
+        if not isinstance(d, dict):
+            raise ValueError(f"{name}: expected a table of the fields of Lab, got {d!r}")
+        known = [f.name for f in dataclasses.fields(cls)]
+        bad = sorted(set(d) - set(known))
+        if bad:
+            raise ValueError(f"{name}: unknown field {bad[0]!r} (fields: {', '.join(known)})")
+
+        def value(v):
+            if isinstance(v, list):
+                return tuple(value(x) for x in v)
+            return {"inf": _INF, "-inf": -_INF}.get(v, v) if isinstance(v, str) else v
+
+        try:
+            return cls(**{k: value(v) for k, v in d.items()})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name}: {exc}") from None
 
     def summary(self) -> str:
         """One line: the effects that are on, with their values."""
