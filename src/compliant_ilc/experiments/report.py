@@ -12,7 +12,16 @@ import numpy as np
 from .. import analysis
 from .._files import atomic_write
 from ..model import ArmParams
-from ..plots import animate_swing_up
+from ..plots import (
+    Panel,
+    animate_swing_up,
+    plot_reproduction_experiment,
+    plot_reproduction_guesses,
+    plot_reproduction_input,
+    plot_reproduction_joints,
+    plot_reproduction_rms,
+    plot_reproduction_tracking,
+)
 from ..simulate.record import Record
 from .identification import identification_section
 from .scenarios import CONFIGS, ENCODER_NOISE, PAPER_CLAIMS, SIM_NOISE, TABLE_I
@@ -51,162 +60,100 @@ def _status(r):
 
 
 # ----------------------------------------------------------------------------- figures
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _legend(ax, **kw):
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(**kw)
-
-
-def _rms_axes(ax, runs, label, color, band=False):
-    rms = [r["rms"] for r in runs if r.get("rms")]
-    if not rms:
-        ax.plot([], [], color=color, label=f"{label} (no complete trial)")
-        return
-    if band and len(rms) > 1:
-        L = max(len(x) for x in rms)
-        A = np.full((len(rms), L), np.nan)
-        for i, x in enumerate(rms):
-            A[i, : len(x)] = x
-        it = np.arange(1, L + 1)
-        ax.fill_between(it, np.nanmin(A, 0), np.nanmax(A, 0), color=color, alpha=0.2)
-        ax.semilogy(it, np.nanmedian(A, 0), "o-", ms=3, color=color, label=f"{label} (median, {len(rms)} draws)")
-    else:
-        x = rms[0]
-        ax.semilogy(np.arange(1, len(x) + 1), x, "o-", ms=3, color=color, label=label)
-        if runs[0].get("diverged"):
-            ax.semilogy([len(x)], [x[-1]], "x", ms=9, color=color)
+#: The cases of Fig. 3, in the order of their colours.
+FIG3_CASES = [
+    "zero",
+    "zero-noise",
+    "r-like",
+    "r-like-noise",
+    "ct-like",
+    "ct-like-noise",
+    "ct-uncertain",
+    "ct-uncertain-noise",
+]
 
 
-def _fig_rms(plt, g, figure, cases, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    cmap = plt.get_cmap("tab10")
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        for i, case in enumerate(cases):
-            runs = g.get((figure, case, config), [])
-            if runs:
-                _rms_axes(ax, runs, case, cmap(i % 10), band=len(runs) > 1)
-        if not any(r.get("rms") for case in cases for r in g.get((figure, case, config), [])):
-            ax.text(
-                0.5,
-                0.5,
-                "no trial completed:\nevery run stopped in trial 1",
-                transform=ax.transAxes,
-                ha="center",
-                va="center",
-                fontsize=9,
-                color=COLOR[config],
-            )
-            ax.set_xlim(0.5, 15.5)
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("iteration")
-        ax.grid(True, which="both", alpha=0.3)
-        _legend(ax, fontsize=6, loc="upper right")
-    axes[0].set_ylabel("RMS of y_d - y over [0, t_f] [rad]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _panels(g, figure, cases) -> list[Panel]:
+    """One panel per configuration: the runs of each of ``cases`` of ``figure``."""
+    return [Panel(LABEL[c], COLOR[c], {case: g.get((figure, case, c), []) for case in cases}) for c in CONFIGS]
 
 
-def _fig_tracking(plt, g, figure, cases, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    cmap = plt.get_cmap("tab10")
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        drew_ref = False
-        for i, case in enumerate(cases):
-            runs = g.get((figure, case, config), [])
-            tr = runs[0].get("trace") if runs else None
-            if not tr:
-                continue
-            if not drew_ref:
-                ax.plot(tr["t"], tr["yd"], "k--", lw=1, label="y_d")
-                drew_ref = True
-            ax.plot(tr["t"], tr["y"], color=cmap(i % 10), lw=1.2, label=case + ("" if tr["complete"] else " (stopped)"))
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        _legend(ax, fontsize=6, loc="lower right")
-    axes[0].set_ylabel("output y at the last iteration [rad]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _fig2_figures(g):
+    """Fig. 2's figures, (file name, figure), drawn one at a time."""
+    yield (
+        "fig2_rms.png",
+        plot_reproduction_rms(_panels(g, "fig2", ["zero"]), title="Fig. 2(a): 3-DoF, error per iteration"),
+    )
+    yield (
+        "fig2_tracking.png",
+        plot_reproduction_tracking(
+            _panels(g, "fig2", ["zero"]), title="Fig. 2(b): 3-DoF, tracking at the last iteration"
+        ),
+    )
+    yield (
+        "fig2_joints.png",
+        plot_reproduction_joints(_panels(g, "fig2", ["zero"]), title="Fig. 2(c): 3-DoF, joints at the last iteration"),
+    )
 
 
-def _fig_joints(plt, g, figure, case, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        runs = g.get((figure, case, config), [])
-        tr = runs[0].get("trace") if runs else None
-        if tr:
-            q = np.asarray(tr["q"])
-            for i in range(q.shape[1]):
-                ax.plot(tr["t"], q[:, i], label=f"q{i + 1}")
-            if "cont_t" in tr:
-                cq = np.asarray(tr["cont_q"])
-                for i in range(cq.shape[1]):
-                    ax.plot(tr["cont_t"], cq[:, i], color=f"C{i}", lw=1, alpha=0.6)
-                ax.axvspan(tr["cont_t"][0], tr["cont_t"][-1], color="0.9", label="continuation")
-        ax.axhline(np.pi, color="k", lw=0.6, ls=":")
-        ax.axhline(0.0, color="k", lw=0.6, ls=":")
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        _legend(ax, fontsize=6)
-    axes[0].set_ylabel("joint angle at the last iteration [rad]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _fig3_figures(g):
+    """Fig. 3's figures, (file name, figure), drawn one at a time."""
+    yield (
+        "fig3_rms.png",
+        plot_reproduction_rms(_panels(g, "fig3", FIG3_CASES), title="Fig. 3(a): 2-DoF, error per iteration"),
+    )
+    yield (
+        "fig3_tracking.png",
+        plot_reproduction_tracking(
+            _panels(g, "fig3", FIG3_CASES[:6]), title="Fig. 3(b): 2-DoF, tracking at the last iteration"
+        ),
+    )
+    guesses = {case: g.get(("fig3", case, "ours-output"), []) for case in ("zero", "r-like", "ct-like", "ct-uncertain")}
+    yield "fig3_guesses.png", plot_reproduction_guesses(guesses, title="Fig. 3(c): initial guesses (nominal model)")
+    yield (
+        "fig3_input.png",
+        plot_reproduction_input(
+            _panels(g, "fig3", ["zero", "ct-like"]), title="Fig. 3(d): input at the last iteration"
+        ),
+    )
+    yield (
+        "fig3_joints.png",
+        plot_reproduction_joints(_panels(g, "fig3", ["zero"]), title="2-DoF, zero guess: joints at the last iteration"),
+    )
 
 
-def _fig_guesses(plt, g, figure, cases, path, title, config="ours-output"):
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
-    for case in cases:
-        runs = g.get((figure, case, config), [])
-        tr = runs[0].get("trace") if runs else None
-        if tr:
-            ax.plot(tr["t0"], tr["u0"], label=case)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("initial guess u_0 [N m]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    _legend(ax, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _simulation_and_experiment_figures(g, figure, cases):
+    """Fig. 4's or Fig. 5's figures, (file name, figure): the simulation and every emulated experiment."""
+    tf = {"fig4": 5, "fig5": 3}[figure]
+    yield (
+        f"{figure}_rms.png",
+        plot_reproduction_rms(
+            _panels(g, figure, cases), title=f"Fig. {figure[-1]}(a): t_f = {tf} s, simulation and emulated experiments"
+        ),
+    )
+    yield (
+        f"{figure}_tracking.png",
+        plot_reproduction_tracking(
+            _panels(g, figure, cases), title=f"Fig. {figure[-1]}(b): t_f = {tf} s, tracking at the last iteration"
+        ),
+    )
 
 
-def _fig_input(plt, g, figure, cases, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    cmap = plt.get_cmap("tab10")
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        for i, case in enumerate(cases):
-            runs = g.get((figure, case, config), [])
-            tr = runs[0].get("trace") if runs else None
-            if not tr:
-                continue
-            u = np.asarray(tr["u"])
-            ufb = np.asarray(tr["u_fb"])
-            ax.plot(tr["t"], u - ufb, color=cmap(i % 10), lw=1.2, label=f"{case}: feedforward")
-            ax.plot(tr["t"], ufb, color=cmap(i % 10), lw=0.8, ls="--", label=f"{case}: feedback")
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        _legend(ax, fontsize=5, ncol=2)
-    axes[0].set_ylabel("input at the last iteration [N m]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _draw_figures(outdir, g, scs) -> list[str]:
+    """Write the figures of Fig. 2-5 that have runs into ``outdir``; return their file names."""
+    have = {k[0] for k in g}
+    made = []
+    groups = [("fig2", _fig2_figures(g)), ("fig3", _fig3_figures(g))]
+    for f in ("fig4", "fig5"):
+        cases = ["simulation"] + sorted({s.case for s in scs if s.figure == f and s.case != "simulation"})
+        groups.append((f, _simulation_and_experiment_figures(g, f, cases)))
+    for figure, figures in groups:
+        if figure not in have:
+            continue
+        for name, fig in figures:
+            fig.savefig(os.path.join(outdir, name), dpi=110)
+            made.append(name)
+    return made
 
 
 def _animation(g, outdir):
@@ -264,104 +211,12 @@ def _eigen_section():
 
 def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
     """Write the figures and ``REPRODUCTION.md``; return the report's path."""
-    plt = _plt()
     g = _group(results)
-    fig3_cases = [
-        "zero",
-        "zero-noise",
-        "r-like",
-        "r-like-noise",
-        "ct-like",
-        "ct-like-noise",
-        "ct-uncertain",
-        "ct-uncertain-noise",
-    ]
-    exp_cases = {
-        f: ["simulation"] + sorted({s.case for s in scs if s.figure == f and s.case != "simulation"})
-        for f in ("fig4", "fig5")
-    }
-    figs = []
+    figs = _draw_figures(outdir, g, scs)
 
     def have(fig):
         return any(k[0] == fig for k in g)
 
-    if have("fig2"):
-        _fig_rms(
-            plt, g, "fig2", ["zero"], os.path.join(outdir, "fig2_rms.png"), "Fig. 2(a): 3-DoF, error per iteration"
-        )
-        _fig_tracking(
-            plt,
-            g,
-            "fig2",
-            ["zero"],
-            os.path.join(outdir, "fig2_tracking.png"),
-            "Fig. 2(b): 3-DoF, tracking at the last iteration",
-        )
-        _fig_joints(
-            plt,
-            g,
-            "fig2",
-            "zero",
-            os.path.join(outdir, "fig2_joints.png"),
-            "Fig. 2(c): 3-DoF, joints at the last iteration",
-        )
-        figs += ["fig2_rms.png", "fig2_tracking.png", "fig2_joints.png"]
-    if have("fig3"):
-        _fig_rms(
-            plt, g, "fig3", fig3_cases, os.path.join(outdir, "fig3_rms.png"), "Fig. 3(a): 2-DoF, error per iteration"
-        )
-        _fig_tracking(
-            plt,
-            g,
-            "fig3",
-            fig3_cases[:6],
-            os.path.join(outdir, "fig3_tracking.png"),
-            "Fig. 3(b): 2-DoF, tracking at the last iteration",
-        )
-        _fig_guesses(
-            plt,
-            g,
-            "fig3",
-            ["zero", "r-like", "ct-like", "ct-uncertain"],
-            os.path.join(outdir, "fig3_guesses.png"),
-            "Fig. 3(c): initial guesses (nominal model)",
-        )
-        _fig_input(
-            plt,
-            g,
-            "fig3",
-            ["zero", "ct-like"],
-            os.path.join(outdir, "fig3_input.png"),
-            "Fig. 3(d): input at the last iteration",
-        )
-        _fig_joints(
-            plt,
-            g,
-            "fig3",
-            "zero",
-            os.path.join(outdir, "fig3_joints.png"),
-            "2-DoF, zero guess: joints at the last iteration",
-        )
-        figs += ["fig3_rms.png", "fig3_tracking.png", "fig3_guesses.png", "fig3_input.png", "fig3_joints.png"]
-    for f, tf in (("fig4", 5), ("fig5", 3)):
-        if have(f):
-            _fig_rms(
-                plt,
-                g,
-                f,
-                exp_cases[f],
-                os.path.join(outdir, f"{f}_rms.png"),
-                f"Fig. {f[-1]}(a): t_f = {tf} s, simulation and emulated experiments",
-            )
-            _fig_tracking(
-                plt,
-                g,
-                f,
-                exp_cases[f],
-                os.path.join(outdir, f"{f}_tracking.png"),
-                f"Fig. {f[-1]}(b): t_f = {tf} s, tracking at the last iteration",
-            )
-            figs += [f"{f}_rms.png", f"{f}_tracking.png"]
     gifs = _animation(g, outdir)
 
     L = []
@@ -639,59 +494,6 @@ def _experiments(results):
     return rows
 
 
-def _fig_experiment(plt, runs, path, title):
-    """RMS per trial, tracking, theta_e and the deflections of one emulated experiment, every configuration."""
-    fig, axes = plt.subplots(1, 4, figsize=(16.0, 3.4))
-    for config in CONFIGS:
-        r = runs.get(config)
-        if r is None:
-            continue
-        kw = dict(color=COLOR[config], label=config, lw=1.2)
-        if r.get("rms"):
-            axes[0].semilogy(np.arange(1, len(r["rms"]) + 1), r["rms"], marker="o", ms=3, **kw)
-        tr = r.get("trace")
-        if not tr:
-            continue
-        t = np.asarray(tr["t"])
-        axes[1].plot(t, np.asarray(tr["y"]) - np.asarray(tr["yd"]), **kw)
-        u = np.asarray(tr["u"])
-        axes[2].plot(t, u, **kw)
-        q = np.asarray(tr["q"])
-        axes[3].plot(t, q[:, 0] - u, ls="-", **kw)
-        axes[3].plot(t, q[:, 1], ls="--", color=COLOR[config], lw=1.0)
-    # a diverged run's traces (the paper's) would set the scale: the panels show ours, it runs off them
-    ours = [runs[c]["trace"] for c in CONFIGS if c != "paper" and runs.get(c) and runs[c].get("trace")]
-    if ours:
-        for ax, key in ((axes[1], "err"), (axes[2], "u"), (axes[3], "defl")):
-            vals = []
-            for tr in ours:
-                u = np.asarray(tr["u"])
-                q = np.asarray(tr["q"])
-                vals.append(
-                    np.asarray(tr["y"]) - np.asarray(tr["yd"])
-                    if key == "err"
-                    else u
-                    if key == "u"
-                    else np.r_[q[:, 0] - u, q[:, 1]]
-                )
-            v = np.concatenate(vals)
-            lo, hi = float(np.min(v)), float(np.max(v))
-            pad = 0.1 * max(hi - lo, 1e-6)
-            ax.set_ylim(lo - pad, hi + pad)
-    axes[0].axhline(1e-2, color="k", lw=0.8, ls=":")
-    axes[0].set(xlabel="trial", ylabel="RMS of y_d - y [rad]", title="error per trial")
-    axes[1].set(xlabel="t [s]", ylabel="y - y_d [rad]", title="tracking, last trial")
-    axes[2].set(xlabel="t [s]", ylabel="θ_e [rad]", title="input θ_e, last trial")
-    axes[3].set(xlabel="t [s]", ylabel="deflection [rad]", title="q1 - θ_e (solid), q2 (dashed)")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    _legend(axes[0], fontsize=7)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
 def _gains(r) -> str:
     fb = r.get("feedback") or {}
     g = fb.get("gains")
@@ -833,7 +635,6 @@ def experiments_section(outdir, results) -> list[str]:
     rows = _experiments(results)
     if not rows:
         return []
-    plt = _plt()
     L = ["## The six emulated experiments, beside the paper's\n"]
     L.append(
         "Emulated effects and their values: the plant's joints are qbMove Advanced (τ_e = 2ι cosh(κθ_s) "
@@ -862,7 +663,12 @@ def experiments_section(outdir, results) -> list[str]:
     for (fig, case), runs in sorted(rows.items()):
         name = f"{fig}_{case.replace(' ', '_').replace('=', '')}.png"
         names.append(name)
-        _fig_experiment(plt, runs, os.path.join(outdir, name), f"{case}, t_f = {5 if fig == 'fig4' else 3} s")
+        plot_reproduction_experiment(
+            runs,
+            colors={c: COLOR[c] for c in CONFIGS},
+            title=f"{case}, t_f = {5 if fig == 'fig4' else 3} s",
+            limits_from=[c for c in CONFIGS if c != "paper"],  # the paper's runs diverge: they would set the scale
+        ).savefig(os.path.join(outdir, name), dpi=100)
         labelled += [(f"{case}, t_f = {5 if fig == 'fig4' else 3} s", runs[c]) for c in CONFIGS if c in runs]
     L += _pass_table("experiment", labelled, "Rows passing: ")
     L += _ideal_lines(labelled)

@@ -21,6 +21,10 @@ caller; none of them changes matplotlib's backend.
 - :func:`plot_identification`: fitted parameters with 2-sigma bars (``IdentificationResult.plot``);
   :func:`plot_estimates`: the model estimates per trial of a model-refining learning run.
 - :func:`plot_growth`: growth rate of perturbations along a trial (the swing design's margin).
+- :func:`plot_reproduction_rms`, :func:`plot_reproduction_tracking`, :func:`plot_reproduction_joints`,
+  :func:`plot_reproduction_input`, :func:`plot_reproduction_guesses`: the figures of Sec. IV's
+  reproduction, one :class:`Panel` per configuration; :func:`plot_reproduction_experiment`: one
+  emulated experiment in every configuration. They draw the reproduction's result dicts.
 """
 
 from ._analysis import (
@@ -37,10 +41,20 @@ from ._compare import COMPARE_KINDS, compare_runs
 from ._identify import plot_estimates, plot_identification
 from ._learning import KINDS, SAVED_KINDS, plot_learning, save_figures
 from ._record import plot_record
+from ._reproduction import (
+    Panel,
+    plot_reproduction_experiment,
+    plot_reproduction_guesses,
+    plot_reproduction_input,
+    plot_reproduction_joints,
+    plot_reproduction_rms,
+    plot_reproduction_tracking,
+)
 
 __all__ = [
     "COMPARE_KINDS",
     "KINDS",
+    "Panel",
     "SAVED_KINDS",
     "animate_swing_up",
     "compare_runs",
@@ -55,6 +69,12 @@ __all__ = [
     "plot_identification",
     "plot_learning",
     "plot_record",
+    "plot_reproduction_experiment",
+    "plot_reproduction_guesses",
+    "plot_reproduction_input",
+    "plot_reproduction_joints",
+    "plot_reproduction_rms",
+    "plot_reproduction_tracking",
     "plot_stiffness_check",
     "save_figures",
 ]
