@@ -263,3 +263,158 @@ def test_every_compare_kind_draws(res):
     for kind in COMPARE_KINDS:
         fig = compare_runs({"a": res, "b": scaled(res, 1.5)}, kind)
         assert isinstance(fig, Figure)
+
+
+# ----------------------------------------------------------------------------- the reproduction's figures
+def _trace(K=50, n=2, scale=1.0, complete=True, continuation=False):
+    """A reproduction run's trace (plain lists, as in its results) with distinct, known numbers."""
+    t = np.linspace(0.0, 5.0, K)
+    q = scale * np.column_stack([np.sin(t + i) for i in range(n)])
+    tr = dict(
+        t=t.tolist(),
+        y=(scale * np.sin(t)).tolist(),
+        yd=np.pi * t / 5.0,
+        q=q.tolist(),
+        u=(scale * np.cos(t)).tolist(),
+        u_fb=(0.1 * scale * t).tolist(),
+        t0=t.tolist(),
+        u0=(scale * t**2).tolist(),
+        complete=complete,
+    )
+    tr["yd"] = tr["yd"].tolist()
+    if continuation:
+        tr["cont_t"] = (5.0 + t[:10]).tolist()
+        tr["cont_q"] = q[-10:].tolist()
+    return tr
+
+
+def _run(rms, *, diverged=False, trace=None):
+    r = dict(rms=list(rms), diverged=diverged)
+    if trace is not None:
+        r["trace"] = trace
+    return r
+
+
+def _tab10(i):
+    return matplotlib.colormaps["tab10"](i)
+
+
+def test_reproduction_rms_single_banded_diverged_and_empty():
+    from compliant_ilc.plots import Panel, plot_reproduction_rms
+
+    draws = [_run([1.0, 0.1, 0.01]), _run([2.0, 0.2]), _run([4.0, 0.4, 0.04])]
+    panels = [
+        Panel("one", "tab:red", {"a": [_run([1.0, 0.5], diverged=True)], "b": draws, "c": []}),
+        Panel("none", "tab:blue", {"a": [_run([])], "b": [], "c": []}),
+    ]
+    before = plt.get_fignums()
+    fig = plot_reproduction_rms(panels, title="rms")
+    assert isinstance(fig, Figure) and plt.get_fignums() == before  # outside pyplot: nothing to close
+    ax, ax_none = fig.axes
+    assert ax.get_title() == "one" and ax.get_yscale() == "log" and fig.get_suptitle() == "rms"
+    single = by_label(ax, "a")
+    assert_line(single, [1, 2], [1.0, 0.5])
+    assert single.get_color() == _tab10(0)
+    (cross,) = [ln for ln in ax.get_lines() if ln.get_marker() == "x"]
+    assert_line(cross, [2], [0.5])  # the diverged run ends in a cross
+    median = by_label(ax, "b (median, 3 draws)")
+    assert_line(median, [1, 2, 3], [2.0, 0.2, np.median([0.01, 0.04])])
+    assert median.get_color() == _tab10(1)
+    (band,) = ax.collections
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert ys.max() == 4.0 and ys.min() == 0.01
+    assert not any(ln.get_label().startswith("c") for ln in ax.get_lines())  # no runs: not drawn
+    assert by_label(ax_none, "a (no complete trial)").get_xydata().size == 0
+    (note,) = ax_none.texts
+    assert "no trial completed" in note.get_text() and note.get_color() == "tab:blue"
+    assert ax_none.get_xlim() == (0.5, 15.5)
+
+
+def test_reproduction_tracking_and_input_draw_the_first_draws_trace():
+    from compliant_ilc.plots import Panel, plot_reproduction_input, plot_reproduction_tracking
+
+    tr_a, tr_b = _trace(), _trace(scale=2.0, complete=False)
+    runs = {"a": [_run([1.0], trace=tr_a), _run([1.0], trace=_trace(scale=9.0))], "b": [_run([1.0], trace=tr_b)]}
+    panels = [Panel("p", "tab:red", runs), Panel("q", "tab:blue", {"a": [_run([1.0])], "b": []})]
+    ax, ax_q = plot_reproduction_tracking(panels, title="tracking").axes
+    assert_line(by_label(ax, "y_d"), tr_a["t"], tr_a["yd"])
+    assert_line(by_label(ax, "a"), tr_a["t"], tr_a["y"])
+    stopped = by_label(ax, "b (stopped)")
+    assert_line(stopped, tr_b["t"], tr_b["y"])
+    assert stopped.get_color() == _tab10(1)
+    assert ax_q.get_lines() == []  # no traces: an empty panel
+    ax, _ = plot_reproduction_input(panels, title="input").axes
+    for case, tr in (("a", tr_a), ("b", tr_b)):
+        assert_line(by_label(ax, f"{case}: feedforward"), tr["t"], np.subtract(tr["u"], tr["u_fb"]))
+        fb = by_label(ax, f"{case}: feedback")
+        assert_line(fb, tr["t"], tr["u_fb"])
+        assert fb.get_linestyle() == "--"
+    assert "N m" in ax.get_ylabel()
+
+
+def test_reproduction_joints_with_continuation():
+    from compliant_ilc.plots import Panel, plot_reproduction_joints
+
+    tr = _trace(n=3, continuation=True)
+    panels = [Panel("p", "tab:red", {"zero": [_run([1.0], trace=tr)]}), Panel("q", "tab:blue", {"zero": []})]
+    ax, ax_q = plot_reproduction_joints(panels, title="joints").axes
+    q, cq = np.asarray(tr["q"]), np.asarray(tr["cont_q"])
+    for i in range(3):
+        assert_line(by_label(ax, f"q{i + 1}"), tr["t"], q[:, i])
+    cont = [ln for ln in data_lines(ax) if ln.get_label().startswith("_")]
+    assert len(cont) == 3
+    for i, ln in enumerate(cont):
+        assert_line(ln, tr["cont_t"], cq[:, i])
+    (span,) = ax.patches
+    assert span.get_label() == "continuation"
+    x0, x1 = span.get_patch_transform().transform([(0, 0), (1, 0)])[:, 0]  # data x of its corners
+    np.testing.assert_allclose([x0, x1], [tr["cont_t"][0], tr["cont_t"][-1]])
+    for a in (ax, ax_q):  # 0 and pi dotted in every panel
+        flat = sorted(ln.get_ydata()[0] for ln in a.get_lines() if len(ln.get_xdata()) == 2)
+        assert flat == [0.0, np.pi]
+    with pytest.raises(ValueError, match="panels"):
+        plot_reproduction_joints([Panel("p", "tab:red", {"a": [], "b": []})], title="")
+    with pytest.raises(ValueError, match="panels"):
+        plot_reproduction_joints([], title="")
+
+
+def test_reproduction_guesses_are_the_first_feedforward():
+    from compliant_ilc.plots import plot_reproduction_guesses
+
+    tr_a, tr_b = _trace(), _trace(scale=3.0)
+    fig = plot_reproduction_guesses(
+        {"zero": [_run([1.0], trace=tr_a)], "r-like": [_run([1.0], trace=tr_b)], "ct-like": []}, title="guesses"
+    )
+    (ax,) = fig.axes
+    assert [ln.get_label() for ln in ax.get_lines()] == ["zero", "r-like"]
+    assert_line(by_label(ax, "zero"), tr_a["t0"], tr_a["u0"])
+    assert_line(by_label(ax, "r-like"), tr_b["t0"], tr_b["u0"])
+    assert ax.get_title() == "guesses"
+
+
+def test_reproduction_experiment_panels_and_limits():
+    from compliant_ilc.plots import plot_reproduction_experiment
+
+    ours, wild = _trace(), _trace(scale=1e3)
+    runs = {"paper": _run([1.0, 10.0], diverged=True, trace=wild), "ours": _run([0.1, 0.001], trace=ours)}
+    colors = {"paper": "tab:red", "ours": "tab:blue", "absent": "tab:green"}
+    fig = plot_reproduction_experiment(runs, colors=colors, title="exp", limits_from=["ours"])
+    a_rms, a_err, a_u, a_defl = fig.axes
+    assert a_rms.get_yscale() == "log"
+    assert_line(by_label(a_rms, "ours"), [1, 2], [0.1, 0.001])
+    assert [ln.get_ydata()[0] for ln in a_rms.get_lines() if ln.get_label().startswith("_")] == [1e-2]
+    t, u, q = np.asarray(ours["t"]), np.asarray(ours["u"]), np.asarray(ours["q"])
+    err = np.subtract(ours["y"], ours["yd"])
+    assert_line(by_label(a_err, "ours"), t, err)
+    assert_line(by_label(a_u, "ours"), t, u)
+    assert_line(by_label(a_defl, "ours"), t, q[:, 0] - u)
+    (q2,) = [ln for ln in a_defl.get_lines() if ln.get_linestyle() == "--" and ln.get_color() == "tab:blue"]
+    assert_line(q2, t, q[:, 1])
+    assert by_label(a_err, "paper").get_color() == "tab:red"
+    # the paper's diverged trace runs off the panels: the limits are ours with a 10% margin
+    pad = 0.1 * np.ptp(err)
+    np.testing.assert_allclose(a_err.get_ylim(), (err.min() - pad, err.max() + pad))
+    defl = np.r_[q[:, 0] - u, q[:, 1]]
+    np.testing.assert_allclose(a_defl.get_ylim(), (defl.min() - 0.1 * np.ptp(defl), defl.max() + 0.1 * np.ptp(defl)))
+    free = plot_reproduction_experiment(runs, colors=colors, title="exp").axes[1]
+    assert free.get_ylim()[1] > 100  # without limits_from, matplotlib's own limits over every line

@@ -41,7 +41,7 @@ class Panel(NamedTuple):
     runs : Mapping of str to sequence of Run
         The runs of each case (several: uncertainty draws, the first one with the trace), in the
         order of the figure's cases; case ``i`` is drawn in colour ``i`` of ``tab10``. A case
-        without runs keeps its colour.
+        without runs is skipped, and the cases after it keep their colours.
     """
 
     title: str
@@ -55,7 +55,8 @@ def _legend(ax: Axes, **kw) -> None:
         ax.legend(**kw)
 
 
-def _case_color(i: int):
+def _case_color(i: int) -> tuple[float, float, float, float]:
+    """The colour of the figure's case ``i`` (RGBA)."""
     return mpl.colormaps["tab10"](i % 10)
 
 
@@ -66,6 +67,8 @@ def _first_trace(runs: Sequence[Run]) -> Mapping | None:
 
 def _panels_figure(panels: Sequence[Panel]) -> tuple[Figure, np.ndarray]:
     """A figure with one panel per configuration, side by side, sharing the y axis."""
+    if not panels:
+        raise ValueError("panels must hold at least one Panel, got none")
     fig = Figure(figsize=(_PANEL_WIDTH * len(panels), _HEIGHT))
     axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
     return fig, axes
@@ -78,7 +81,7 @@ def _finish(fig: Figure, axes: np.ndarray, ylabel: str, title: str) -> Figure:
     return fig
 
 
-def draw_rms_runs(ax: Axes, runs: Sequence[Run], label: str, color, *, band: bool = False) -> None:
+def _draw_case_rms(ax: Axes, runs: Sequence[Run], label: str, color, *, band: bool = False) -> None:
     """RMS per iteration of a case on a log axis: its one run, or the median and min-max of its draws.
 
     A single run that diverged ends in a cross. ``band`` takes effect with more than one run
@@ -119,12 +122,17 @@ def plot_reproduction_rms(panels: Sequence[Panel], *, title: str) -> Figure:
     Returns
     -------
     Figure
+
+    Raises
+    ------
+    ValueError
+        If ``panels`` is empty.
     """
     fig, axes = _panels_figure(panels)
     for ax, panel in zip(axes, panels, strict=True):
         for i, (case, runs) in enumerate(panel.runs.items()):
             if runs:
-                draw_rms_runs(ax, runs, case, _case_color(i), band=len(runs) > 1)
+                _draw_case_rms(ax, runs, case, _case_color(i), band=len(runs) > 1)
         if not any(r.get("rms") for runs in panel.runs.values() for r in runs):
             ax.text(
                 0.5,
@@ -160,6 +168,11 @@ def plot_reproduction_tracking(panels: Sequence[Panel], *, title: str) -> Figure
     Returns
     -------
     Figure
+
+    Raises
+    ------
+    ValueError
+        If ``panels`` is empty.
     """
     fig, axes = _panels_figure(panels)
     for ax, panel in zip(axes, panels, strict=True):
@@ -201,7 +214,7 @@ def plot_reproduction_joints(panels: Sequence[Panel], *, title: str) -> Figure:
     Raises
     ------
     ValueError
-        If a panel holds more than one case.
+        If ``panels`` is empty or a panel holds more than one case.
     """
     for panel in panels:
         if len(panel.runs) > 1:
@@ -240,6 +253,11 @@ def plot_reproduction_input(panels: Sequence[Panel], *, title: str) -> Figure:
     Returns
     -------
     Figure
+
+    Raises
+    ------
+    ValueError
+        If ``panels`` is empty.
     """
     fig, axes = _panels_figure(panels)
     for ax, panel in zip(axes, panels, strict=True):
