@@ -80,63 +80,36 @@ def _panels(g, figure, cases) -> list[Panel]:
 
 def _fig2_figures(g):
     """Fig. 2's figures, (file name, figure), drawn one at a time."""
-    yield (
-        "fig2_rms.png",
-        plot_reproduction_rms(_panels(g, "fig2", ["zero"]), title="Fig. 2(a): 3-DoF, error per iteration"),
-    )
-    yield (
-        "fig2_tracking.png",
-        plot_reproduction_tracking(
-            _panels(g, "fig2", ["zero"]), title="Fig. 2(b): 3-DoF, tracking at the last iteration"
-        ),
-    )
-    yield (
-        "fig2_joints.png",
-        plot_reproduction_joints(_panels(g, "fig2", ["zero"]), title="Fig. 2(c): 3-DoF, joints at the last iteration"),
-    )
+    zero = _panels(g, "fig2", ["zero"])
+    yield "fig2_rms.png", plot_reproduction_rms(zero, title="Fig. 2(a): 3-DoF, error per iteration")
+    title = "Fig. 2(b): 3-DoF, tracking at the last iteration"
+    yield "fig2_tracking.png", plot_reproduction_tracking(zero, title=title)
+    yield "fig2_joints.png", plot_reproduction_joints(zero, title="Fig. 2(c): 3-DoF, joints at the last iteration")
 
 
 def _fig3_figures(g):
     """Fig. 3's figures, (file name, figure), drawn one at a time."""
-    yield (
-        "fig3_rms.png",
-        plot_reproduction_rms(_panels(g, "fig3", FIG3_CASES), title="Fig. 3(a): 2-DoF, error per iteration"),
-    )
-    yield (
-        "fig3_tracking.png",
-        plot_reproduction_tracking(
-            _panels(g, "fig3", FIG3_CASES[:6]), title="Fig. 3(b): 2-DoF, tracking at the last iteration"
-        ),
-    )
+    every = _panels(g, "fig3", FIG3_CASES)
+    yield "fig3_rms.png", plot_reproduction_rms(every, title="Fig. 3(a): 2-DoF, error per iteration")
+    without_uncertain = _panels(g, "fig3", FIG3_CASES[:6])
+    title = "Fig. 3(b): 2-DoF, tracking at the last iteration"
+    yield "fig3_tracking.png", plot_reproduction_tracking(without_uncertain, title=title)
     guesses = {case: g.get(("fig3", case, "ours-output"), []) for case in ("zero", "r-like", "ct-like", "ct-uncertain")}
     yield "fig3_guesses.png", plot_reproduction_guesses(guesses, title="Fig. 3(c): initial guesses (nominal model)")
-    yield (
-        "fig3_input.png",
-        plot_reproduction_input(
-            _panels(g, "fig3", ["zero", "ct-like"]), title="Fig. 3(d): input at the last iteration"
-        ),
-    )
-    yield (
-        "fig3_joints.png",
-        plot_reproduction_joints(_panels(g, "fig3", ["zero"]), title="2-DoF, zero guess: joints at the last iteration"),
-    )
+    inputs = _panels(g, "fig3", ["zero", "ct-like"])
+    yield "fig3_input.png", plot_reproduction_input(inputs, title="Fig. 3(d): input at the last iteration")
+    zero = _panels(g, "fig3", ["zero"])
+    yield "fig3_joints.png", plot_reproduction_joints(zero, title="2-DoF, zero guess: joints at the last iteration")
 
 
 def _simulation_and_experiment_figures(g, figure, cases):
     """Fig. 4's or Fig. 5's figures, (file name, figure): the simulation and every emulated experiment."""
     tf = {"fig4": 5, "fig5": 3}[figure]
-    yield (
-        f"{figure}_rms.png",
-        plot_reproduction_rms(
-            _panels(g, figure, cases), title=f"Fig. {figure[-1]}(a): t_f = {tf} s, simulation and emulated experiments"
-        ),
-    )
-    yield (
-        f"{figure}_tracking.png",
-        plot_reproduction_tracking(
-            _panels(g, figure, cases), title=f"Fig. {figure[-1]}(b): t_f = {tf} s, tracking at the last iteration"
-        ),
-    )
+    panels = _panels(g, figure, cases)
+    title = f"Fig. {figure[-1]}(a): t_f = {tf} s, simulation and emulated experiments"
+    yield f"{figure}_rms.png", plot_reproduction_rms(panels, title=title)
+    title = f"Fig. {figure[-1]}(b): t_f = {tf} s, tracking at the last iteration"
+    yield f"{figure}_tracking.png", plot_reproduction_tracking(panels, title=title)
 
 
 def _draw_figures(outdir, g, scs) -> list[str]:
