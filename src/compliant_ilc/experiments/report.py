@@ -1,4 +1,4 @@
-"""Figures and ``REPRODUCTION.md`` from the results of :func:`reproduce`."""
+"""``REPRODUCTION.md`` from the results of :func:`reproduce`, with its figures drawn by :mod:`compliant_ilc.plots`."""
 
 from __future__ import annotations
 
@@ -12,7 +12,16 @@ import numpy as np
 from .. import analysis
 from .._files import atomic_write
 from ..model import ArmParams
-from ..plots import animate_swing_up
+from ..plots import (
+    Panel,
+    animate_swing_up,
+    plot_reproduction_experiment,
+    plot_reproduction_guesses,
+    plot_reproduction_input,
+    plot_reproduction_joints,
+    plot_reproduction_rms,
+    plot_reproduction_tracking,
+)
 from ..simulate.record import Record
 from .identification import identification_section
 from .scenarios import CONFIGS, ENCODER_NOISE, PAPER_CLAIMS, SIM_NOISE, TABLE_I
@@ -51,162 +60,73 @@ def _status(r):
 
 
 # ----------------------------------------------------------------------------- figures
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _legend(ax, **kw):
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(**kw)
-
-
-def _rms_axes(ax, runs, label, color, band=False):
-    rms = [r["rms"] for r in runs if r.get("rms")]
-    if not rms:
-        ax.plot([], [], color=color, label=f"{label} (no complete trial)")
-        return
-    if band and len(rms) > 1:
-        L = max(len(x) for x in rms)
-        A = np.full((len(rms), L), np.nan)
-        for i, x in enumerate(rms):
-            A[i, : len(x)] = x
-        it = np.arange(1, L + 1)
-        ax.fill_between(it, np.nanmin(A, 0), np.nanmax(A, 0), color=color, alpha=0.2)
-        ax.semilogy(it, np.nanmedian(A, 0), "o-", ms=3, color=color, label=f"{label} (median, {len(rms)} draws)")
-    else:
-        x = rms[0]
-        ax.semilogy(np.arange(1, len(x) + 1), x, "o-", ms=3, color=color, label=label)
-        if runs[0].get("diverged"):
-            ax.semilogy([len(x)], [x[-1]], "x", ms=9, color=color)
+#: The cases of Fig. 3, in the order of their colours.
+FIG3_CASES = [
+    "zero",
+    "zero-noise",
+    "r-like",
+    "r-like-noise",
+    "ct-like",
+    "ct-like-noise",
+    "ct-uncertain",
+    "ct-uncertain-noise",
+]
 
 
-def _fig_rms(plt, g, figure, cases, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    cmap = plt.get_cmap("tab10")
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        for i, case in enumerate(cases):
-            runs = g.get((figure, case, config), [])
-            if runs:
-                _rms_axes(ax, runs, case, cmap(i % 10), band=len(runs) > 1)
-        if not any(r.get("rms") for case in cases for r in g.get((figure, case, config), [])):
-            ax.text(
-                0.5,
-                0.5,
-                "no trial completed:\nevery run stopped in trial 1",
-                transform=ax.transAxes,
-                ha="center",
-                va="center",
-                fontsize=9,
-                color=COLOR[config],
-            )
-            ax.set_xlim(0.5, 15.5)
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("iteration")
-        ax.grid(True, which="both", alpha=0.3)
-        _legend(ax, fontsize=6, loc="upper right")
-    axes[0].set_ylabel("RMS of y_d - y over [0, t_f] [rad]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _panels(g, figure, cases) -> list[Panel]:
+    """One panel per configuration: the runs of each of ``cases`` of ``figure``."""
+    return [Panel(LABEL[c], COLOR[c], {case: g.get((figure, case, c), []) for case in cases}) for c in CONFIGS]
 
 
-def _fig_tracking(plt, g, figure, cases, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    cmap = plt.get_cmap("tab10")
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        drew_ref = False
-        for i, case in enumerate(cases):
-            runs = g.get((figure, case, config), [])
-            tr = runs[0].get("trace") if runs else None
-            if not tr:
-                continue
-            if not drew_ref:
-                ax.plot(tr["t"], tr["yd"], "k--", lw=1, label="y_d")
-                drew_ref = True
-            ax.plot(tr["t"], tr["y"], color=cmap(i % 10), lw=1.2, label=case + ("" if tr["complete"] else " (stopped)"))
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        _legend(ax, fontsize=6, loc="lower right")
-    axes[0].set_ylabel("output y at the last iteration [rad]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _fig2_figures(g):
+    """Fig. 2's figures, (file name, figure), drawn one at a time."""
+    zero = _panels(g, "fig2", ["zero"])
+    yield "fig2_rms.png", plot_reproduction_rms(zero, title="Fig. 2(a): 3-DoF, error per iteration")
+    title = "Fig. 2(b): 3-DoF, tracking at the last iteration"
+    yield "fig2_tracking.png", plot_reproduction_tracking(zero, title=title)
+    yield "fig2_joints.png", plot_reproduction_joints(zero, title="Fig. 2(c): 3-DoF, joints at the last iteration")
 
 
-def _fig_joints(plt, g, figure, case, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        runs = g.get((figure, case, config), [])
-        tr = runs[0].get("trace") if runs else None
-        if tr:
-            q = np.asarray(tr["q"])
-            for i in range(q.shape[1]):
-                ax.plot(tr["t"], q[:, i], label=f"q{i + 1}")
-            if "cont_t" in tr:
-                cq = np.asarray(tr["cont_q"])
-                for i in range(cq.shape[1]):
-                    ax.plot(tr["cont_t"], cq[:, i], color=f"C{i}", lw=1, alpha=0.6)
-                ax.axvspan(tr["cont_t"][0], tr["cont_t"][-1], color="0.9", label="continuation")
-        ax.axhline(np.pi, color="k", lw=0.6, ls=":")
-        ax.axhline(0.0, color="k", lw=0.6, ls=":")
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        _legend(ax, fontsize=6)
-    axes[0].set_ylabel("joint angle at the last iteration [rad]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _fig3_figures(g):
+    """Fig. 3's figures, (file name, figure), drawn one at a time."""
+    every = _panels(g, "fig3", FIG3_CASES)
+    yield "fig3_rms.png", plot_reproduction_rms(every, title="Fig. 3(a): 2-DoF, error per iteration")
+    without_uncertain = _panels(g, "fig3", FIG3_CASES[:6])
+    title = "Fig. 3(b): 2-DoF, tracking at the last iteration"
+    yield "fig3_tracking.png", plot_reproduction_tracking(without_uncertain, title=title)
+    guesses = {case: g.get(("fig3", case, "ours-output"), []) for case in ("zero", "r-like", "ct-like", "ct-uncertain")}
+    yield "fig3_guesses.png", plot_reproduction_guesses(guesses, title="Fig. 3(c): initial guesses (nominal model)")
+    inputs = _panels(g, "fig3", ["zero", "ct-like"])
+    yield "fig3_input.png", plot_reproduction_input(inputs, title="Fig. 3(d): input at the last iteration")
+    zero = _panels(g, "fig3", ["zero"])
+    yield "fig3_joints.png", plot_reproduction_joints(zero, title="2-DoF, zero guess: joints at the last iteration")
 
 
-def _fig_guesses(plt, g, figure, cases, path, title, config="ours-output"):
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
-    for case in cases:
-        runs = g.get((figure, case, config), [])
-        tr = runs[0].get("trace") if runs else None
-        if tr:
-            ax.plot(tr["t0"], tr["u0"], label=case)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("initial guess u_0 [N m]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    _legend(ax, fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _simulation_and_experiment_figures(g, figure, cases):
+    """Fig. 4's or Fig. 5's figures, (file name, figure): the simulation and every emulated experiment."""
+    tf = {"fig4": 5, "fig5": 3}[figure]
+    panels = _panels(g, figure, cases)
+    title = f"Fig. {figure[-1]}(a): t_f = {tf} s, simulation and emulated experiments"
+    yield f"{figure}_rms.png", plot_reproduction_rms(panels, title=title)
+    title = f"Fig. {figure[-1]}(b): t_f = {tf} s, tracking at the last iteration"
+    yield f"{figure}_tracking.png", plot_reproduction_tracking(panels, title=title)
 
 
-def _fig_input(plt, g, figure, cases, path, title):
-    fig, axes = plt.subplots(1, len(CONFIGS), figsize=(4.2 * len(CONFIGS), 3.4), sharey=True)
-    cmap = plt.get_cmap("tab10")
-    for ax, config in zip(axes, CONFIGS, strict=True):
-        for i, case in enumerate(cases):
-            runs = g.get((figure, case, config), [])
-            tr = runs[0].get("trace") if runs else None
-            if not tr:
-                continue
-            u = np.asarray(tr["u"])
-            ufb = np.asarray(tr["u_fb"])
-            ax.plot(tr["t"], u - ufb, color=cmap(i % 10), lw=1.2, label=f"{case}: feedforward")
-            ax.plot(tr["t"], ufb, color=cmap(i % 10), lw=0.8, ls="--", label=f"{case}: feedback")
-        ax.set_title(LABEL[config], fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        _legend(ax, fontsize=5, ncol=2)
-    axes[0].set_ylabel("input at the last iteration [N m]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _draw_figures(outdir, g, scs) -> list[str]:
+    """Write the figures of Fig. 2-5 that have runs into ``outdir``; return their file names."""
+    have = {k[0] for k in g}
+    made = []
+    groups = [("fig2", _fig2_figures(g)), ("fig3", _fig3_figures(g))]
+    for f in ("fig4", "fig5"):
+        cases = ["simulation"] + sorted({s.case for s in scs if s.figure == f and s.case != "simulation"})
+        groups.append((f, _simulation_and_experiment_figures(g, f, cases)))
+    for figure, figures in groups:
+        if figure not in have:
+            continue
+        for name, fig in figures:
+            fig.savefig(os.path.join(outdir, name), dpi=110)
+            made.append(name)
+    return made
 
 
 def _animation(g, outdir):
@@ -233,8 +153,140 @@ def _animation(g, outdir):
     return made
 
 
-def _eigen_section():
-    """Sec. IV-A's eigenvalues beside ours (tip output, Table I feedback)."""
+def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
+    """Write the figures and ``REPRODUCTION.md``; return the report's path."""
+    g = _group(results)
+    figs = _draw_figures(outdir, g, scs)
+    gifs = _animation(g, outdir)
+    L = _header(results, elapsed=elapsed, quick=quick, jobs=jobs, resumed=resumed)
+    L += _summary_section(results)
+    L += _eigenvalues_section()
+    L += _table_i_section()
+    L += _figure_sections(g, figs)
+    L += experiments_section(outdir, results)
+    L += beyond_section(results)
+    L += _animation_section(gifs)
+    L += _differences_section(results)
+    fits = _identified(results)
+    if fits:
+        L.append(identification_section(fits))
+    path = os.path.join(outdir, "REPRODUCTION.md")
+    atomic_write(path, "\n".join(L) + "\n")
+    return path
+
+
+# ----------------------------------------------------------------------------- the report's sections
+def _header(results, *, elapsed, quick, jobs, resumed) -> list[str]:
+    """The title, the paper, where and how the reproduction ran, and the three configurations."""
+    L = ["# Reproduction of Sec. IV\n"]
+    L.append(
+        "Pierallini, Angelini, Bicchi, Garabini, *Swing-Up of Underactuated Compliant Arms via Iterative "
+        "Learning Control*: every simulation and emulated experiment of Sec. IV, in the paper's "
+        "configuration and in ours.\n"
+    )
+    where = platform.node() or "this machine"
+    L.append(
+        f"Generated by `compliant-ilc reproduce{' --quick' if quick else ''}` on {where} "
+        f"({os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python "
+        f"{platform.python_version()}), "
+        + (
+            f"{jobs} worker processes, {elapsed:.0f} s in all."
+            if not resumed
+            else f"resumed: {resumed} of the {len(results)} runs come from an earlier invocation, "
+            f"whose time is not counted; the other {len(results) - resumed} took {elapsed:.0f} s here."
+        )
+        + (" **Quick run: fewer iterations and uncertainty draws than the paper.**" if quick else "")
+        + "\n"
+    )
+    L.append("Three configurations are run for every scenario:\n")
+    for c in CONFIGS:
+        L.append(f"- **{c}** — {LABEL[c]}.")
+    L.append("")
+    return L
+
+
+def _average(rs, key) -> tuple[float | None, int]:
+    """The mean of ``key(r)`` over the runs where it is finite, and how many they are."""
+    vals = [key(r) for r in rs]
+    vals = [v for v in vals if v is not None and math.isfinite(v)]
+    return (float(np.mean(vals)), len(vals)) if vals else (None, 0)
+
+
+def _summary_cell(rs, key, spec) -> str:
+    """A summary cell: the average over the runs that did not diverge, and how many did."""
+    if not rs:
+        return "–"
+    good = [r for r in rs if not r.get("diverged")]
+    if not good:
+        return f"all {len(rs)} runs diverged"
+    v, _ = _average(good, key)
+    note = "" if len(good) == len(rs) else f" ({len(rs) - len(good)} of {len(rs)} runs diverged)"
+    return f"{_fmt(v, spec)}{note}"
+
+
+def _summary_row(claim, paper, rs, key, spec=".2e") -> str:
+    """A row of the summary: the claim, the paper's number, and ours per configuration."""
+    cells = " | ".join(_summary_cell([r for r in rs if r["config"] == c], key, spec) for c in CONFIGS)
+    return f"| {claim} | {paper} | " + cells + " |"
+
+
+def _summary_section(results) -> list[str]:
+    """The paper's claims beside ours, averaged over the simulations and over the emulated experiments."""
+    sim = [r for r in results if r["figure"] in ("fig2", "fig3") or r["case"] == "simulation"]
+    exp = [r for r in results if r["figure"] in ("fig4", "fig5") and r["case"] != "simulation"]
+    L = ["## Summary: the paper's claims beside ours\n"]
+    L.append("| claim | the paper says | " + " | ".join(f"{c}" for c in CONFIGS) + " |")
+    L.append("|---|---|" + "---|" * len(CONFIGS))
+    L.append(_summary_row("final RMS in simulation, averaged [rad]", f"~{PAPER_CLAIMS['sim_rms']}", sim, _final))
+    L.append(
+        _summary_row(
+            "final RMS in the (emulated) experiments, averaged [rad]", f"~{PAPER_CLAIMS['exp_rms']}", exp, _final
+        )
+    )
+    L.append(
+        _summary_row(
+            "iterations to reach 1e-3 rad in simulation",
+            f"~{PAPER_CLAIMS['sim_iterations']} to converge",
+            sim,
+            lambda r: r.get("iterations_to_1e3"),
+            ".1f",
+        )
+    )
+    L.append(
+        _summary_row(
+            "stiffness variation (Prop. 1), mean over the last trial, averaged over experiments [N m/rad]",
+            f"~{PAPER_CLAIMS['stiffness_variation']}",
+            exp,
+            lambda r: (r.get("stiffness") or [None])[0],
+            ".3g",
+        )
+    )
+    L.append("")
+    L.append(
+        "Averages are over the runs that did not diverge; a diverged run stops at the trial where it blew "
+        "up or where its error grew tenfold. Iterations to 1e-3 rad average the runs that reached it.\n"
+    )
+    return L
+
+
+def _eigenvalues_section() -> list[str]:
+    """Sec. IV-A's eigenvalues beside ours, and why they differ."""
+    L = ["## Eigenvalues of Sec. IV-A\n"]
+    L += _eigen_table()
+    L.append("")
+    L.append(
+        "The paper's lists do not follow from its stated parameters: our linearization (eqs. 27-28) is "
+        "cross-checked against python-control and finite differences of the dynamics in the tests, and no "
+        "2-DoF arm of this form matches both of the paper's open- and closed-loop lists. What matters for "
+        "the method is the zero dynamics: with the tip output the upright has a zero in the right half "
+        "plane (Assumption A6 fails), so the feedback Γ_fb = D⁻¹ of Theorem 2 cannot stabilize it and the "
+        "paper's causal update follows the sign of D, which is opposite to the low-frequency gain.\n"
+    )
+    return L
+
+
+def _eigen_table() -> list[str]:
+    """Sec. IV-A's eigenvalues beside ours (tip output, Table I feedback), a markdown table."""
     lines = []
 
     def fmt(ev):
@@ -262,194 +314,9 @@ def _eigen_section():
     return lines
 
 
-def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
-    """Write the figures and ``REPRODUCTION.md``; return the report's path."""
-    plt = _plt()
-    g = _group(results)
-    fig3_cases = [
-        "zero",
-        "zero-noise",
-        "r-like",
-        "r-like-noise",
-        "ct-like",
-        "ct-like-noise",
-        "ct-uncertain",
-        "ct-uncertain-noise",
-    ]
-    exp_cases = {
-        f: ["simulation"] + sorted({s.case for s in scs if s.figure == f and s.case != "simulation"})
-        for f in ("fig4", "fig5")
-    }
-    figs = []
-
-    def have(fig):
-        return any(k[0] == fig for k in g)
-
-    if have("fig2"):
-        _fig_rms(
-            plt, g, "fig2", ["zero"], os.path.join(outdir, "fig2_rms.png"), "Fig. 2(a): 3-DoF, error per iteration"
-        )
-        _fig_tracking(
-            plt,
-            g,
-            "fig2",
-            ["zero"],
-            os.path.join(outdir, "fig2_tracking.png"),
-            "Fig. 2(b): 3-DoF, tracking at the last iteration",
-        )
-        _fig_joints(
-            plt,
-            g,
-            "fig2",
-            "zero",
-            os.path.join(outdir, "fig2_joints.png"),
-            "Fig. 2(c): 3-DoF, joints at the last iteration",
-        )
-        figs += ["fig2_rms.png", "fig2_tracking.png", "fig2_joints.png"]
-    if have("fig3"):
-        _fig_rms(
-            plt, g, "fig3", fig3_cases, os.path.join(outdir, "fig3_rms.png"), "Fig. 3(a): 2-DoF, error per iteration"
-        )
-        _fig_tracking(
-            plt,
-            g,
-            "fig3",
-            fig3_cases[:6],
-            os.path.join(outdir, "fig3_tracking.png"),
-            "Fig. 3(b): 2-DoF, tracking at the last iteration",
-        )
-        _fig_guesses(
-            plt,
-            g,
-            "fig3",
-            ["zero", "r-like", "ct-like", "ct-uncertain"],
-            os.path.join(outdir, "fig3_guesses.png"),
-            "Fig. 3(c): initial guesses (nominal model)",
-        )
-        _fig_input(
-            plt,
-            g,
-            "fig3",
-            ["zero", "ct-like"],
-            os.path.join(outdir, "fig3_input.png"),
-            "Fig. 3(d): input at the last iteration",
-        )
-        _fig_joints(
-            plt,
-            g,
-            "fig3",
-            "zero",
-            os.path.join(outdir, "fig3_joints.png"),
-            "2-DoF, zero guess: joints at the last iteration",
-        )
-        figs += ["fig3_rms.png", "fig3_tracking.png", "fig3_guesses.png", "fig3_input.png", "fig3_joints.png"]
-    for f, tf in (("fig4", 5), ("fig5", 3)):
-        if have(f):
-            _fig_rms(
-                plt,
-                g,
-                f,
-                exp_cases[f],
-                os.path.join(outdir, f"{f}_rms.png"),
-                f"Fig. {f[-1]}(a): t_f = {tf} s, simulation and emulated experiments",
-            )
-            _fig_tracking(
-                plt,
-                g,
-                f,
-                exp_cases[f],
-                os.path.join(outdir, f"{f}_tracking.png"),
-                f"Fig. {f[-1]}(b): t_f = {tf} s, tracking at the last iteration",
-            )
-            figs += [f"{f}_rms.png", f"{f}_tracking.png"]
-    gifs = _animation(g, outdir)
-
-    L = []
-    L.append("# Reproduction of Sec. IV\n")
-    L.append(
-        "Pierallini, Angelini, Bicchi, Garabini, *Swing-Up of Underactuated Compliant Arms via Iterative "
-        "Learning Control*: every simulation and emulated experiment of Sec. IV, in the paper's "
-        "configuration and in ours.\n"
-    )
-    where = platform.node() or "this machine"
-    L.append(
-        f"Generated by `compliant-ilc reproduce{' --quick' if quick else ''}` on {where} "
-        f"({os.cpu_count()} cores, {platform.processor() or platform.machine()}, Python "
-        f"{platform.python_version()}), "
-        + (
-            f"{jobs} worker processes, {elapsed:.0f} s in all."
-            if not resumed
-            else f"resumed: {resumed} of the {len(results)} runs come from an earlier invocation, "
-            f"whose time is not counted; the other {len(results) - resumed} took {elapsed:.0f} s here."
-        )
-        + (" **Quick run: fewer iterations and uncertainty draws than the paper.**" if quick else "")
-        + "\n"
-    )
-    L.append("Three configurations are run for every scenario:\n")
-    for c in CONFIGS:
-        L.append(f"- **{c}** — {LABEL[c]}.")
-    L.append("")
-    L.append("## Summary: the paper's claims beside ours\n")
-    sim = [r for r in results if r["figure"] in ("fig2", "fig3") or r["case"] == "simulation"]
-    exp = [r for r in results if r["figure"] in ("fig4", "fig5") and r["case"] != "simulation"]
-    L.append("| claim | the paper says | " + " | ".join(f"{c}" for c in CONFIGS) + " |")
-    L.append("|---|---|" + "---|" * len(CONFIGS))
-
-    def avg(rs, key):
-        vals = [key(r) for r in rs]
-        vals = [v for v in vals if v is not None and math.isfinite(v)]
-        return (float(np.mean(vals)), len(vals)) if vals else (None, 0)
-
-    def cell(rs, key, spec=".2e"):
-        if not rs:
-            return "–"
-        good = [r for r in rs if not r.get("diverged")]
-        if not good:
-            return f"all {len(rs)} runs diverged"
-        v, k = avg(good, key)
-        note = "" if len(good) == len(rs) else f" ({len(rs) - len(good)} of {len(rs)} runs diverged)"
-        return f"{_fmt(v, spec)}{note}"
-
-    row = lambda claim, paper, rs, key, spec=".2e": L.append(  # noqa: E731
-        f"| {claim} | {paper} | "
-        + " | ".join(cell([r for r in rs if r["config"] == c], key, spec) for c in CONFIGS)
-        + " |"
-    )
-    row("final RMS in simulation, averaged [rad]", f"~{PAPER_CLAIMS['sim_rms']}", sim, _final)
-    row("final RMS in the (emulated) experiments, averaged [rad]", f"~{PAPER_CLAIMS['exp_rms']}", exp, _final)
-    row(
-        "iterations to reach 1e-3 rad in simulation",
-        f"~{PAPER_CLAIMS['sim_iterations']} to converge",
-        sim,
-        lambda r: r.get("iterations_to_1e3"),
-        ".1f",
-    )
-    row(
-        "stiffness variation (Prop. 1), mean over the last trial, averaged over experiments [N m/rad]",
-        f"~{PAPER_CLAIMS['stiffness_variation']}",
-        exp,
-        lambda r: (r.get("stiffness") or [None])[0],
-        ".3g",
-    )
-    L.append("")
-    L.append(
-        "Averages are over the runs that did not diverge; a diverged run stops at the trial where it blew "
-        "up or where its error grew tenfold. Iterations to 1e-3 rad average the runs that reached it.\n"
-    )
-
-    L.append("## Eigenvalues of Sec. IV-A\n")
-    L += _eigen_section()
-    L.append("")
-    L.append(
-        "The paper's lists do not follow from its stated parameters: our linearization (eqs. 27-28) is "
-        "cross-checked against python-control and finite differences of the dynamics in the tests, and no "
-        "2-DoF arm of this form matches both of the paper's open- and closed-loop lists. What matters for "
-        "the method is the zero dynamics: with the tip output the upright has a zero in the right half "
-        "plane (Assumption A6 fails), so the feedback Γ_fb = D⁻¹ of Theorem 2 cannot stabilize it and the "
-        "paper's causal update follows the sign of D, which is opposite to the low-frequency gain.\n"
-    )
-
-    L.append("## Table I, as read\n")
+def _table_i_section() -> list[str]:
+    """How Table I was read, row by row, and how its experiments are emulated."""
+    L = ["## Table I, as read\n"]
     L.append(
         "The table is garbled in the reference text (merged header cells). Each line of numbers was read "
         "as one row, in order:\n"
@@ -478,14 +345,40 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
         f"Fig. 3 use σ = "
         f"{SIM_NOISE} rad, as the paper.\n"
     )
+    return L
 
+
+def _case_cell(runs) -> str:
+    """A case's cell in a figure's table: one run's outcome, or a summary of its draws."""
+    if not runs:
+        return "–"
+    if len(runs) == 1:
+        r = runs[0]
+        its = r.get("iterations_to_1e3")
+        return (
+            f"{_status(r)}, final RMS {_fmt(_final(r))} rad"
+            + (f", ≤1e-3 at it. {its}" if its else "")
+            + (f" — {r['stop_reason']}" if r.get("diverged") else "")
+        )
+    fin = [_final(r) for r in runs if _final(r) is not None]
+    ok = sum(1 for r in runs if not r.get("diverged"))
+    hit2 = sum(1 for r in runs if (_final(r) or 1) <= 1e-2)
+    return (
+        f"{len(runs)} draws: {ok} did not diverge, {hit2} ≤ 1e-2 rad, median final RMS "
+        f"{_fmt(float(np.median(fin)) if fin else None)} rad"
+    )
+
+
+def _figure_sections(g, figs) -> list[str]:
+    """One section per figure of Sec. IV that has runs: its figures and a table of every case."""
+    L = []
     for f, title in (
         ("fig2", "Fig. 2: 3-DoF simulation, t_f = 5 s"),
         ("fig3", "Fig. 3: 2-DoF simulations, t_f = 5 s"),
         ("fig4", "Fig. 4: t_f = 5 s, simulation and emulated experiments"),
         ("fig5", "Fig. 5: t_f = 3 s, simulation and emulated experiments"),
     ):
-        if not have(f):
+        if not any(k[0] == f for k in g):
             continue
         L.append(f"## {title}\n")
         for p in figs:
@@ -495,37 +388,25 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
         L.append("|---|" + "---|" * len(CONFIGS))
         cases = sorted({k[1] for k in g if k[0] == f}, key=lambda c: (c != "simulation", c))
         for case in cases:
-            cells = []
-            for c in CONFIGS:
-                runs = g.get((f, case, c), [])
-                if not runs:
-                    cells.append("–")
-                elif len(runs) == 1:
-                    r = runs[0]
-                    its = r.get("iterations_to_1e3")
-                    cells.append(
-                        f"{_status(r)}, final RMS {_fmt(_final(r))} rad"
-                        + (f", ≤1e-3 at it. {its}" if its else "")
-                        + (f" — {r['stop_reason']}" if r.get("diverged") else "")
-                    )
-                else:
-                    fin = [_final(r) for r in runs if _final(r) is not None]
-                    ok = sum(1 for r in runs if not r.get("diverged"))
-                    hit2 = sum(1 for r in runs if (_final(r) or 1) <= 1e-2)
-                    cells.append(
-                        f"{len(runs)} draws: {ok} did not diverge, {hit2} ≤ 1e-2 rad, median final RMS "
-                        f"{_fmt(float(np.median(fin)) if fin else None)} rad"
-                    )
+            cells = [_case_cell(g.get((f, case, c), [])) for c in CONFIGS]
             L.append(f"| {case} | " + " | ".join(cells) + " |")
         L.append("")
-    L += experiments_section(outdir, results)
-    L += beyond_section(results)
-    if gifs:
-        L.append("## Animation\n")
-        for gname in gifs:
-            L.append(f"![{gname}]({gname})\n")
+    return L
 
-    L.append("## Why our numbers differ from the paper's\n")
+
+def _animation_section(gifs) -> list[str]:
+    """The GIFs of the swing-ups, if any were made."""
+    if not gifs:
+        return []
+    L = ["## Animation\n"]
+    for gname in gifs:
+        L.append(f"![{gname}]({gname})\n")
+    return L
+
+
+def _differences_section(results) -> list[str]:
+    """Why our numbers differ from the paper's, point by point."""
+    L = ["## Why our numbers differ from the paper's\n"]
     L.append(
         "- **The paper's configuration diverges.** With the tip output the arm is non-minimum phase at the "
         "upright. Theorem 2's feedback Γ_fb = D⁻¹ (D < 0) has the wrong sign for the low-frequency gain, so "
@@ -564,12 +445,7 @@ def write_report(outdir, scs, results, *, elapsed, quick, jobs, resumed=0):
         "to a bounded value (Theorem 1) rather than to zero, as in the paper."
     )
     L.append("")
-    fits = _identified(results)
-    if fits:
-        L.append(identification_section(fits))
-    path = os.path.join(outdir, "REPRODUCTION.md")
-    atomic_write(path, "\n".join(L) + "\n")
-    return path
+    return L
 
 
 # ----------------------------------------------------------------------------- the six experiments
@@ -637,59 +513,6 @@ def _experiments(results):
         if r["figure"] in ("fig4", "fig5") and r["case"] != "simulation" and r["draw"] == 0:
             rows[(r["figure"], r["case"])][r["config"]] = r
     return rows
-
-
-def _fig_experiment(plt, runs, path, title):
-    """RMS per trial, tracking, theta_e and the deflections of one emulated experiment, every configuration."""
-    fig, axes = plt.subplots(1, 4, figsize=(16.0, 3.4))
-    for config in CONFIGS:
-        r = runs.get(config)
-        if r is None:
-            continue
-        kw = dict(color=COLOR[config], label=config, lw=1.2)
-        if r.get("rms"):
-            axes[0].semilogy(np.arange(1, len(r["rms"]) + 1), r["rms"], marker="o", ms=3, **kw)
-        tr = r.get("trace")
-        if not tr:
-            continue
-        t = np.asarray(tr["t"])
-        axes[1].plot(t, np.asarray(tr["y"]) - np.asarray(tr["yd"]), **kw)
-        u = np.asarray(tr["u"])
-        axes[2].plot(t, u, **kw)
-        q = np.asarray(tr["q"])
-        axes[3].plot(t, q[:, 0] - u, ls="-", **kw)
-        axes[3].plot(t, q[:, 1], ls="--", color=COLOR[config], lw=1.0)
-    # a diverged run's traces (the paper's) would set the scale: the panels show ours, it runs off them
-    ours = [runs[c]["trace"] for c in CONFIGS if c != "paper" and runs.get(c) and runs[c].get("trace")]
-    if ours:
-        for ax, key in ((axes[1], "err"), (axes[2], "u"), (axes[3], "defl")):
-            vals = []
-            for tr in ours:
-                u = np.asarray(tr["u"])
-                q = np.asarray(tr["q"])
-                vals.append(
-                    np.asarray(tr["y"]) - np.asarray(tr["yd"])
-                    if key == "err"
-                    else u
-                    if key == "u"
-                    else np.r_[q[:, 0] - u, q[:, 1]]
-                )
-            v = np.concatenate(vals)
-            lo, hi = float(np.min(v)), float(np.max(v))
-            pad = 0.1 * max(hi - lo, 1e-6)
-            ax.set_ylim(lo - pad, hi + pad)
-    axes[0].axhline(1e-2, color="k", lw=0.8, ls=":")
-    axes[0].set(xlabel="trial", ylabel="RMS of y_d - y [rad]", title="error per trial")
-    axes[1].set(xlabel="t [s]", ylabel="y - y_d [rad]", title="tracking, last trial")
-    axes[2].set(xlabel="t [s]", ylabel="θ_e [rad]", title="input θ_e, last trial")
-    axes[3].set(xlabel="t [s]", ylabel="deflection [rad]", title="q1 - θ_e (solid), q2 (dashed)")
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    _legend(axes[0], fontsize=7)
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def _gains(r) -> str:
@@ -833,7 +656,6 @@ def experiments_section(outdir, results) -> list[str]:
     rows = _experiments(results)
     if not rows:
         return []
-    plt = _plt()
     L = ["## The six emulated experiments, beside the paper's\n"]
     L.append(
         "Emulated effects and their values: the plant's joints are qbMove Advanced (τ_e = 2ι cosh(κθ_s) "
@@ -862,7 +684,12 @@ def experiments_section(outdir, results) -> list[str]:
     for (fig, case), runs in sorted(rows.items()):
         name = f"{fig}_{case.replace(' ', '_').replace('=', '')}.png"
         names.append(name)
-        _fig_experiment(plt, runs, os.path.join(outdir, name), f"{case}, t_f = {5 if fig == 'fig4' else 3} s")
+        plot_reproduction_experiment(
+            runs,
+            colors={c: COLOR[c] for c in CONFIGS},
+            title=f"{case}, t_f = {5 if fig == 'fig4' else 3} s",
+            limits_from=[c for c in CONFIGS if c != "paper"],  # the paper's runs diverge: they would set the scale
+        ).savefig(os.path.join(outdir, name), dpi=100)
         labelled += [(f"{case}, t_f = {5 if fig == 'fig4' else 3} s", runs[c]) for c in CONFIGS if c in runs]
     L += _pass_table("experiment", labelled, "Rows passing: ")
     L += _ideal_lines(labelled)
