@@ -34,7 +34,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 import compliant_ilc as ci  # noqa: E402
-from compliant_ilc.analysis.excitation import design_excitation  # noqa: E402
+from compliant_ilc.analysis.design.excitation import design_excitation  # noqa: E402
 from compliant_ilc.analysis.identification import identify, prediction_error  # noqa: E402
 
 NOISE = 0.002
@@ -113,7 +113,7 @@ def part_study(seeds, dofs, refine):
 
 
 def part_qbmove():
-    from compliant_ilc.experiments.identification import identification_section, preset_fits
+    from compliant_ilc.experiments.identified_presets import identification_section, preset_fits
 
     # recorded without a laboratory, then under the testbed (the reproduction's, its report section)
     for f in preset_fits(lab=None):

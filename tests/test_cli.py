@@ -112,7 +112,7 @@ def test_console_script_bad_input_no_traceback():
 def test_nominal_from_a_json_file(tmp_path):
     """--nominal FILE.json: the controller learns on that arm (e.g. the output of 'identify')."""
     from compliant_ilc import ArmParams
-    from compliant_ilc.analysis.logs import arm_to_dict
+    from compliant_ilc.model.arm_json import arm_to_dict
 
     heavier = ArmParams.paper(2).replace(masses=(0.6, 0.6))
     (tmp_path / "fit.json").write_text(json.dumps({"arm": arm_to_dict(heavier), "residual_rms": 0.0}))

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import compliant_ilc as ci
-from compliant_ilc.analysis.excitation import design_excitation, expected_information
+from compliant_ilc.analysis.design.excitation import design_excitation, expected_information
 from compliant_ilc.analysis.identification import (
     IdentificationResult,
     as_logs,
@@ -24,6 +24,7 @@ from compliant_ilc.analysis.identification import (
 from compliant_ilc.cli import main
 from compliant_ilc.ilc import refine as refine_mod
 from compliant_ilc.ilc.norm_optimal import NormOptimalOptions
+from compliant_ilc.model.arm_json import arm_to_dict
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -199,7 +200,7 @@ def test_cli_identify_reads_npz_and_csv(tmp_path):
             data = np.column_stack([r.t, r.q, r.u])
             np.savetxt(logs / "b.csv", data, delimiter=",", header="t,q1,u1", comments="")
     nominal = tmp_path / "nominal.json"
-    nominal.write_text(json.dumps(dict(ci.analysis.logs.arm_to_dict(plant), damping=[0.12])))
+    nominal.write_text(json.dumps(dict(arm_to_dict(plant), damping=[0.12])))
     code, out, err = _run(
         ["identify", "--records", str(logs), "--nominal", str(nominal), "--out", str(tmp_path / "fit.json")]
     )

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from compliant_ilc import ArmParams
-from compliant_ilc.analysis import stabilize, stiffness_change
+from compliant_ilc.analysis import (
+    closed_loop_upright_poles,
+    design_feedback,
+    scaled_feedback,
+    stiffness_change,
+    upright_zeros,
+)
 from compliant_ilc.ilc import Problem, get_method, lifted, method_options, norm_optimal
 from compliant_ilc.ilc.loop import swing_up
 from compliant_ilc.simulate.trial import simulate
@@ -25,7 +31,7 @@ def arm2():
 
 @pytest.fixture(scope="module")
 def tip_design(arm2):
-    return stabilize.stabilizing_feedback(arm2, TIP2)
+    return design_feedback(arm2, strategy="stabilizing", output=TIP2)
 
 
 def _reference(tf, hold):
@@ -157,22 +163,22 @@ def test_tip_swing_up_under_the_testbed_ends_at_the_equilibrium_input():
 
 # ----------------------------------------------------------------------------- analysis at the upright
 def test_tip_output_is_non_minimum_phase_and_the_designed_feedback_holds_the_upright(arm2, tip_design):
-    z = stabilize.upright_zeros(arm2, TIP2)
+    z = upright_zeros(arm2, TIP2)
     assert np.max(z.real) > 1.0  # the right-half-plane zero of the tip angle
-    assert np.all(stabilize.upright_zeros(arm2, [[1.0, 0.5]]).real < 0)
+    assert np.all(upright_zeros(arm2, [[1.0, 0.5]]).real < 0)
     # Theorem 2's feedback destabilizes the tip output's upright; the design's holds it
-    assert np.max(stabilize.closed_loop_upright_poles(arm2, TIP2, paper_feedback()).real) > 0
-    poles = stabilize.closed_loop_upright_poles(arm2, TIP2, tip_design.feedback)
+    assert np.max(closed_loop_upright_poles(arm2, TIP2, paper_feedback()).real) > 0
+    poles = closed_loop_upright_poles(arm2, TIP2, tip_design.feedback)
     assert np.max(poles.real) == pytest.approx(tip_design.abscissa)
     assert tip_design.abscissa < 0 and tip_design.robust_abscissa < 0
     assert np.all(tip_design.effective_gains <= 0) and tip_design.effective_gains[0] < 0  # the opposite sign
     assert tip_design.within_beta  # Proposition 1 with beta = 2
     # the two forms of Gamma have the same poles at the upright
-    dinv = stabilize.stabilizing_feedback(arm2, TIP2, gamma="dinv")
+    dinv = design_feedback(arm2, strategy="stabilizing", output=TIP2, gamma="dinv")
     assert dinv.feedback.gamma == "dinv" and dinv.feedback.scale < 0
     np.testing.assert_allclose(
-        np.sort(stabilize.closed_loop_upright_poles(arm2, TIP2, dinv.feedback).real),
-        np.sort(stabilize.closed_loop_upright_poles(arm2, TIP2, tip_design.feedback).real),
+        np.sort(closed_loop_upright_poles(arm2, TIP2, dinv.feedback).real),
+        np.sort(closed_loop_upright_poles(arm2, TIP2, tip_design.feedback).real),
         rtol=1e-6,
         atol=1e-6,
     )
@@ -384,5 +390,5 @@ def test_end_state_weight_is_spread_over_the_end_window(arm2, tip_design):
 def test_a_constant_gamma_refuses_a_scale_it_would_ignore():
     with pytest.raises(ValueError, match="scale"):
         Feedback(gains=(1.0, 1.0, 0.1), gamma=0.05, scale=0.5)
-    fb = stabilize.scaled_feedback(Feedback(gains=(1.0, 1.0, 0.1), gamma=0.05), 0.5)
+    fb = scaled_feedback(Feedback(gains=(1.0, 1.0, 0.1), gamma=0.05), 0.5)
     assert fb.scale == 1.0 and fb.gamma == ((0.025,),)

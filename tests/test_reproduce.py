@@ -60,7 +60,7 @@ def test_reproduce_rejects_unknown_selection(tmp_path):
 
 def test_tip_experiment_learns_on_the_identified_arm_and_the_report_says_so(tmp_path):
     """Ours with the tip output identifies the arm under the testbed first, then swings it up."""
-    from compliant_ilc.experiments.identification import identification_section
+    from compliant_ilc.experiments.identified_presets import identification_section
     from compliant_ilc.experiments.report import beyond_section, experiments_section
 
     scs = {s.name: s for s in scenarios(quick=True)}

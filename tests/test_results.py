@@ -29,21 +29,19 @@ from compliant_ilc.analysis import (  # noqa: E402
     conditions,
     convergence_condition,
     decoupling_path,
-    design,
+    design_feedback,
     design_output,
     diagnose,
-    feedback_design,
+    findings,
     linear,
-    report,
-    stabilize,
     stiffness_change,
-    swing_design,
 )
+from compliant_ilc.analysis.design import feedback, output
 from compliant_ilc.simulate import simulate  # noqa: E402
 from compliant_ilc.system.feedback import Feedback  # noqa: E402
 from compliant_ilc.system.reference import MinimumJerk  # noqa: E402
 
-RESULT_MODULES = (linear, assumptions, design, feedback_design, report, conditions, stabilize, swing_design)
+RESULT_MODULES = (linear, assumptions, output, feedback, findings, conditions)
 
 #: The yes/no answers of the convention; each one a result has is a bool property and a to_dict key.
 VERDICTS = (
@@ -62,7 +60,7 @@ VERDICTS = (
 
 
 def result_classes() -> set[type]:
-    """Every public dataclass defined in the analysis modules: the named results."""
+    """Every public dataclass defined in the analysis modules: the named results (not the strategies' options)."""
     out = set()
     for mod in RESULT_MODULES:
         for name, obj in vars(mod).items():
@@ -70,6 +68,7 @@ def result_classes() -> set[type]:
                 inspect.isclass(obj)
                 and obj.__module__ == mod.__name__
                 and not name.startswith("_")
+                and not name.endswith("Options")
                 and dataclasses.is_dataclass(obj)
             ):
                 out.add(obj)
@@ -126,7 +125,7 @@ def results(tip_report, swing) -> list:
         nothing.alpha,
         convergence_condition(arm, tr, output=[1.0, 0.5], feedback=fb),
         stiffness_change(arm, [tr, tr], output=[1.0, 0.5], reference=MinimumJerk(tf=2.0), feedback=fb, max_samples=40),
-        stabilize.stabilizing_feedback(arm, [[1.0, 1.0]], draws=2),
+        design_feedback(arm, strategy="stabilizing", output=[[1.0, 1.0]], draws=2),
         _pendulum_design(),
     ]
     return out
@@ -137,7 +136,7 @@ def _pendulum_design():
     arm = ArmParams.paper(1, stiffness=[0.2])
     yd = MinimumJerk(tf=1.0)(np.arange(1001) * 1e-3, 2)
     u0 = 0.2 * yd[:, 0, :]
-    return swing_design.design_swing_feedback(arm, yd, u0, output=[1.0], mode="model", models=[arm], refine=4)
+    return design_feedback(arm, strategy="swing", yd=yd, u0=u0, output=[1.0], mode="model", models=[arm], refine=4)
 
 
 def check_json_types(x, where="to_dict()"):
@@ -158,7 +157,7 @@ def check_json_types(x, where="to_dict()"):
 # ---------------------------------------------------------------------------- the convention
 def test_every_result_class_has_to_dict_summary_and_str():
     classes = result_classes()
-    assert {"AnalysisReport", "ClosedLoop", "ConvergenceCheck", "Finding", "StabilizingDesign"} <= {
+    assert {"AnalysisReport", "ClosedLoop", "ConvergenceCheck", "Finding", "FeedbackDesign"} <= {
         c.__name__ for c in classes
     }
     for cls in classes:

@@ -13,7 +13,7 @@ import pytest
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from compliant_ilc.analysis.swing_design import design_swing_feedback  # noqa: E402
+from compliant_ilc.analysis.design.feedback import design_feedback  # noqa: E402
 from compliant_ilc.experiments.reproduce import run_scenario  # noqa: E402
 from compliant_ilc.experiments.scenarios import scenarios  # noqa: E402
 from compliant_ilc.model.params import ArmParams  # noqa: E402
@@ -36,7 +36,9 @@ def test_pendulum_design_matches_closed_form():
     arm = _pendulum()
     yd = _task()
     u0 = arm.stiffness[0] * yd[:, 0, :]  # the reference-like guess K y_d
-    d = design_swing_feedback(arm, yd, u0, output=[1.0], mode="model", models=[arm], refine=10, beta=2.0)
+    d = design_feedback(
+        arm, strategy="swing", yd=yd, u0=u0, output=[1.0], mode="model", models=[arm], refine=10, beta=2.0
+    )
     M = arm.inertias[0] + arm.masses[0] * arm.com[0] ** 2
     mga = arm.masses[0] * arm.gravity * arm.com[0]
     K, F = arm.stiffness[0], arm.damping[0]
@@ -69,8 +71,16 @@ def test_pendulum_no_gains_meet_both():
     # holding the upright needs M Ups_0 > m g a - K (about 0.26 N m/rad); beta = 0.1 forbids it
     arm = _pendulum()
     yd = _task()
-    d = design_swing_feedback(
-        arm, yd, arm.stiffness[0] * yd[:, 0, :], output=[1.0], mode="model", models=[arm], refine=5, beta=0.1
+    d = design_feedback(
+        arm,
+        strategy="swing",
+        yd=yd,
+        u0=arm.stiffness[0] * yd[:, 0, :],
+        output=[1.0],
+        mode="model",
+        models=[arm],
+        refine=5,
+        beta=0.1,
     )
     assert not d.meets
     assert not (d.stable and d.within_beta)
@@ -82,11 +92,11 @@ def test_refuses_bad_arguments():
     yd = _task()
     u0 = np.zeros((yd.shape[0], 1))
     with pytest.raises(ValueError, match="u0"):
-        design_swing_feedback(arm, yd, u0[:-1], output=[1.0])
+        design_feedback(arm, strategy="swing", yd=yd, u0=u0[:-1], output=[1.0])
     with pytest.raises(ValueError, match="sign"):
-        design_swing_feedback(arm, yd, u0, output=[1.0], sign=0.5)
+        design_feedback(arm, strategy="swing", yd=yd, u0=u0, output=[1.0], sign=0.5)
     with pytest.raises(ValueError, match="window"):
-        design_swing_feedback(arm, yd, u0, output=[1.0], window=10.0)
+        design_feedback(arm, strategy="swing", yd=yd, u0=u0, output=[1.0], window=10.0)
     with pytest.raises(ValueError, match="fb_gains"):
         import compliant_ilc as ci
 
@@ -134,8 +144,8 @@ def test_tip_design_on_qbmove_joints_prefers_the_gamma_that_follows_their_stiffe
     yd = MinimumJerk(y_i=(0.0,), y_f=(math.pi,), tf=tf, hold=hold)(t, 2)
     u0 = yd[:, 0, :].copy()  # the reference-like guess theta_e = y_d
     kw = dict(output=np.ones(2), dt=dt, mode="measured", sign=-1.0, noise=0.002, refine=4)
-    auto = design_swing_feedback(arm, yd, u0, gamma="auto", **kw)
-    held = design_swing_feedback(arm, yd, u0, gamma="constant", **kw)
+    auto = design_feedback(arm, strategy="swing", yd=yd, u0=u0, gamma="auto", **kw)
+    held = design_feedback(arm, strategy="swing", yd=yd, u0=u0, gamma="constant", **kw)
     assert auto.feedback.gamma == "dinv" and auto.feedback.scale == -1.0
     assert not isinstance(held.feedback.gamma, str)
     assert auto.stiffness < held.stiffness
@@ -149,7 +159,7 @@ def _qbmove_16():
 
 def test_feedback_model_is_the_model_the_law_evaluates():
     """Feedback(model=M) with nominal N runs the trial that nominal M runs, in every engine entry point."""
-    from compliant_ilc.analysis.swing_design import design_models
+    from compliant_ilc.analysis.design.feedback import design_models
     from compliant_ilc.simulate.plant import SimulatedArm
     from compliant_ilc.simulate.sensitivity import SampledLoop
     from compliant_ilc.simulate.trial import simulate, simulate_batch
@@ -185,7 +195,7 @@ def test_gamma_of_the_qbmove_twin_keeps_the_stiffness_change_lower():
     """On qbMove joints the linear springs' D^-1 multiplies the feedback torque by the stiffening
     along the swing; the twin's D^-1(x) divides it out (same gains, same trial)."""
     from compliant_ilc.analysis.conditions import stiffness_change
-    from compliant_ilc.analysis.swing_design import design_models
+    from compliant_ilc.analysis.design.feedback import design_models
     from compliant_ilc.simulate.trial import simulate
     from compliant_ilc.system.feedback import Feedback
 
@@ -208,23 +218,28 @@ def test_design_inverts_the_twin_for_a_linear_springs_qbmove_nominal():
     yd = _task(tf=3.0)
     u0 = yd[:, 0, :].copy()
     kw = dict(output=[1.0, 0.08], mode="measured", noise=0.002, refine=0)
-    d = design_swing_feedback(lin, yd, u0, **kw)
+    d = design_feedback(lin, strategy="swing", yd=yd, u0=u0, **kw)
     assert d.feedback.model is not None and d.feedback.model.elastic == "qbmove"
     assert "of the qbmove model" in d.summary()
     assert d.to_dict()["feedback"]["model"]["elastic"] == "qbmove"
-    assert design_swing_feedback(lin, yd, u0, gamma_model=None, **kw).feedback.model is None
+    assert design_feedback(lin, strategy="swing", yd=yd, u0=u0, gamma_model=None, **kw).feedback.model is None
     # a torque-input arm has no twin: the nominal's D
     p = _pendulum()
-    assert design_swing_feedback(p, yd, p.stiffness[0] * yd[:, 0, :], output=[1.0], refine=0).feedback.model is None
+    assert (
+        design_feedback(
+            p, strategy="swing", yd=yd, u0=p.stiffness[0] * yd[:, 0, :], output=[1.0], refine=0
+        ).feedback.model
+        is None
+    )
     with pytest.raises(ValueError, match="gamma_model"):
-        design_swing_feedback(lin, yd, u0, gamma_model="twin", **kw)
+        design_feedback(lin, strategy="swing", yd=yd, u0=u0, gamma_model="twin", **kw)
 
 
 def test_designed_output_is_chosen_by_a_learning_check():
     """output="auto" with fb_gains="design": each candidate alpha gets its own design, the run's
     learner runs on the model, and the output whose swing-up came out best is kept."""
     import compliant_ilc as ci
-    from compliant_ilc.analysis.swing_design import alpha_candidates
+    from compliant_ilc.analysis.design.feedback import alpha_candidates
 
     r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3)
     d = r.config["fb_design"]
@@ -283,3 +298,38 @@ def test_learning_check_scores_a_diverging_output_as_inf():
     assert good[-1] == pytest.approx(max(good[0] / 1e-2, good[1] / 0.05, good[2] / 0.1))
     bad = learning_check(arm, C, yd, u0, Feedback(gains=(50.0, 8.0, 0.5), scale=-1.0), trials=2, **kw)
     assert bad == (math.inf,) * 4
+
+
+def test_feedback_round_trips_through_its_dict():
+    import json
+
+    from compliant_ilc.analysis._results import _feedback_dict
+    from compliant_ilc.system.feedback import Feedback
+
+    arm, lin = _qbmove_16()
+    for fb in (
+        Feedback(gains=(60.0, 8.0, 0.05), scale=-1.0, mode="measured", bandwidth=30.0, model=arm),
+        Feedback(gains=(1.0, 2.0, 0.0), gamma=[[0.25]]),
+    ):
+        d = fb.to_dict()
+        assert Feedback.from_dict(json.loads(json.dumps(d))) == fb
+        assert _feedback_dict(fb) == d  # the old private name, kept while ilc.base imports it
+    assert "model" not in Feedback().to_dict()
+    with pytest.raises(ValueError, match="unknown feedback field 'gain'"):
+        Feedback.from_dict(dict(gain=[1.0, 2.0, 0.0]))
+
+
+def test_one_design_entry_for_every_strategy():
+    from compliant_ilc.analysis.design.feedback import STRATEGIES, FeedbackDesign
+
+    arm = _pendulum(stiffness=0.5)
+    assert set(STRATEGIES) == {"upright", "stabilizing", "swing"}
+    up = design_feedback(arm, output=[1.0])
+    assert isinstance(up, FeedbackDesign) and up.strategy == "upright" and up.theorem2_ok is not None
+    assert up.static_ok is None and up.to_dict()["strategy"] == "upright"
+    with pytest.raises(TypeError, match="'window' is not an option of the 'upright' feedback design"):
+        design_feedback(arm, window=0.1)
+    with pytest.raises(ValueError, match="strategy"):
+        design_feedback(arm, strategy="paper")
+    with pytest.raises(ValueError, match="needs the first trial.s reference yd"):
+        design_feedback(arm, strategy="swing", output=[1.0])

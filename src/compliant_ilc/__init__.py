@@ -40,7 +40,6 @@ _EXPORTS = {
         ),
         ".analysis",
     ),
-    "stabilizing_feedback": ".analysis.stabilize",
     **dict.fromkeys(
         (
             "AssumptionWarning",
@@ -125,7 +124,6 @@ __all__ = [
     "identify",
     "IdentificationResult",
     "linearize",
-    "stabilizing_feedback",
     "stiffness_change",
     "zero_dynamics",
     "Learner",
@@ -211,7 +209,6 @@ if TYPE_CHECKING:  # the names as type checkers see them
         stiffness_change,
         zero_dynamics,
     )
-    from .analysis.stabilize import stabilizing_feedback
     from .experiments.campaign import CampaignResult, run_campaign
     from .experiments.studies import Case, Study, get_study
     from .ilc import (

@@ -1,11 +1,19 @@
-"""Analysis of the paper's assumptions and conditions as tools (Sec. III-A, III-C, III-D).
+"""Analysis of the arm, what is designed for it, and what identifies it (Sec. III-A, III-C, III-D).
 
-Linearization at an equilibrium (eqs. 27-28), open- and closed-loop spectra under the output
-feedback (eq. 33), zero dynamics (eq. 30) and Assumption A6, the stiffness conditions of
-Remark 3 (eq. 29), the convergence condition (9) and the stiffness bound of Proposition 1
-along recorded trials, the design of outputs and feedback gains that satisfy them, and the
-identification of the arm's parameters from recorded trials (:func:`identify`, with the
-excitation design and expected information of :mod:`.excitation`).
+The layout follows the three concerns:
+
+- what analyses the system, in this package: the linearization at an equilibrium (eqs. 27-28),
+  open- and closed-loop spectra under the output feedback (eq. 33) and of the sampled loop at
+  the upright, zero dynamics (eq. 30) (:mod:`.linear`); Assumption A6 and the stiffness
+  conditions of Remark 3, eq. 29 (:mod:`.assumptions`); the convergence condition (9) and the
+  stiffness bound of Proposition 1 along recorded trials (:mod:`.conditions`); the motion ideal
+  tracking leaves (:mod:`.internal`); and the report that gathers them before a run, with its
+  findings (:mod:`.findings`: :func:`analyze`, :func:`diagnose`);
+- what designs for it (:mod:`.design`): output weights (:mod:`.design.output`), the in-trial
+  feedback, one entry with three strategies (:mod:`.design.feedback`: :func:`design_feedback`,
+  :class:`FeedbackDesign`), and identification inputs (:mod:`.design.excitation`);
+- what identifies it from data (:mod:`.identification`): the model fit to recorded trials
+  (:func:`identify`) and the readers of robot logs.
 
 Every result object follows one convention:
 
@@ -18,7 +26,7 @@ Every result object follows one convention:
   ``minimum_phase`` (:class:`ZeroDynamics`), ``holds`` (:class:`Assumption6`,
   :class:`Gershgorin`, :class:`ConvergenceCheck`), ``nonzero`` (:class:`DecouplingPath`),
   ``admissible`` (:class:`AlphaInterval`, :class:`OutputDesign`) and ``within_beta``
-  (:class:`StiffnessCheck` and the designs, :class:`SwingFeedbackDesign` among them);
+  (:class:`StiffnessCheck` and the designs, :class:`FeedbackDesign` among them);
   :class:`AnalysisReport` gathers them
   (``minimum_phase``, ``a2_holds``, ``a6_holds``, ``closed_loop_stable``, ``within_beta``)
   and lists its :meth:`AnalysisReport.problems` as :class:`Finding` objects with stable codes;
@@ -35,9 +43,21 @@ from .conditions import (
     feedback_input,
     stiffness_change,
 )
-from .design import AlphaInterval, OutputDesign, design_output, straight_path
-from .excitation import Excitation, Information, design_excitation, expected_information
-from .feedback_design import FeedbackDesign, design_feedback, paper_form
+from .design import (
+    AlphaInterval,
+    Excitation,
+    FeedbackDesign,
+    Information,
+    OutputDesign,
+    design_excitation,
+    design_feedback,
+    design_output,
+    expected_information,
+    paper_form,
+    scaled_feedback,
+    straight_path,
+)
+from .findings import FINDING_CODES, AnalysisReport, DecouplingPath, Finding, analyze, decoupling_path, diagnose
 from .identification import IdentificationResult, base_parameters, identify, prediction_error
 from .internal import IdealTracking, ideal_tracking
 from .linear import (
@@ -45,15 +65,15 @@ from .linear import (
     Linearization,
     ZeroDynamics,
     closed_loop,
+    closed_loop_upright_poles,
     equilibrium,
     feedback_gamma,
     linearize,
     relative_degree,
     torque_equivalent,
+    upright_zeros,
     zero_dynamics,
 )
-from .report import FINDING_CODES, AnalysisReport, DecouplingPath, Finding, analyze, decoupling_path, diagnose
-from .swing_design import SwingFeedbackDesign, design_swing_feedback
 
 __all__ = [
     "FINDING_CODES",
@@ -73,19 +93,18 @@ __all__ = [
     "Linearization",
     "OutputDesign",
     "StiffnessCheck",
-    "SwingFeedbackDesign",
     "ZeroDynamics",
     "analyze",
     "base_parameters",
     "check_assumption6",
     "closed_loop",
+    "closed_loop_upright_poles",
     "convergence_condition",
     "decoupling_along",
     "decoupling_path",
     "design_feedback",
     "design_excitation",
     "design_output",
-    "design_swing_feedback",
     "diagnose",
     "equilibrium",
     "expected_information",
@@ -98,8 +117,10 @@ __all__ = [
     "paper_form",
     "prediction_error",
     "relative_degree",
+    "scaled_feedback",
     "stiffness_change",
     "straight_path",
     "torque_equivalent",
+    "upright_zeros",
     "zero_dynamics",
 ]

@@ -49,17 +49,9 @@ def _spans(spans) -> list:
 
 
 def _feedback_dict(fb) -> dict:
-    """A :class:`~compliant_ilc.system.feedback.Feedback` as JSON-ready keywords: gains, gamma, scale,
-    mode, bandwidth, and the law's own model (``model``, the arm's fields) when it has one."""
-    from .logs import arm_to_dict  # the arm's fields, as the logs write them
-
-    gamma = fb.gamma if isinstance(fb.gamma, str) else _floats(fb.gamma)
-    out = dict(
-        gains=_floats(fb.gains), gamma=gamma, scale=_num(fb.scale), mode=str(fb.mode), bandwidth=_num(fb.bandwidth)
-    )
-    if fb.model is not None:
-        out["model"] = arm_to_dict(fb.model)
-    return out
+    """Old name of :meth:`Feedback.to_dict <compliant_ilc.system.feedback.Feedback.to_dict>`, kept while
+    :mod:`compliant_ilc.ilc.base` imports it; new code calls ``fb.to_dict()``."""
+    return fb.to_dict()
 
 
 def _fmt_ev(z) -> str:

@@ -1,5 +1,9 @@
 """Linearization at an equilibrium and its spectra (Sec. III-C, eqs. 27-30 and 33).
 
+Also the spectra of the loop as the trials run it: the poles of the sampled closed loop at the
+upright (:func:`closed_loop_upright_poles`) and the output's transmission zeros there
+(:func:`upright_zeros`), which the feedback design and the learning loop consult.
+
 Everything here is a pure function of an :class:`~compliant_ilc.model.ArmParams` (or of the
 :class:`Linearization` it gives) returning a frozen result object with ``to_dict()``,
 ``summary()`` and, where there is a picture, ``plot()`` (see :mod:`compliant_ilc.analysis`).
@@ -19,9 +23,10 @@ from .._checks import choice
 from ..model import dynamics as _dyn
 from ..model import elastic as _el
 from ..model.params import ArmParams
+from ..simulate.sensitivity import SampledLoop
 from ..system.feedback import Feedback
 from ..system.output import describe_output, output_matrix
-from ._results import Summarized, _feedback_dict, _floats, _fmt_evs, _fmt_gains, _num, _pairs
+from ._results import Summarized, _floats, _fmt_evs, _fmt_gains, _num, _pairs
 
 #: Real parts above this [1/s] count as unstable (a marginal eigenvalue at 0 is not stable).
 STABILITY_TOL = 1e-9
@@ -634,7 +639,7 @@ class ClosedLoop(Summarized):
             margin=_num(self.margin),
             stiffness_norm=_num(self.stiffness_norm),
             rho_fb=_num(self.rho_fb),
-            feedback=_feedback_dict(self.feedback),
+            feedback=self.feedback.to_dict(),
             A=_floats(self.A),
             K=_floats(self.K),
             gamma=_floats(self.gamma),
@@ -787,3 +792,53 @@ def torque_equivalent(lin: Linearization, du_dq: np.ndarray) -> np.ndarray:
     """
     scale = np.sum(lin.input_matrix, axis=0)  # one nonzero entry per column
     return scale[:, None] * np.asarray(du_dq, dtype=float)
+
+
+# ---------------------------------------------------------------------------------------------
+# the sampled closed loop at the upright, as the trials run it
+
+
+def _upright_poles(loop: SampledLoop) -> np.ndarray:
+    """Continuous-equivalent closed-loop poles ln(lambda)/dt of the sampled loop at the upright."""
+    lam = np.linalg.eigvals(loop.equilibrium_step_matrix())
+    with np.errstate(divide="ignore"):
+        return np.log(lam.astype(complex)) / loop.dt
+
+
+def closed_loop_upright_poles(
+    plant: ArmParams, C, feedback: Feedback | None, *, nominal: ArmParams | None = None, dt: float = 1e-3
+) -> np.ndarray:
+    """Poles [1/s] of the sampled closed loop linearized at the upright, ``ln(lambda) / dt``.
+
+    Parameters
+    ----------
+    plant : ArmParams
+        The arm whose dynamics close the loop.
+    C : array_like, shape (m, n)
+        Output matrix.
+    feedback : Feedback or None
+        The in-trial feedback (None: open loop).
+    nominal : ArmParams, optional
+        The controller's model for ``Gamma = D^{-1}`` (default: the plant).
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    ndarray, shape (nx,)
+        Complex poles; the loop is stable when every real part is negative. In measured mode
+        the three filter states per output are included.
+    """
+    nominal = plant if nominal is None else nominal
+    return _upright_poles(SampledLoop(plant, nominal, np.atleast_2d(np.asarray(C, float)), feedback, dt))
+
+
+def upright_zeros(arm: ArmParams, C) -> np.ndarray:
+    """Transmission zeros [1/s] of y = C q linearized at the upright (open loop), largest real part first.
+
+    The finite generalized eigenvalues of the Rosenbrock pencil of the analytic linearization
+    (:func:`zero_dynamics` with ``method="pencil"``). A zero with
+    positive real part makes the output non-minimum phase (Assumption A6 fails).
+    """
+    z = zero_dynamics(linearize(arm, output=np.atleast_2d(np.asarray(C, dtype=float))), method="pencil").eigenvalues
+    return z[np.argsort(-z.real)]

@@ -214,8 +214,7 @@ def _identify_parser(sub):
 
 
 def _cmd_identify(args, out, err):
-    from ..analysis.identification import identify
-    from ..analysis.logs import read_arm, read_logs
+    from ..analysis.identification import identify, read_arm, read_logs
 
     json_path = _check_json_flag(args.out, "--out")
     text = err if json_path == "-" else out

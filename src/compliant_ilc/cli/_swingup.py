@@ -260,7 +260,7 @@ def _nominal(value):
     """--nominal: "plant", "linear-springs", or the ArmParams of a JSON file (UsageError naming it)."""
     if value is None or value in ("plant", "linear-springs"):
         return value
-    from ..analysis.logs import read_arm
+    from ..analysis.identification import read_arm
 
     if not os.path.isfile(value):
         raise UsageError(f"--nominal must be plant, linear-springs or a JSON file of an arm, got {value!r}")

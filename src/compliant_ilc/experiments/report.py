@@ -14,7 +14,7 @@ from .._files import atomic_write
 from ..model import ArmParams
 from ..plots import animate_swing_up
 from ..simulate.record import Record
-from .identification import identification_section
+from .identified_presets import identification_section
 from .scenarios import CONFIGS, ENCODER_NOISE, PAPER_CLAIMS, SIM_NOISE, TABLE_I
 
 LABEL = {

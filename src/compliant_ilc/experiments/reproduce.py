@@ -24,7 +24,7 @@ from .._version import __version__
 from ..analysis import ideal_tracking, stiffness_change
 from ..ilc import AssumptionWarning, swing_up
 from ..model import ArmParams
-from .identification import identified_arm
+from .identified_presets import identified_arm
 from .pool import cap_jobs, run_pool
 from .report import write_report
 from .scenarios import Scenario, scenarios

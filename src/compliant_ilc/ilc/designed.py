@@ -1,7 +1,7 @@
 """The feedback that ``fb_gains="design"`` gives a run, and the learning check that chooses its output.
 
 :func:`designed_feedback` designs the in-trial feedback on the sampled closed loop
-(:func:`~compliant_ilc.analysis.swing_design.design_swing_feedback`); with ``output="auto"``
+(:func:`~compliant_ilc.analysis.design.feedback.design_feedback` with ``strategy="swing"``); with ``output="auto"``
 every candidate output gets its own design, with several ``ff_gains`` of the paper's law every
 design is paired with each, and :func:`learning_check` runs the run's own learner on the model
 for each candidate, keeping the one whose swing-up came out best.
@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from ..analysis.stabilize import scaled_feedback, upright_zeros
-from ..analysis.swing_design import alpha_candidates, alpha_weights, design_swing_feedback, qbmove_twin
+from ..analysis.design.feedback import alpha_candidates, alpha_weights, design_feedback, qbmove_twin, scaled_feedback
+from ..analysis.linear import upright_zeros
 from ..simulate.plant import SimulatedArm
 from ..simulate.trial import time_grid
 from ..system.output import output_matrix
@@ -52,7 +52,7 @@ def designed_feedback(
     """``fb_gains="design"``: the design, and the gains, scale, output and options of the run it gives.
 
     With ``output="auto"`` each candidate weight alpha of ``y = q_1 + alpha (q_2 + ...)``
-    (:func:`~compliant_ilc.analysis.swing_design.alpha_candidates`) gets its own design; with
+    (:func:`~compliant_ilc.analysis.design.feedback.alpha_candidates`) gets its own design; with
     ``ff_choices`` (several ``ff_gains`` triples of the paper's law) each design is paired with
     each triple. A learning check chooses among the pairs (:func:`learning_check`), and the
     returned options carry the chosen ``ff_gains``; the design's ``check`` lists it.
@@ -77,10 +77,11 @@ def designed_feedback(
         sign = -1.0 if zeros.size and float(np.max(zeros.real)) > 1e-9 else 1.0
         yd = MinimumJerk(y_i=tuple(C @ np.zeros(arm.n)), y_f=tuple(C @ arm.upright()), tf=tf, hold=hold)(t, 2)
         u0 = make_initial_guess(initial_guess, nom, C, yd)
-        d = design_swing_feedback(
+        d = design_feedback(
             nom,
-            yd,
-            u0,
+            strategy="swing",
+            yd=yd,
+            u0=u0,
             output=w,
             dt=dt,
             mode=mode,
@@ -172,7 +173,7 @@ def learning_check(
     """The swing-up that ``trials`` trials of the run's own learner make on the arm the nominal stands for.
 
     The arm is the qbMove twin for the linear-springs model of a qbMove arm
-    (:func:`~compliant_ilc.analysis.swing_design.qbmove_twin`), else the nominal itself, and a
+    (:func:`~compliant_ilc.analysis.design.feedback.qbmove_twin`), else the nominal itself, and a
     draw of +-10% of its parameters around it (seeded by ``seed``); the trials run with the
     designed feedback, the laboratory and the noise of the run. Returns, for the worse of the two,
     ``(rms, end_q, end_qd, score)`` of the last trial: the RMS over the transition [rad], the largest

@@ -15,9 +15,9 @@ import numpy as np
 from .._checks import choice, finite_float, float_tuple, positive_int, real_array
 from .._limits import MAX_DOFS, TRIAL_BUDGET, format_bytes, require_memory, swing_up_bytes, trial_bytes
 from ..analysis import AnalysisReport, analyze, design_output
-from ..analysis.logs import arm_to_dict
-from ..analysis.stabilize import closed_loop_upright_poles
-from ..analysis.swing_design import SwingFeedbackDesign
+from ..analysis.design.feedback import FeedbackDesign as SwingFeedbackDesign
+from ..analysis.linear import closed_loop_upright_poles
+from ..model.arm_json import arm_to_dict
 from ..model.params import ArmParams
 from ..simulate.disturbance import DisturbedArm, InputDisturbance
 from ..simulate.mujoco_plant import ENGINES, MujocoArm, import_mujoco

@@ -13,9 +13,9 @@ and it is step-controlled by a trust region on the RMS of the input change whose
 adapts to the ratio of the actual to the predicted decrease of the objective.
 
 :func:`build_norm_optimal` (registered as ``"norm-optimal"``) assembles the learner and its in-trial feedback (for a
-non-minimum-phase output the stabilizing design of :mod:`compliant_ilc.analysis.stabilize`);
-by default it first runs the same update on simulated trials of the nominal model (a warm
-start that uses no plant trial).
+non-minimum-phase output the ``"stabilizing"`` strategy of
+:func:`~compliant_ilc.analysis.design.feedback.design_feedback`); by default it first runs the same update on
+simulated trials of the nominal model (a warm start that uses no plant trial).
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ import scipy.optimize
 from scipy.interpolate import BSpline
 
 from .._checks import finite_float, positive_int
-from ..analysis.stabilize import analysis_candidate, scaled_feedback, stabilizing_feedback, upright_zeros
+from ..analysis.design.feedback import design_feedback, scaled_feedback
+from ..analysis.linear import upright_zeros
 from ..model.params import ArmParams
 from ..simulate.record import Record, as_record
 from ..simulate.sensitivity import SampledLoop
@@ -657,6 +658,17 @@ class NormOptimalLearner:
 # assembly
 
 
+def _upright_candidate(nominal, C, gains, mode, bandwidth, beta) -> Feedback | None:
+    """The "upright" design's feedback (a candidate for the stabilizing design), in this mode; None without one."""
+    try:
+        fb = design_feedback(nominal, output=C, fb_gains=gains, beta=beta).feedback
+    except (ValueError, TypeError):
+        return None
+    if fb.mode != mode or fb.bandwidth != bandwidth:
+        fb = dataclasses.replace(fb, mode=mode, bandwidth=bandwidth)
+    return fb
+
+
 def _choose_feedback(
     nominal, C, *, option, fb_gains, fb_scale, mode, bandwidth, dt, options, notes, law: str = "norm-optimal"
 ):
@@ -679,11 +691,12 @@ def _choose_feedback(
     if option == "paper":
         notes.append(f"{law} feedback: Theorem 2 (Gamma = D^-1)")
         return paper_feedback(fb_gains, mode=mode, scale=fb_scale, bandwidth=bandwidth)
-    other = analysis_candidate(nominal, C, fb_gains, mode, bandwidth, options.design_beta)
-    d = stabilizing_feedback(
+    other = _upright_candidate(nominal, C, fb_gains, mode, bandwidth, options.design_beta)
+    d = design_feedback(
         nominal,
-        C,
-        gains=fb_gains,
+        strategy="stabilizing",
+        output=C,
+        fb_gains=fb_gains,
         mode=mode,
         bandwidth=bandwidth,
         dt=dt,
@@ -710,7 +723,7 @@ def build_norm_optimal(problem: Problem, options: NormOptimalOptions) -> Setup:
     """The norm-optimal learner and its in-trial feedback, warm-started on the nominal model.
 
     The feedback is ``options.feedback``: for ``"auto"`` the stabilizing design of
-    :func:`~compliant_ilc.analysis.stabilize.stabilizing_feedback` when the output is non-minimum
+    ``design_feedback(..., strategy="stabilizing")`` when the output is non-minimum
     phase at the nominal upright, else Theorem 2's. With ``warm_start > 0`` the learner is
     warm-started on simulated trials of the nominal model before it is returned.
     """

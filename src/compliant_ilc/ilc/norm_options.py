@@ -78,11 +78,12 @@ class NormOptimalOptions:
     fd_step : float
         Central-difference step of the linearization.
     feedback : {"auto", "stabilizing", "paper", "none"} or Feedback
-        In-trial feedback. ``"auto"``: the designed stabilizing feedback (:func:`stabilizing_feedback`)
-        when the output is non-minimum phase at the nominal upright, else the paper's
-        (Theorem 2). ``fb_scale`` multiplies the chosen scale.
+        In-trial feedback. ``"auto"``: the designed stabilizing feedback (``strategy="stabilizing"`` of
+        :func:`~compliant_ilc.analysis.design.feedback.design_feedback`) when the output is non-minimum
+        phase at the nominal upright, else the paper's (Theorem 2). ``fb_scale`` multiplies the chosen scale.
     fb_gamma : {"constant", "dinv"}
-        Form of the designed stabilizing feedback (see :func:`stabilizing_feedback`).
+        Form of the designed stabilizing feedback (the ``gamma`` of
+        :class:`~compliant_ilc.analysis.design.feedback.StabilizingOptions`).
     design_beta : float
         Proposition 1's bound on the designed feedback's stiffness change at the upright [N m/rad].
     design_uncertainty : float

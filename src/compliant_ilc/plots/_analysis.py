@@ -19,7 +19,7 @@ from . import _common as cm
 if TYPE_CHECKING:
     from ..analysis.conditions import ConvergenceCheck, StiffnessCheck
     from ..analysis.design import AlphaInterval
-    from ..analysis.report import DecouplingPath
+    from ..analysis.findings import DecouplingPath
 
 #: Markers of the complex-plane plots: poles as crosses, zeros as open circles (as in a pole-zero map).
 POLE_MARKER, ZERO_MARKER = "x", "o"

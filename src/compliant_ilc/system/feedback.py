@@ -9,6 +9,7 @@ import numpy as np
 import scipy.linalg
 
 from .._checks import choice, finite_float, float_tuple
+from ..model.arm_json import arm_from_dict, arm_to_dict
 from ..model.params import ArmParams
 
 FEEDBACK_MODES = ("model", "measured")
@@ -31,8 +32,8 @@ class Feedback:
     scale : float
         Multiplies ``D^{-1}`` when ``gamma="dinv"`` (1 is Theorem 2; a negative value flips
         the sign, which is what the non-minimum-phase tip output needs). A constant Gamma takes
-        no scale (ValueError): scale the constant itself (:func:`~compliant_ilc.analysis.stabilize.scaled_feedback`
-        does either).
+        no scale (ValueError): scale the constant itself
+        (:func:`~compliant_ilc.analysis.design.feedback.scaled_feedback` does either).
     mode : {"model", "measured"}
         ``"model"``: y' exact and y'' resolved through the algebraic loop with
         ``P(x) = I + Gamma Ups_2 D(x)`` (eqs. 33-34). ``"measured"``: y, y', y'' estimated from
@@ -44,7 +45,7 @@ class Feedback:
         the implicit y'' (model mode); None: the controller's nominal model, as in the paper.
         A designed feedback on the linear-springs model of a qbMove arm inverts the qbMove
         model's ``D(x)``, which carries the stiffening of the joints along the swing
-        (:func:`~compliant_ilc.analysis.swing_design.design_swing_feedback`).
+        (:func:`~compliant_ilc.analysis.design.feedback.design_feedback` with ``strategy="swing"``).
     """
 
     gains: tuple = (200.0, 40.0, 1.0)
@@ -73,6 +74,42 @@ class Feedback:
         object.__setattr__(self, "bandwidth", finite_float("bandwidth", self.bandwidth, positive=True))
         if self.model is not None and not isinstance(self.model, ArmParams):
             raise ValueError(f"model must be an ArmParams or None, got {self.model!r}")
+
+    def to_dict(self) -> dict:
+        """The feedback as JSON-ready keywords of :class:`Feedback` (read back by :meth:`from_dict`).
+
+        Returns
+        -------
+        dict
+            ``gains`` (list of 3 floats), ``gamma`` (``"dinv"`` or a nested list), ``scale``,
+            ``mode``, ``bandwidth``, and ``model`` (the arm's fields,
+            :func:`~compliant_ilc.model.arm_json.arm_to_dict`) when the law has its own model.
+        """
+        gamma = self.gamma if isinstance(self.gamma, str) else np.asarray(self.gamma, dtype=float).tolist()
+        out: dict = dict(
+            gains=[float(x) for x in self.gains],
+            gamma=gamma,
+            scale=float(self.scale),
+            mode=str(self.mode),
+            bandwidth=float(self.bandwidth),
+        )
+        if self.model is not None:
+            out["model"] = arm_to_dict(self.model)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Feedback:
+        """The feedback of a dict of :meth:`to_dict` (ValueError naming an unknown key)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a feedback must be a dict of its fields, got {d!r}")
+        known = ("gains", "gamma", "scale", "mode", "bandwidth", "model")
+        bad = sorted(set(d) - set(known))
+        if bad:
+            raise ValueError(f"unknown feedback field {bad[0]!r} (fields: {', '.join(known)})")
+        kw = dict(d)
+        if kw.get("model") is not None:
+            kw["model"] = arm_from_dict(kw["model"], "feedback model")
+        return cls(**kw)
 
     def law_model(self, nominal: ArmParams) -> ArmParams:
         """The model the law evaluates: :attr:`model`, or the controller's ``nominal`` when None.

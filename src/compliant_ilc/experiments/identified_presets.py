@@ -1,5 +1,8 @@
 """The qbMove presets of the emulated experiments, identified; the reproduction report's section on it.
 
+The experiments' use of the model fit (:func:`~compliant_ilc.analysis.identification.identify`):
+the identification itself is in :mod:`compliant_ilc.analysis.identification`.
+
 In the emulated experiments of Sec. IV-B the plant is a 2-DoF arm of qbMove Advanced joints
 (presets theta_s of 16 or 20 degrees, payloads m_2 of 0.25 or 0.35 kg, Table I) and the learner
 knows only a linear-spring model. :func:`preset_fits` records designed excitations on each
@@ -13,7 +16,7 @@ from __future__ import annotations
 import math
 import time
 
-from ..analysis.excitation import design_excitation
+from ..analysis.design.excitation import design_excitation
 from ..analysis.identification import identify
 from ..model.params import ArmParams
 from ..simulate.trial import simulate

@@ -17,13 +17,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import plots
-from .._checks import finite_float, positive_int
-from ..model.params import ArmParams
-from ..simulate.record import Record
-from ..simulate.trial import Trial, simulate, time_grid
-from ._results import Summarized, _floats, _num
-from .identification import _fisher, as_logs, covariance
+from ... import plots
+from ..._checks import finite_float, positive_int
+from ...model.params import ArmParams
+from ...simulate.record import Record
+from ...simulate.trial import Trial, simulate, time_grid
+from .._results import Summarized, _floats, _num
+from ..identification.fit import _fisher, as_logs, covariance
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -14,14 +14,14 @@ from __future__ import annotations
 import json
 import os
 import re
-from typing import Any
 
 import numpy as np
 
-from ..model.params import ArmParams
-from ..simulate.record import Record
+from ...model.arm_json import arm_from_dict
+from ...model.params import ArmParams
+from ...simulate.record import Record
 
-__all__ = ["LOG_SUFFIXES", "arm_from_dict", "arm_to_dict", "read_arm", "read_log", "read_logs"]
+__all__ = ["LOG_SUFFIXES", "read_arm", "read_log", "read_logs"]
 
 LOG_SUFFIXES = (".npz", ".csv")
 
@@ -99,48 +99,8 @@ def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
     return [read_log(p) for p in paths], [os.path.basename(p) for p in paths]
 
 
-_ARM_FIELDS = (
-    "masses",
-    "inertias",
-    "lengths",
-    "com",
-    "damping",
-    "stiffness",
-    "elastic",
-    "theta_s",
-    "actuated",
-    "input",
-    "gravity",
-)
-
-
-def arm_to_dict(arm: ArmParams) -> dict[str, Any]:
-    """The fields of an :class:`ArmParams` as JSON-ready values (read back by :func:`arm_from_dict`)."""
-    out: dict[str, Any] = {}
-    for f in _ARM_FIELDS:
-        v = getattr(arm, f)
-        out[f] = list(v) if isinstance(v, tuple) else v
-    return out
-
-
-def arm_from_dict(d: dict, name: str = "arm") -> ArmParams:
-    """An :class:`ArmParams` from a dict of its fields (or one holding it under ``"arm"``, as ``identify`` writes)."""
-    if isinstance(d, dict) and isinstance(d.get("arm"), dict):
-        d = d["arm"]
-    if not isinstance(d, dict):
-        raise ValueError(f"{name}: expected a JSON object with the fields of ArmParams")
-    bad = sorted(set(d) - set(_ARM_FIELDS))
-    if bad:
-        raise ValueError(f"{name}: unknown field {bad[0]!r} (fields: {', '.join(_ARM_FIELDS)})")
-    kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()}
-    try:
-        return ArmParams(**kw)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: {exc}") from None
-
-
 def read_arm(path: str | os.PathLike) -> ArmParams:
-    """An arm from a JSON file (:func:`arm_from_dict`)."""
+    """An arm from a JSON file (:func:`~compliant_ilc.model.arm_json.arm_from_dict`)."""
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:

@@ -1,4 +1,4 @@
-"""Design of the output weights (Sec. III-C as a tool); the feedback design is in :mod:`.feedback_design`.
+"""Design of the output weights (Sec. III-C as a tool); the feedback design is in :mod:`.feedback`.
 
 The search is a vectorized grid followed by a local refinement: every candidate costs one
 small eigenvalue problem, so the grids are evaluated as stacked ``numpy.linalg.eigvals`` calls.
@@ -11,15 +11,15 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from .. import plots
-from .._checks import finite_float, float_tuple, positive_int
-from ..model.params import ArmParams
-from ..system.feedback import Feedback
-from ..system.output import describe_output
-from ..system.reference import MinimumJerk
-from ._results import Summarized, _floats, _fmt_gains, _fmt_spans, _num, _pairs, _spans
-from .conditions import decoupling_along
-from .linear import STABILITY_TOL, Linearization, _check_arm, closed_loop, linearize, zero_dynamics
+from ... import plots
+from ..._checks import finite_float, float_tuple, positive_int
+from ...model.params import ArmParams
+from ...system.feedback import Feedback
+from ...system.output import describe_output
+from ...system.reference import MinimumJerk
+from .._results import Summarized, _floats, _fmt_gains, _fmt_spans, _num, _pairs, _spans
+from ..conditions import decoupling_along
+from ..linear import STABILITY_TOL, Linearization, _check_arm, closed_loop, linearize, zero_dynamics
 
 
 def _max_real(mats: np.ndarray) -> np.ndarray:

@@ -16,8 +16,8 @@ from ..system.reference import MinimumJerk
 from ._results import Summarized, _floats, _fmt_ev, _fmt_evs, _fmt_gains, _num, _pairs
 from .assumptions import Assumption6, Gershgorin, check_assumption6, gershgorin
 from .conditions import decoupling_along
-from .design import OutputDesign, design_output, straight_path
-from .feedback_design import FeedbackDesign, design_feedback
+from .design.feedback import FeedbackDesign, design_feedback
+from .design.output import OutputDesign, design_output, straight_path
 from .linear import (
     STABILITY_TOL,
     ClosedLoop,

@@ -1,6 +1,7 @@
-"""Feedback designed for the loop that runs: sampled, filtered, along the whole swing, over a model set.
+"""The ``"swing"`` strategy of :func:`~compliant_ilc.analysis.design.feedback.design_feedback`.
 
-:func:`design_swing_feedback` chooses the gains ``Ups = (Ups_0, Ups_1, Ups_2)`` of the paper's
+A feedback designed for the loop that runs: sampled, filtered, along the whole swing, over a
+model set. It chooses the gains ``Ups = (Ups_0, Ups_1, Ups_2)`` of the paper's
 output feedback (eq. 7 with ``Gamma_fb = D^{-1}``, eq. 33; for a non-minimum-phase output the
 opposite sign, ``Gamma_fb = -D^{-1}``) and, for ``output="auto"``, jointly the weight ``alpha``
 of the output ``y = q_1 + alpha (q_2 + ... + q_n)``. Every candidate is judged on the sampled
@@ -11,37 +12,30 @@ linear-springs model of a qbMove arm, and draws of +-``uncertainty`` around each
 first trial of the run (the initial guess plus the feedback), and at the upright. For the
 linear-springs model of a qbMove arm, Gamma inverts D(x) of its qbMove twin (``gamma_model``),
 which carries the stiffening of the joints along the swing that Proposition 1 bounds.
+The outputs and models it starts from (:func:`alpha_candidates`, :func:`design_models`,
+:func:`qbmove_twin`) are public through :mod:`~compliant_ilc.analysis.design.feedback`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .. import plots
-from .._checks import choice, finite_float, positive_int, real_array
-from ..model import elastic as _el
-from ..model.params import ArmParams
-from ..simulate.sensitivity import SampledLoop
-from ..simulate.trial import filtered_reference, simulate_batch
-from ..system.feedback import FEEDBACK_MODES, Feedback
-from ..system.lab import as_lab
-from ._results import Summarized, _feedback_dict, _floats, _fmt_gains, _num
-from .stabilize import _constant_form, upright_zeros
-
-__all__ = [
-    "SwingFeedbackDesign",
-    "alpha_candidates",
-    "alpha_weights",
-    "design_swing_feedback",
-    "design_models",
-    "qbmove_twin",
-]
+from ... import plots
+from ..._checks import choice, finite_float, positive_int, real_array
+from ...model import elastic as _el
+from ...model.params import ArmParams
+from ...simulate.sensitivity import SampledLoop
+from ...simulate.trial import filtered_reference, simulate_batch
+from ...system.feedback import FEEDBACK_MODES, Feedback
+from ...system.lab import as_lab
+from .._results import _floats, _fmt_gains, _num
+from ..linear import upright_zeros
+from ._stabilizing import constant_form
 
 #: Coarse grid of the search: Ups_0, Ups_1, Ups_2 (Gamma = D^{-1}; Ups_2 enters through P = 1 + Ups_2).
 _GRID_UPS0 = (3.0, 6.0, 12.0, 24.0, 48.0, 96.0)
@@ -53,250 +47,6 @@ _MARGIN_ENOUGH = 3.0
 _OFFSET_TOL = 0.02
 #: How many of the best screened candidates get the full evaluation before the local refinement.
 _FULL = 3
-
-
-@dataclass(frozen=True, eq=False)
-class SwingFeedbackDesign(Summarized):
-    """Outcome of :func:`design_swing_feedback`.
-
-    Attributes
-    ----------
-    feedback : Feedback
-        The chosen feedback (the best found, also when it does not meet every requirement).
-    weights : ndarray, shape (n,)
-        Output weights c of ``y = c q`` (``c_1 = 1``).
-    margin : float
-        Worst-case stability margin [1/s] over the design models: ``-max(growth, abscissa)``.
-    growth : float
-        Largest growth rate [1/s] of perturbations along the first trial: ``ln rho(Phi_w) / T_w``
-        of the product ``Phi_w`` of the sample Jacobians over windows of ``T_w`` seconds.
-    decay : float
-        Mean decay rate [1/s] of perturbations along the first trial: minus the mean over the
-        windows of their worst growth rate (the margin is the worst window's).
-    abscissa : float
-        Largest ``Re ln(lambda) / dt`` of the sampled closed loop at the upright [1/s].
-    static_gain : float
-        Largest ``|d q / d u|`` at the closed-loop upright [rad per unit of input]: how far an
-        input offset (a learned equilibrium input that is slightly off, measurement noise held
-        in it) moves the arm from the upright.
-    offset : float
-        Offset of the upright [rad] that the measurement noise held in the equilibrium input
-        causes: the static gain times two standard deviations of the noise part of u_fb.
-    stiffness, stiffness_max : float
-        Proposition 1's ``|S d tau_fb / dq|`` along the first trial, mean and maximum [N m/rad]:
-        the largest over the design models (the nominal, its twin and the draws around them).
-    beta : float
-        The bound on the mean stiffness change [N m/rad].
-    min_margin : float
-        The margin required [1/s].
-    max_static_gain : float
-        The static gain allowed.
-    window_t, window_growth : ndarray, shape (W,)
-        Start times [s] of the windows and the worst growth rate in each [1/s] (for the plot).
-    models : int
-        Number of design models.
-    evaluated : int
-        Number of candidates evaluated.
-    elapsed : float
-        Wall time of the design [s]; with a learning check, of every candidate output's design
-        and the check.
-    check : tuple of (float, tuple or None, float, float, float, float)
-        When the output (or the paper's feedforward gains) was chosen by a learning check
-        (``swing_up(..., fb_gains="design")`` with ``output="auto"`` or several ``ff_gains``):
-        per candidate, ``(alpha, ff_gains, rms, end_q, end_qd, score)`` of the last of
-        ``check_trials`` trials of the run's learner on the arm the nominal stands for (its qbMove
-        twin, or the nominal itself) and a +-10% draw around it, the worse of the two: RMS over
-        the transition [rad], ``max |q - q_up|`` [rad] and ``max |qd|`` [rad/s] at its end, and
-        the largest of the three over its tolerance (0.01 rad, 0.05 rad, 0.1 rad/s; below 1:
-        swung up); ``ff_gains`` is None when they were not among the candidates. Empty otherwise.
-    check_trials : int
-        Trials of that check (0 without one).
-    ff_gains : tuple of 3 floats or None
-        The paper's feedforward gains the check chose (None when they were not among its candidates).
-    stable, within_beta, static_ok, meets : bool
-        Properties: margin >= min_margin; stiffness <= beta; static gain <= its bound; all three.
-    """
-
-    feedback: Feedback
-    weights: np.ndarray
-    margin: float
-    growth: float
-    decay: float
-    abscissa: float
-    static_gain: float
-    offset: float
-    stiffness: float
-    stiffness_max: float
-    beta: float
-    min_margin: float
-    max_static_gain: float
-    window_t: np.ndarray
-    window_growth: np.ndarray
-    models: int
-    evaluated: int
-    elapsed: float
-    check: tuple = ()
-    check_trials: int = 0
-    ff_gains: tuple | None = None
-
-    @property
-    def stable(self) -> bool:
-        """The worst-case margin over the design models reaches ``min_margin``."""
-        return bool(self.margin >= self.min_margin)
-
-    @property
-    def within_beta(self) -> bool:
-        """The mean stiffness change along the first trial of every design model is within beta (Proposition 1)."""
-        return bool(self.stiffness <= self.beta * (1.0 + 1e-9))
-
-    @property
-    def static_ok(self) -> bool:
-        """The static gain at the upright is within its bound."""
-        return bool(self.static_gain <= self.max_static_gain)
-
-    @property
-    def meets(self) -> bool:
-        """Margin, stiffness change and static gain all meet their requirements."""
-        return self.stable and self.within_beta and self.static_ok
-
-    def summary(self) -> str:
-        """The design: output, gains, margin, stiffness change, and whether it meets the requirements.
-
-        Returns
-        -------
-        str
-        """
-        fb = self.feedback
-        w = " ".join(f"{x:+.4g} q{i + 1}" for i, x in enumerate(self.weights)).lstrip("+")
-        if isinstance(fb.gamma, str):
-            gam = f"Gamma = {'' if fb.scale > 0 else f'{fb.scale:g} '}D^-1"
-            if fb.model is not None:
-                gam += f" of the {fb.model.elastic} model" + (
-                    f" (presets {', '.join(f'{math.degrees(x):.3g}' for x in fb.model.theta_s)} deg)"
-                    if fb.model.theta_s is not None
-                    else ""
-                )
-        else:
-            g0 = np.atleast_2d(np.asarray(fb.gamma, dtype=float))[0, 0]
-            gam = f"Gamma = {g0:.4g} (sign D^-1 held at its upright value)"
-        lines = [
-            f"Feedback designed on the sampled closed loop ({fb.mode} mode, {self.models} design models, "
-            f"{self.evaluated} candidates, {self.elapsed:.1f} s): y = {w}, Ups = {_fmt_gains(fb.gains)}, "
-            f"{gam}.",
-            f"  Worst-case margin {self.margin:.3g} 1/s (growth along the first trial {self.growth:.3g} 1/s, "
-            f"upright {self.abscissa:.3g} 1/s; required {self.min_margin:g}), mean decay along it "
-            f"{self.decay:.3g} 1/s; static gain at the upright "
-            f"{self.static_gain:.3g} (allowed {self.max_static_gain:g}), offset from the noise held in the input "
-            f"{self.offset:.2g} rad.",
-            "  Stiffness change |S d tau_fb/dq| along the first trial, worst over the models: "
-            f"mean {self.stiffness:.3g}, "
-            f"max {self.stiffness_max:.3g} N m/rad (beta = {self.beta:g} on the mean).",
-        ]
-        if self.check:
-
-            def label(a, ff) -> str:
-                parts = ([f"alpha {a:.3g}"] if math.isfinite(a) else []) + (
-                    [] if ff is None else [f"Ups_ff {_fmt_gains(ff)}"]
-                )
-                return ", ".join(parts)
-
-            runs = "; ".join(
-                f"{label(a, ff)}: RMS {r:.2g} rad, end {q:.2g} rad, {qd:.2g} rad/s" for a, ff, r, q, qd, _ in self.check
-            )
-            alphas = {a for a, *_ in self.check}
-            gains = any(ff is not None for _, ff, *_ in self.check)
-            what = ("Output and feedforward gains" if len(alphas) > 1 else "Feedforward gains") if gains else "Output"
-            each = ", each alpha with its own design," if len(alphas) > 1 else ""
-            lines.append(
-                f"  {what} chosen by a learning check ({self.check_trials} trials of the run's learner{each} "
-                f"on {'the qbMove twin' if self.feedback.model is not None else 'the nominal'}"
-                f" and a +-10% draw around it; the worse last trial): {runs}."
-                + ("" if self.ff_gains is None else f" Chosen: Ups_ff = {_fmt_gains(self.ff_gains)}.")
-            )
-        if self.meets:
-            lines.append("  These gains meet the margin, the static gain and the stiffness bound.")
-        else:
-            miss = [
-                name
-                for name, ok in (
-                    ("the margin", self.stable),
-                    ("the stiffness bound", self.within_beta),
-                    ("the static gain", self.static_ok),
-                )
-                if not ok
-            ]
-            lines.append(f"  No gains found meet all requirements: these miss {' and '.join(miss)}.")
-        return "\n".join(lines)
-
-    def to_dict(self) -> dict:
-        """JSON-ready dictionary of the design.
-
-        Returns
-        -------
-        dict
-            ``feedback`` (gains, gamma, scale, mode, bandwidth), ``weights``, ``margin``,
-            ``growth``, ``decay``, ``abscissa`` [1/s], ``static_gain``, ``offset`` [rad], ``stiffness``,
-            ``stiffness_max``, ``beta`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
-            ``window_growth`` [1/s], ``models``, ``evaluated``, ``elapsed`` [s], ``check`` (alpha,
-            ff_gains, rms, end_q, end_qd, score per candidate), ``check_trials``, ``ff_gains`` (the
-            check's choice, or None) and the verdicts
-            ``stable``, ``within_beta``, ``static_ok``, ``meets``.
-        """
-        return dict(
-            stable=self.stable,
-            within_beta=self.within_beta,
-            static_ok=self.static_ok,
-            meets=self.meets,
-            feedback=_feedback_dict(self.feedback),
-            weights=_floats(self.weights),
-            margin=_num(self.margin),
-            growth=_num(self.growth),
-            decay=_num(self.decay),
-            abscissa=_num(self.abscissa),
-            static_gain=_num(self.static_gain),
-            offset=_num(self.offset),
-            stiffness=_num(self.stiffness),
-            stiffness_max=_num(self.stiffness_max),
-            beta=_num(self.beta),
-            min_margin=_num(self.min_margin),
-            max_static_gain=_num(self.max_static_gain),
-            window_t=_floats(self.window_t),
-            window_growth=_floats(self.window_growth),
-            models=int(self.models),
-            evaluated=int(self.evaluated),
-            elapsed=float(self.elapsed),
-            check=[
-                dict(
-                    alpha=_num(a),
-                    ff_gains=None if ff is None else _floats(ff),
-                    rms=_num(r),
-                    end_q=_num(q),
-                    end_qd=_num(qd),
-                    score=_num(sc),
-                )
-                for a, ff, r, q, qd, sc in self.check
-            ],
-            check_trials=int(self.check_trials),
-            ff_gains=None if self.ff_gains is None else _floats(self.ff_gains),
-        )
-
-    def plot(self, *, ax=None, **kw):
-        """Draw the worst growth rate per window along the first trial against the required margin.
-
-        Parameters
-        ----------
-        ax : Axes, optional
-            Draw into these axes instead of a new figure.
-        **kw
-            Passed to :func:`compliant_ilc.plots.plot_growth`.
-
-        Returns
-        -------
-        Figure
-        """
-        return plots.plot_growth(
-            self.window_t, self.window_growth, bound=-self.min_margin, upright=self.abscissa, ax=ax, **kw
-        )
 
 
 def qbmove_twin(nominal: ArmParams) -> ArmParams | None:
@@ -398,7 +148,7 @@ class _Evaluator:
             bandwidth=self.bandwidth,
             model=self.model,
         )
-        return _constant_form(fb, self.nominal, C) if self.gamma == "constant" else fb
+        return constant_form(fb, self.nominal, C) if self.gamma == "constant" else fb
 
     def __call__(self, alpha, ups, full):
         key = (round(float(alpha), 6), *np.round(np.log(ups), 6))
@@ -574,96 +324,27 @@ def _score(r, beta, min_margin, max_static):
     return min(decay, _MARGIN_ENOUGH) - r["static"] / max_static - r["offset"] / _OFFSET_TOL - pen
 
 
-def design_swing_feedback(
-    nominal: ArmParams,
-    yd,
-    u0,
-    *,
-    output="auto",
-    dt: float = 1e-3,
-    mode: str = "measured",
-    bandwidth: float = 40.0,
-    sign: float = 1.0,
-    beta: float = 2.0,
-    min_margin: float = 1.0,
-    max_static_gain: float = 3.0,
-    uncertainty: float = 0.1,
-    draws: int = 1,
-    seed: int = 0,
-    models=None,
-    window: float = 0.25,
-    refine: int = 24,
-    noise: float = 0.0,
-    gamma: str = "auto",
-    lab=None,
-    gamma_model="auto",
-) -> SwingFeedbackDesign:
-    """Design the output feedback (and the output weight) on the sampled closed loop along the swing.
+def design(nominal: ArmParams, output, beta: float, options) -> dict:
+    """The fields of the swing design (:class:`~compliant_ilc.analysis.design.feedback.FeedbackDesign`).
+
+    The output feedback (and the output weight) designed on the sampled closed loop along the swing.
 
     Parameters
     ----------
     nominal : ArmParams
         The controller's model (Gamma = D_nom^{-1}); the design never sees the plant.
-    yd : array_like, shape (K, 3, m)
-        The reference and its two derivatives at the samples of a trial (eq. 39).
-    u0 : array_like, shape (K, m)
-        The feedforward of the first trial (the run's initial guess).
-    output : "auto" or array_like (n,)
+    output : "auto", "tip" or array_like (n,)
         ``"auto"`` designs ``alpha`` of ``y = q_1 + alpha (q_2 + ... + q_n)`` jointly with the
-        gains, among the alphas whose upright zeros lie left of -0.5 1/s (Assumption A6);
-        weights fix the output.
-    dt : float
-        Sample time [s] of the trials.
-    mode : {"model", "measured"}
-        Feedback evaluation; in measured mode the derivative filter is part of the loop.
-    bandwidth : float
-        Measured-mode filter corner [rad/s].
-    sign : {1, -1}
-        ``Gamma = sign D^{-1}``: 1 is Theorem 2's; -1 the opposite sign that a non-minimum-phase
-        output (the tip) needs at the upright.
+        gains; weights (``"tip"``: all ones) fix the output.
     beta : float
         Bound on the mean stiffness change along the first trial (Proposition 1) [N m/rad].
-    min_margin : float
-        Required worst-case margin [1/s].
-    max_static_gain : float
-        Allowed ``max |d q / d u|`` at the closed-loop upright (rad per unit of input).
-    uncertainty, draws, seed : float, int, int
-        Draws around each base model (:func:`design_models`).
-    models : sequence of ArmParams, optional
-        The design models instead of :func:`design_models`'s.
-    window : float
-        Window [s] over which the sample Jacobians are multiplied.
-    refine : int
-        Function evaluations of the local refinement (Nelder-Mead on ``alpha`` and ``log Ups``).
-    noise : float
-        Standard deviation of the position measurement noise [rad]. In measured mode it
-        passes the filter into the feedback; held in the equilibrium input after a trial, it
-        offsets the upright by about the static gain times two of its standard deviations,
-        which the design keeps below 0.02 rad.
-    gamma : {"auto", "dinv", "constant"}
-        ``Gamma = sign D^{-1}(x)`` along the motion, or held at its upright value (Remark 4's
-        constant form; D(x) of a non-minimum-phase output may cross zero along a swing).
-        ``"auto"``: "dinv" for ``sign = 1``; for ``sign = -1`` both forms are searched and the
-        better design is kept (the constant form where D(x) nears zero along the swing, D^{-1}(x)
-        where the joints stiffen with their deflection, as qbMove joints do: a constant Gamma
-        then multiplies the feedback torque mid-swing by the stiffening, and with it Proposition
-        1's stiffness change).
-    lab : Lab or {"ideal", "testbed"}, optional
-        Laboratory effects of the trials (:class:`~compliant_ilc.system.lab.Lab`): the design's
-        trials and linearizations run with them (servo, delay, controller period, friction);
-        its encoder noise adds to ``noise``.
-    gamma_model : "auto" or ArmParams or None
-        The model whose ``D(x)`` Gamma inverts (:attr:`Feedback.model`); None: the nominal.
-        ``"auto"``: for the linear-springs model of a qbMove arm, its qbMove twin (see
-        :func:`design_models`), else the nominal. On qbMove joints the torque of a radian of
-        theta_e grows with the deflection, by up to four times mid-swing; the linear springs'
-        ``D^{-1}`` does not know it and multiplies Proposition 1's stiffness change by as much,
-        the twin's ``D^{-1}(x)`` divides it out.
+    options : SwingOptions
 
     Returns
     -------
-    SwingFeedbackDesign
-        Also when no gains meet every requirement (then ``meets`` is False and the summary says so).
+    dict
+        The fields of the :class:`FeedbackDesign`, also when no gains meet every requirement
+        (then ``meets`` is False and the summary says so).
 
     Raises
     ------
@@ -689,6 +370,19 @@ def design_swing_feedback(
     two loops with the same worst window the one that damps the rest of the swing wins.
     """
     t_start = time.perf_counter()
+    o = options
+    yd, u0, dt, mode, bandwidth, sign, noise, lab = o.yd, o.u0, o.dt, o.mode, o.bandwidth, o.sign, o.noise, o.lab
+    min_margin, max_static_gain, window, refine = o.min_margin, o.max_static_gain, o.window, o.refine
+    uncertainty, draws, seed, models, gamma, gamma_model = (
+        o.uncertainty,
+        o.draws,
+        o.seed,
+        o.models,
+        o.gamma,
+        o.gamma_model,
+    )
+    if yd is None or u0 is None:
+        raise ValueError("the swing strategy needs the first trial's reference yd and feedforward u0")
     if not isinstance(nominal, ArmParams):
         raise ValueError(f"nominal must be an ArmParams, got {nominal!r}")
     if nominal.m != 1:
@@ -733,8 +427,10 @@ def design_swing_feedback(
             raise ValueError(f"models must be a non-empty sequence of ArmParams, got {models!r}")
         if any(p.n != nominal.n or p.actuated != nominal.actuated or p.input != nominal.input for p in models):
             raise ValueError("models must have the joints, actuation and input kind of the nominal")
+    if isinstance(output, str) and output == "tip":
+        output = np.ones(nominal.n)
     if isinstance(output, str):
-        choice("output", output, ("auto",))
+        choice("output", output, ("auto", "tip"))
         alphas = _alpha_range(nominal)
         pick = np.array(_picks(alphas))
         a_lo, a_hi = min(alphas), max(alphas)
@@ -803,23 +499,143 @@ def design_swing_feedback(
     best = max((b for b, _ in found), key=lambda r: _score(r, beta, min_margin, max_static_gain))
     evaluated = sum(n for _, n in found)
     margin = -max(best["growth"], best["abscissa"])
-    return SwingFeedbackDesign(
+    return dict(
         feedback=best["fb"],
-        weights=best["weights"],
+        stable=bool(margin >= min_margin),
+        within_beta=bool(best["stiffness"] <= beta * (1.0 + 1e-9)),
         margin=float(margin),
+        stiffness=float(best["stiffness"]),
+        beta=beta,
+        evaluated=evaluated,
+        weights=best["weights"],
         growth=float(best["growth"]),
         decay=float(best["decay"]),
         abscissa=float(best["abscissa"]),
         static_gain=float(best["static"]),
         offset=float(best["offset"]),
-        stiffness=float(best["stiffness"]),
         stiffness_max=float(best["stiffness_max"]),
-        beta=beta,
         min_margin=min_margin,
         max_static_gain=max_static_gain,
         window_t=np.asarray(best["window_t"], dtype=float),
         window_growth=np.asarray(best["window_growth"], dtype=float),
         models=len(models),
-        evaluated=evaluated,
         elapsed=time.perf_counter() - t_start,
     )
+
+
+def summary(d) -> str:
+    """The design: output, gains, margin, stiffness change, and whether it meets the requirements."""
+    fb = d.feedback
+    w = " ".join(f"{x:+.4g} q{i + 1}" for i, x in enumerate(d.weights)).lstrip("+")
+    if isinstance(fb.gamma, str):
+        gam = f"Gamma = {'' if fb.scale > 0 else f'{fb.scale:g} '}D^-1"
+        if fb.model is not None:
+            gam += f" of the {fb.model.elastic} model" + (
+                f" (presets {', '.join(f'{math.degrees(x):.3g}' for x in fb.model.theta_s)} deg)"
+                if fb.model.theta_s is not None
+                else ""
+            )
+    else:
+        g0 = np.atleast_2d(np.asarray(fb.gamma, dtype=float))[0, 0]
+        gam = f"Gamma = {g0:.4g} (sign D^-1 held at its upright value)"
+    lines = [
+        f"Feedback designed on the sampled closed loop ({fb.mode} mode, {d.models} design models, "
+        f"{d.evaluated} candidates, {d.elapsed:.1f} s): y = {w}, Ups = {_fmt_gains(fb.gains)}, "
+        f"{gam}.",
+        f"  Worst-case margin {d.margin:.3g} 1/s (growth along the first trial {d.growth:.3g} 1/s, "
+        f"upright {d.abscissa:.3g} 1/s; required {d.min_margin:g}), mean decay along it "
+        f"{d.decay:.3g} 1/s; static gain at the upright "
+        f"{d.static_gain:.3g} (allowed {d.max_static_gain:g}), offset from the noise held in the input "
+        f"{d.offset:.2g} rad.",
+        "  Stiffness change |S d tau_fb/dq| along the first trial, worst over the models: "
+        f"mean {d.stiffness:.3g}, "
+        f"max {d.stiffness_max:.3g} N m/rad (beta = {d.beta:g} on the mean).",
+    ]
+    if d.check:
+
+        def label(a, ff) -> str:
+            parts = ([f"alpha {a:.3g}"] if math.isfinite(a) else []) + (
+                [] if ff is None else [f"Ups_ff {_fmt_gains(ff)}"]
+            )
+            return ", ".join(parts)
+
+        runs = "; ".join(
+            f"{label(a, ff)}: RMS {r:.2g} rad, end {q:.2g} rad, {qd:.2g} rad/s" for a, ff, r, q, qd, _ in d.check
+        )
+        alphas = {a for a, *_ in d.check}
+        gains = any(ff is not None for _, ff, *_ in d.check)
+        what = ("Output and feedforward gains" if len(alphas) > 1 else "Feedforward gains") if gains else "Output"
+        each = ", each alpha with its own design," if len(alphas) > 1 else ""
+        lines.append(
+            f"  {what} chosen by a learning check ({d.check_trials} trials of the run's learner{each} "
+            f"on {'the qbMove twin' if d.feedback.model is not None else 'the nominal'}"
+            f" and a +-10% draw around it; the worse last trial): {runs}."
+            + ("" if d.ff_gains is None else f" Chosen: Ups_ff = {_fmt_gains(d.ff_gains)}.")
+        )
+    if d.meets:
+        lines.append("  These gains meet the margin, the static gain and the stiffness bound.")
+    else:
+        miss = [
+            name
+            for name, ok in (
+                ("the margin", d.stable),
+                ("the stiffness bound", d.within_beta),
+                ("the static gain", d.static_ok),
+            )
+            if not ok
+        ]
+        lines.append(f"  No gains found meet all requirements: these miss {' and '.join(miss)}.")
+    return "\n".join(lines)
+
+
+def to_dict(d) -> dict:
+    """``feedback`` (gains, gamma, scale, mode, bandwidth), ``weights``, ``margin``,
+    ``growth``, ``decay``, ``abscissa`` [1/s], ``static_gain``, ``offset`` [rad], ``stiffness``,
+    ``stiffness_max``, ``beta`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
+    ``window_growth`` [1/s], ``models``, ``evaluated``, ``elapsed`` [s], ``check`` (alpha,
+    ff_gains, rms, end_q, end_qd, score per candidate), ``check_trials``, ``ff_gains`` (the
+    check's choice, or None) and the verdicts
+    ``stable``, ``within_beta``, ``static_ok``, ``meets``."""
+    return dict(
+        stable=d.stable,
+        within_beta=d.within_beta,
+        static_ok=d.static_ok,
+        meets=d.meets,
+        feedback=d.feedback.to_dict(),
+        weights=_floats(d.weights),
+        margin=_num(d.margin),
+        growth=_num(d.growth),
+        decay=_num(d.decay),
+        abscissa=_num(d.abscissa),
+        static_gain=_num(d.static_gain),
+        offset=_num(d.offset),
+        stiffness=_num(d.stiffness),
+        stiffness_max=_num(d.stiffness_max),
+        beta=_num(d.beta),
+        min_margin=_num(d.min_margin),
+        max_static_gain=_num(d.max_static_gain),
+        window_t=_floats(d.window_t),
+        window_growth=_floats(d.window_growth),
+        models=int(d.models),
+        evaluated=int(d.evaluated),
+        elapsed=float(d.elapsed),
+        check=[
+            dict(
+                alpha=_num(a),
+                ff_gains=None if ff is None else _floats(ff),
+                rms=_num(r),
+                end_q=_num(q),
+                end_qd=_num(qd),
+                score=_num(sc),
+            )
+            for a, ff, r, q, qd, sc in d.check
+        ],
+        check_trials=int(d.check_trials),
+        ff_gains=None if d.ff_gains is None else _floats(d.ff_gains),
+    )
+
+
+def plot(d, *, ax=None, **kw):
+    """The worst growth rate per window along the first trial against the required margin
+    (:func:`compliant_ilc.plots.plot_growth`)."""
+    return plots.plot_growth(d.window_t, d.window_growth, bound=-d.min_margin, upright=d.abscissa, ax=ax, **kw)

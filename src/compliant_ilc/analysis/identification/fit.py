@@ -29,7 +29,7 @@ the stiffness: with the masses fixed, (a_k, J_k) map one to one onto (mu_k, h_kk
 (:func:`base_parameters`) has the same motion. Near hanging (small angles) the data determine
 only the linearization M(0), F and K + g d^2U/dq^2: the springs and the gravity moments
 separate through the nonlinearity of large swings (the information of an input is
-:func:`~compliant_ilc.analysis.excitation.expected_information`).
+:func:`~compliant_ilc.analysis.design.excitation.expected_information`).
 """
 
 from __future__ import annotations
@@ -45,13 +45,13 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 from scipy.sparse.linalg import LinearOperator
 
-from .. import plots
-from .._checks import finite_float, positive_int
-from ..model.params import THETA_S_RANGE, ArmParams
-from ..simulate.record import Record
-from ..simulate.trial import simulate
-from ._results import Summarized, _floats, _num
-from .logs import arm_to_dict
+from ... import plots
+from ..._checks import finite_float, positive_int
+from ...model.arm_json import arm_to_dict
+from ...model.params import THETA_S_RANGE, ArmParams
+from ...simulate.record import Record
+from ...simulate.trial import simulate
+from .._results import Summarized, _floats, _num
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
