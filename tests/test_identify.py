@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import compliant_ilc as ci
-from compliant_ilc.analysis.excitation import design_excitation, expected_information
+from compliant_ilc.analysis.design.excitation import design_excitation, expected_information
 from compliant_ilc.analysis.identification import (
     IdentificationResult,
     as_logs,
@@ -199,7 +199,7 @@ def test_cli_identify_reads_npz_and_csv(tmp_path):
             data = np.column_stack([r.t, r.q, r.u])
             np.savetxt(logs / "b.csv", data, delimiter=",", header="t,q1,u1", comments="")
     nominal = tmp_path / "nominal.json"
-    nominal.write_text(json.dumps(dict(ci.analysis.logs.arm_to_dict(plant), damping=[0.12])))
+    nominal.write_text(json.dumps(dict(plant.to_dict(), damping=[0.12])))
     code, out, err = _run(
         ["identify", "--records", str(logs), "--nominal", str(nominal), "--out", str(tmp_path / "fit.json")]
     )

@@ -23,7 +23,7 @@ from ..plots import (
     plot_reproduction_tracking,
 )
 from ..simulate.record import Record
-from .identification import identification_section
+from .identified_presets import identification_section
 from .scenarios import CONFIGS, ENCODER_NOISE, PAPER_CLAIMS, SIM_NOISE, TABLE_I
 
 LABEL = {

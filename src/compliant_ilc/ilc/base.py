@@ -19,7 +19,6 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..analysis._results import _feedback_dict
 from ..model.params import ArmParams
 from ..simulate.record import Record
 from ..system.feedback import Feedback
@@ -254,7 +253,7 @@ def options_from(cls: type, owner: str, options: dict) -> Any:
 
 def feedback_dict(fb: Feedback | None) -> dict | None:
     """A feedback as JSON-ready keywords of :class:`Feedback` (None for none)."""
-    return None if fb is None else _feedback_dict(fb)
+    return None if fb is None else fb.to_dict()
 
 
 def _jsonable(v):

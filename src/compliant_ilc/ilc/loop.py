@@ -10,7 +10,7 @@ import numpy as np
 
 from .._checks import choice, finite_float, positive_int, real_array
 from ..analysis import AnalysisReport, analyze, design_output
-from ..analysis.stabilize import closed_loop_upright_poles
+from ..analysis.linear import closed_loop_upright_poles
 from ..model.params import ArmParams
 from ..simulate.plant import Plant, SimulatedArm
 from ..system.feedback import Feedback
@@ -113,7 +113,7 @@ def sampled_loop_check(
 ) -> str | None:
     """A sentence when the sampled closed loop at the upright is unstable at ``dt``, else None.
 
-    The poles are those of :func:`~compliant_ilc.analysis.stabilize.closed_loop_upright_poles`
+    The poles are those of :func:`~compliant_ilc.analysis.linear.closed_loop_upright_poles`
     (``ln(lambda) / dt`` of the one-sample map linearized at the upright, measured-mode filter
     included). When they are unstable, ``dt`` is halved up to 8 times to name the sample time
     the loop needs; a continuous loop that is stable can still be unstable once sampled when

@@ -24,7 +24,7 @@ import numpy as np
 
 from .._limits import TRIAL_BUDGET, format_bytes, require_memory, swing_up_bytes, trial_bytes
 from ..analysis import AnalysisReport
-from ..analysis.swing_design import SwingFeedbackDesign
+from ..analysis.design.feedback import FeedbackDesign
 from ..model.params import ArmParams
 from ..simulate.engines import get_engine
 from ..simulate.plant import Plant
@@ -112,8 +112,8 @@ class Design:
         learning check chose, the norm-optimal method's designed feedback).
     output_label : str or list of float
         The output as the spec names it (``"auto"`` stays ``"auto"``).
-    fb_design : SwingFeedbackDesign or None
-        The feedback design of ``fb_gains="design"``.
+    fb_design : FeedbackDesign or None
+        The feedback design of ``fb_gains="design"`` (its ``"swing"`` strategy).
     diagnostics : tuple of str
         The sentences of the design: the output, the engine, the laboratory, the design's summary.
     noise_seed : numpy.random.SeedSequence
@@ -128,7 +128,7 @@ class Design:
     fb_scale: float
     options: Any
     output_label: str | list
-    fb_design: SwingFeedbackDesign | None
+    fb_design: FeedbackDesign | None
     diagnostics: tuple[str, ...]
     noise_seed: np.random.SeedSequence = field(repr=False)
 
@@ -214,7 +214,7 @@ def design_run(spec: SwingUpSpec, callbacks: Callbacks | None = None) -> Design:
     fb_gains = (200.0, 40.0, 1.0) if fb.designed else fb.gains  # until the design replaces them
     _load_simulator(arm, nom, fb_gains, spec, cb)
     options, fb_scale, output = spec.learning.law_options(), fb.scale, spec.output
-    fb_design: SwingFeedbackDesign | None = None
+    fb_design: FeedbackDesign | None = None
     if fb.designed:
         cb.phase("designing the feedback on the sampled closed loop along the swing")
         fb_design, fb_gains, fb_scale, output, options = designed_feedback(

@@ -115,7 +115,7 @@ class FeedbackSpec:
         Ups_fb: weights of the position, velocity and acceleration errors. ``"design"`` chooses
         them (and, with ``output="auto"``, the output's weight alpha) on the sampled closed loop
         of the trials along the swing, over the nominal model, its qbMove twin and draws around
-        them (:func:`~compliant_ilc.analysis.swing_design.design_swing_feedback`); with several
+        them (:func:`~compliant_ilc.analysis.design.feedback.design_feedback`, strategy ``"swing"``); with several
         candidates a learning check (:func:`~compliant_ilc.ilc.designed.learning_check`) chooses.
     scale : float
         Multiplies Gamma_fb (1 = Theorem 2; 0 switches the feedback off).

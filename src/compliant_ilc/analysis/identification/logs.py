@@ -14,14 +14,13 @@ from __future__ import annotations
 import json
 import os
 import re
-from typing import Any
 
 import numpy as np
 
-from ..model.params import ArmParams
-from ..simulate.record import Record
+from ...model.params import ArmParams
+from ...simulate.record import Record
 
-__all__ = ["LOG_SUFFIXES", "arm_from_dict", "arm_to_dict", "read_arm", "read_log", "read_logs"]
+__all__ = ["LOG_SUFFIXES", "read_arm", "read_log", "read_logs"]
 
 LOG_SUFFIXES = (".npz", ".csv")
 
@@ -99,22 +98,12 @@ def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
     return [read_log(p) for p in paths], [os.path.basename(p) for p in paths]
 
 
-def arm_to_dict(arm: ArmParams) -> dict[str, Any]:
-    """The fields of an :class:`ArmParams` as JSON-ready values (:meth:`ArmParams.to_dict`)."""
-    return arm.to_dict()
-
-
-def arm_from_dict(d: dict, name: str = "arm") -> ArmParams:
-    """An :class:`ArmParams` from a dict of its fields (:meth:`ArmParams.from_dict`)."""
-    return ArmParams.from_dict(d, name)
-
-
 def read_arm(path: str | os.PathLike) -> ArmParams:
-    """An arm from a JSON file (:func:`arm_from_dict`)."""
+    """An arm from a JSON file (:meth:`ArmParams.from_dict`)."""
     path = os.fspath(path)
     try:
         with open(path, encoding="utf-8") as fh:
             d = json.load(fh)
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"{os.path.basename(path)}: not a readable JSON file ({exc})") from None
-    return arm_from_dict(d, os.path.basename(path))
+    return ArmParams.from_dict(d, os.path.basename(path))

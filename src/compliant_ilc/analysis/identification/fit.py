@@ -29,7 +29,7 @@ the stiffness: with the masses fixed, (a_k, J_k) map one to one onto (mu_k, h_kk
 (:func:`base_parameters`) has the same motion. Near hanging (small angles) the data determine
 only the linearization M(0), F and K + g d^2U/dq^2: the springs and the gravity moments
 separate through the nonlinearity of large swings (the information of an input is
-:func:`~compliant_ilc.analysis.excitation.expected_information`).
+:func:`~compliant_ilc.analysis.design.excitation.expected_information`).
 """
 
 from __future__ import annotations
@@ -45,13 +45,12 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 from scipy.sparse.linalg import LinearOperator
 
-from .. import plots
-from .._checks import finite_float, positive_int
-from ..model.params import THETA_S_RANGE, ArmParams
-from ..simulate.record import Record
-from ..simulate.trial import simulate
-from ._results import Summarized, _floats, _num
-from .logs import arm_to_dict
+from ... import plots
+from ..._checks import finite_float, positive_int
+from ...model.params import THETA_S_RANGE, ArmParams
+from ...simulate.record import Record
+from ...simulate.trial import simulate
+from .._results import Summarized, _floats, _num
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -480,7 +479,7 @@ class IdentificationResult(Summarized):
                 k: dict(value=_num(v), std=_num(s), initial=_num(v0), unit=_UNITS[k.split("[")[0]])
                 for k, v, s, v0 in zip(self.names, self.values, self.std, self.initial, strict=True)
             },
-            arm=arm_to_dict(arm),
+            arm=arm.to_dict(),
             base_parameters=base_parameters(arm),
             covariance=_floats(self.covariance),
             residual_rms=_num(self.residual_rms),
