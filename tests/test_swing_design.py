@@ -305,7 +305,7 @@ def test_learning_check_scores_a_diverging_output_as_inf():
 def test_feedback_round_trips_through_its_dict():
     import json
 
-    from compliant_ilc.analysis._results import _feedback_dict
+    from compliant_ilc.ilc.base import feedback_dict
     from compliant_ilc.system.feedback import Feedback
 
     arm, lin = _qbmove_16()
@@ -315,7 +315,7 @@ def test_feedback_round_trips_through_its_dict():
     ):
         d = fb.to_dict()
         assert Feedback.from_dict(json.loads(json.dumps(d))) == fb
-        assert _feedback_dict(fb) == d  # the old private name, kept while ilc.base imports it
+        assert feedback_dict(fb) == d  # what a run records of its feedback
     assert "model" not in Feedback().to_dict()
     with pytest.raises(ValueError, match="unknown feedback field 'gain'"):
         Feedback.from_dict(dict(gain=[1.0, 2.0, 0.0]))

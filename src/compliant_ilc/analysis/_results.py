@@ -48,12 +48,6 @@ def _spans(spans) -> list:
     return [[_num(a), _num(b)] for a, b in spans]
 
 
-def _feedback_dict(fb) -> dict:
-    """Old name of :meth:`Feedback.to_dict <compliant_ilc.system.feedback.Feedback.to_dict>`, kept while
-    :mod:`compliant_ilc.ilc.base` imports it; new code calls ``fb.to_dict()``."""
-    return fb.to_dict()
-
-
 def _fmt_ev(z) -> str:
     """``"+2.57"`` or ``"-10.4 + 6.42i"``."""
     z = complex(z)

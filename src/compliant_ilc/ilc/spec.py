@@ -601,10 +601,5 @@ def _option_from_json(v):
     """An option's value read from JSON or TOML: a table is a :class:`Feedback` (the only object an option
     takes, written by :func:`~compliant_ilc.ilc.base.feedback_dict`), lists are tuples."""
     if isinstance(v, dict):
-        d = dict(v)
-        if isinstance(d.get("model"), dict):
-            d["model"] = ArmParams.from_dict(d["model"], "feedback model")
-        if isinstance(d.get("gamma"), list):
-            d["gamma"] = tuple(d["gamma"])
-        return Feedback(**{k: _tuples(x) for k, x in d.items()})
+        return Feedback.from_dict(v)
     return _tuples(v)
