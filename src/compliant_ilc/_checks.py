@@ -9,7 +9,12 @@ import numpy as np
 
 
 def finite_float(name: str, value, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """Return ``value`` as a float, raising ValueError naming ``name`` if it is not acceptable."""
+    """Return ``value`` as a float, raising ValueError naming ``name`` if it is not acceptable.
+
+    A number only: a string (``"1"``) or a bool is refused rather than converted.
+    """
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
