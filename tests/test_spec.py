@@ -147,8 +147,9 @@ def test_replace_changes_fields_by_their_flat_keywords_and_checks_again():
 def test_every_flat_keyword_of_swing_up_sets_a_field():
     spec_fields = {f.name for f in dataclasses.fields(ci.SwingUpSpec)}
     assert set(SPEC_KEYWORDS) <= spec_fields
-    for keyword, (group, name) in GROUP_KEYWORDS.items():
-        assert name in {f.name for f in dataclasses.fields(type(getattr(ci.SwingUpSpec(ci.ArmParams.paper(1)), group)))}
+    spec = ci.SwingUpSpec(ci.ArmParams.paper(1))
+    for group, name in GROUP_KEYWORDS.values():
+        assert name in {f.name for f in dataclasses.fields(type(getattr(spec, group)))}
 
 
 def test_a_run_is_reproducible_from_its_config_json_alone(tmp_path):
