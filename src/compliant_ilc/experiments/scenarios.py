@@ -10,10 +10,11 @@ input (the header's "theta_e" cells).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from ..ilc import SwingUpSpec
+from ..ilc import SwingUpSpec, get_method
 from ..model import ArmParams
 
 
@@ -229,9 +230,10 @@ def ff_choices(gains) -> tuple:
 
 def _kwargs(ck: dict, **kw) -> dict:
     """``swing_up`` keywords of a run: the configuration's plus ``kw``, with the feedforward gains of Table I
-    only for the paper's law (the norm-optimal law has no such option)."""
+    only for a law that has them (the paper's; the norm-optimal law has no such option)."""
     out = dict(ck, **kw)
-    if out.get("method") != "paper":
+    options = {f.name for f in dataclasses.fields(get_method(out["method"]).options)}
+    if "ff_gains" not in options:
         out.pop("ff_gains", None)
     return out
 

@@ -159,6 +159,11 @@ class Method:
         normal matrices: counted in a run's memory estimate.
     setup_text : str
         What its set-up does beyond building the learner, for the progress line (e.g. a warm start).
+    feedback_option : str or None
+        The option that holds the law's in-trial feedback, when the law takes it as an option
+        (the norm-optimal method's ``feedback``) rather than building it from the problem's gains
+        (the paper's law): with ``fb_gains="design"``, its ``"auto"`` becomes the designed feedback,
+        and for a non-minimum-phase output the design searches both forms of Gamma for it.
     """
 
     name: str
@@ -170,6 +175,7 @@ class Method:
     learning_gain: Callable[[float], dict] = lambda factor: {}
     linearizes_trial: bool = False
     setup_text: str = ""
+    feedback_option: str | None = None
 
 
 _REGISTRY: dict[str, Method] = {}
@@ -185,6 +191,7 @@ def register(
     learning_gain: Callable[[float], dict] | None = None,
     linearizes_trial: bool = False,
     setup_text: str = "",
+    feedback_option: str | None = None,
 ):
     """Decorator registering ``build(problem, options) -> Setup`` as the learning law ``name``.
 
@@ -208,6 +215,7 @@ def register(
             learning_gain=learning_gain if learning_gain is not None else (lambda factor: {}),
             linearizes_trial=linearizes_trial,
             setup_text=setup_text,
+            feedback_option=feedback_option,
         )
         return build
 

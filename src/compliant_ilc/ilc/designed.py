@@ -89,7 +89,7 @@ def designed_feedback(
             sign=sign,
             seed=seed,
             noise=noise,
-            gamma="auto" if sign < 0 and method == "norm-optimal" else "dinv",
+            gamma="auto" if sign < 0 and get_method(method).feedback_option else "dinv",
             lab=lab,
         )
         found.append((d, C, yd, u0))
@@ -150,13 +150,15 @@ def _alpha(w) -> float:
 
 
 def _with_feedback(options, method, fb, fb_scale):
-    """The norm-optimal method's options with ``feedback="auto"`` given the designed feedback ``fb``
-    (scaled by ``fb_scale``, a constant Gamma too; none for 0); other options as they are (the
-    paper's law builds its feedback from the gains, scale and model of the :class:`Problem`)."""
-    if method != "norm-optimal" or getattr(options, "feedback", None) != "auto":
+    """The options of a law that takes its in-trial feedback as an option (``Method.feedback_option``,
+    the norm-optimal method's ``feedback``), with its ``"auto"`` replaced by the designed feedback
+    ``fb`` (scaled by ``fb_scale``, a constant Gamma too; ``"none"`` for 0); other options as they are
+    (the paper's law builds its feedback from the gains, scale and model of the :class:`Problem`)."""
+    name = get_method(method).feedback_option
+    if name is None or getattr(options, name, None) != "auto":
         return options
     chosen = scaled_feedback(fb, fb_scale) if fb_scale != 1.0 else fb
-    return dataclasses.replace(options, feedback="none" if fb_scale == 0.0 else chosen)
+    return dataclasses.replace(options, **{name: "none" if fb_scale == 0.0 else chosen})
 
 
 #: At most this many trials in the learning check that chooses the designed output.

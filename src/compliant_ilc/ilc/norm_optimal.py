@@ -720,6 +720,7 @@ def _choose_feedback(
     learning_gain=lambda factor: dict(radius=1.0 * factor, max_radius=max(20.0, 1.0 * factor)),
     linearizes_trial=True,
     setup_text="feedback design and warm start on the nominal model",
+    feedback_option="feedback",
     summary="trust-region norm-optimal ILC on the nominal closed loop linearized along the best trial "
     "(non-causal: works for non-minimum-phase outputs)",
 )

@@ -179,7 +179,11 @@ class LearningSpec:
         law = get_method(self.method)
         if not isinstance(self.options, dict):
             raise ValueError(f"options must be a dict of the options of method {self.method!r}, got {self.options!r}")
-        object.__setattr__(self, "options", {k: _tuples(v) for k, v in self.options.items()})
+        options = {k: _tuples(v) for k, v in self.options.items()}
+        g = options.get("ff_gains")
+        if isinstance(g, tuple) and len(g) == 1 and isinstance(g[0], tuple):
+            options["ff_gains"] = g[0]  # one triple in a list is just the gains
+        object.__setattr__(self, "options", options)
         candidates = self.ff_candidates
         first = dict(self.options, ff_gains=candidates[0]) if candidates else self.options
         built = method_options(law.name, **first)  # TypeError for an unknown option, ValueError for a bad value
