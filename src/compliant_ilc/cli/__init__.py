@@ -1,7 +1,7 @@
 """Command-line interface: argument parsing only; the work is done by the public API.
 
-The commands live in ``_swingup`` (``swingup``) and ``_commands`` (``analyze``, ``reproduce``,
-``campaign``, ``identify``); their shared parsing helpers in ``_common``.
+The commands live in ``_swingup`` (``swingup``), ``_commands`` (``analyze``, ``reproduce``,
+``campaign``, ``identify``) and ``_lab`` (``lab``); their shared parsing helpers in ``_common``.
 
 Bad input prints one line on stderr and exits with status 2; see :data:`EXIT_CODES`. Nothing
 heavy is imported before :func:`main` runs, so that Ctrl-C during the imports is handled too.
@@ -16,6 +16,7 @@ from ._commands import _analyze_parser, _campaign_parser, _identify_parser, _rep
 from ._common import EPILOG, PROG, UsageError, _Parser
 from ._common import EXIT_CODES as EXIT_CODES
 from ._common import _Progress as _Progress
+from ._lab import _lab_parser
 from ._swingup import _swingup_parser
 
 __all__ = ["EXIT_CODES", "PROG", "UsageError", "build_parser", "console", "main"]
@@ -39,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     _reproduce_parser(sub)
     _campaign_parser(sub)
     _identify_parser(sub)
+    _lab_parser(sub)
     return p
 
 

@@ -339,8 +339,15 @@ def build_controller(spec: SwingUpSpec, design: Design, callbacks: Callbacks | N
     return Controller(setup=setup, report=checks.report, diagnostics=diagnostics)
 
 
-def build_plant(spec: SwingUpSpec, design: Design, controller: Controller) -> Plant:
-    """Phase 3: the engine's plant that runs the trials under the controller's in-trial feedback."""
+def build_plant(
+    spec: SwingUpSpec, design: Design, controller: Controller, *, rng: np.random.Generator | None = None
+) -> Plant:
+    """Phase 3: the engine's plant that runs the trials under the controller's in-trial feedback.
+
+    ``rng`` is the generator of the trials' noise (default: a new one from the design's
+    ``noise_seed``, as a run starts with); a caller that runs trials one process at a time passes
+    the generator it continues.
+    """
     return get_engine(spec.engine).plant(
         spec.arm,
         reference=design.yd,
@@ -349,7 +356,7 @@ def build_plant(spec: SwingUpSpec, design: Design, controller: Controller) -> Pl
         feedback=controller.setup.feedback,
         nominal=design.nominal,
         noise=spec.noise,
-        seed=np.random.default_rng(design.noise_seed),
+        seed=np.random.default_rng(design.noise_seed) if rng is None else rng,
         lab=spec.lab,
         disturbance=spec.disturbance,
     )

@@ -18,12 +18,13 @@ from .fit import (
     parameter_names,
     prediction_error,
 )
-from .logs import LOG_SUFFIXES, read_arm, read_log, read_logs
+from .logs import LOG_SUFFIXES, LogArrays, read_arm, read_log, read_log_arrays, read_logs
 
 __all__ = [
     "LOG_SUFFIXES",
     "PARAMETER_GROUPS",
     "IdentificationResult",
+    "LogArrays",
     "as_logs",
     "base_parameters",
     "identify",
@@ -32,5 +33,6 @@ __all__ = [
     "prediction_error",
     "read_arm",
     "read_log",
+    "read_log_arrays",
     "read_logs",
 ]

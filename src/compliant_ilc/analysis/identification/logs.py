@@ -14,15 +14,46 @@ from __future__ import annotations
 import json
 import os
 import re
+import zipfile
+from dataclasses import dataclass
 
 import numpy as np
 
 from ...model.params import ArmParams
 from ...simulate.record import Record
 
-__all__ = ["LOG_SUFFIXES", "read_arm", "read_log", "read_logs"]
+__all__ = ["LOG_SUFFIXES", "LogArrays", "read_arm", "read_log", "read_log_arrays", "read_logs"]
 
 LOG_SUFFIXES = (".npz", ".csv")
+
+
+@dataclass(frozen=True, eq=False)
+class LogArrays:
+    """One trial's log as its arrays, before any check of its sampling (a robot's times may jitter).
+
+    Attributes
+    ----------
+    t : ndarray, shape (K,)
+        Sample times [s] as logged.
+    q : ndarray, shape (K, n)
+        Measured joint angles [rad].
+    u : ndarray, shape (K, m)
+        The command.
+    u_fb : ndarray, shape (K, m) or None
+        Its feedback part, when logged.
+    name : str
+        The file's name (what errors name).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    u: np.ndarray
+    u_fb: np.ndarray | None
+    name: str
+
+    def record(self) -> Record:
+        """The checked :class:`Record` of these arrays (equally spaced times required)."""
+        return Record.from_arrays(self.t, self.q, self.u, u_fb=self.u_fb, name=self.name)
 
 
 def read_log(path: str | os.PathLike) -> Record:
@@ -34,26 +65,37 @@ def read_log(path: str | os.PathLike) -> Record:
         A missing or malformed field, non-finite values, times not increasing and equally
         spaced, or a file that cannot be parsed.
     """
+    return read_log_arrays(path).record()
+
+
+def read_log_arrays(path: str | os.PathLike) -> LogArrays:
+    """One trial's log as its arrays (:class:`LogArrays`), its times as logged.
+
+    ValueError naming the file and the field for a file that cannot be parsed or lacks a field.
+    """
     path = os.fspath(path)
     name = os.path.basename(path)
     if path.endswith(".npz"):
         try:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: np.asarray(z[k]) for k in z.files}
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise ValueError(f"{name}: not a readable .npz file ({exc})") from None
         for k in ("t", "q", "u"):
             if k not in data:
                 raise ValueError(f"{name}: missing field {k!r} (a log needs arrays 't', 'q' and 'u')")
-        return Record.from_arrays(data["t"], data["q"], data["u"], u_fb=data.get("u_fb"), name=name)
+        return LogArrays(data["t"], data["q"], data["u"], data.get("u_fb"), name)
     if path.endswith(".csv"):
         return _read_csv(path, name)
     raise ValueError(f"{name}: unknown log format (expected one of {', '.join(LOG_SUFFIXES)})")
 
 
-def _read_csv(path: str, name: str) -> Record:
-    with open(path, encoding="utf-8") as fh:
-        lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+def _read_csv(path: str, name: str) -> LogArrays:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{name}: not a readable text file ({exc})") from None
     if not lines:
         raise ValueError(f"{name}: empty file")
     header = [h.strip() for h in lines[0].split(",")]
@@ -80,7 +122,7 @@ def _read_csv(path: str, name: str) -> Record:
         raise ValueError(f"{name}: missing columns 'u1' .. 'um'")
     if fi and len(fi) != len(ui):
         raise ValueError(f"{name}: u_fb has {len(fi)} columns, u has {len(ui)}")
-    return Record.from_arrays(rows[:, col["t"]], rows[:, qi], rows[:, ui], u_fb=rows[:, fi] if fi else None, name=name)
+    return LogArrays(rows[:, col["t"]], rows[:, qi], rows[:, ui], rows[:, fi] if fi else None, name)
 
 
 def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
