@@ -35,7 +35,7 @@ from .._files import DirectoryLock, atomic_json, atomic_write, check_directory
 from ..analysis.identification import LogArrays, read_log_arrays
 from ..ilc import SwingUpSpec, build_controller, build_plant, design_run
 from ..ilc.phases import Controller, Design
-from ..simulate.record import Record
+from ..simulate.record import Record, as_record
 
 __all__ = ["LOG_FORMATS", "LabSession", "SessionTrial", "write_log"]
 
@@ -306,7 +306,7 @@ class LabSession:
         if self._rehearsal is not None:
             rng.bit_generator.state = self._rehearsal
         plant = build_plant(self.spec, design, controller, rng=rng)
-        rec = plant.run(self.next_input()).record
+        rec = as_record(plant.run(self.next_input()), "the rehearsed trial")
         with DirectoryLock(self.directory):
             write_log(out, rec)
             self._rehearsal = rng.bit_generator.state
