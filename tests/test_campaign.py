@@ -127,12 +127,29 @@ def test_campaign_rows_scores_and_resume(tmp_path):
     assert rows2[-1]["final_rms"] == rows[-1]["final_rms"]
 
 
+def test_a_study_a_run_cannot_take_is_refused_before_any_run(tmp_path):
+    for bad, word in ((dict(kd=1.0), "kd"), (dict(tf=-1.0), "tf"), (dict(bogus=1), "bogus")):
+        st = Study("bad", (Case("ok"), Case("wrong", options=bad)), methods=("paper",), settings=SETTINGS)
+        with pytest.raises((ValueError, TypeError), match=f"case 'wrong'.*{word}"):
+            ci.run_campaign(st, out=str(tmp_path / "a"), jobs=1, quiet=True, plots=False)
+        assert not (tmp_path / "a" / "runs.csv").exists() or _csv(str(tmp_path / "a" / "runs.csv")) == []
+
+
 def test_a_failing_run_is_a_row_and_interrupt_keeps_rows(tmp_path, monkeypatch):
-    st = Study("bad", (Case("ok"), Case("wrong", options=dict(kd=1.0))), methods=("paper",), settings=SETTINGS)
+    real_swing_up = cp.swing_up
+
+    def failing(spec):
+        if spec.noise > 0:  # the "wrong" case: a run that fails while it runs
+            raise ArithmeticError("the trial blew up")
+        return real_swing_up(spec)
+
+    monkeypatch.setattr(cp, "swing_up", failing)
+    st = Study("bad", (Case("ok"), Case("wrong", options=dict(noise=0.01))), methods=("paper",), settings=SETTINGS)
     res = ci.run_campaign(st, out=str(tmp_path / "a"), jobs=1, quiet=True, plots=False)
-    wrong = next(r for r in res.rows if r["case"] == "wrong")
-    assert not wrong["swung_up"] and "kd" in wrong["error"]
-    assert res.scores["paper"]["errors"] == 1
+    wrong = [r for r in res.rows if r["case"] == "wrong"]
+    assert wrong and all(not r["swung_up"] and "blew up" in r["error"] for r in wrong)
+    assert res.scores["paper"]["errors"] == len(wrong)
+    monkeypatch.setattr(cp, "swing_up", real_swing_up)
 
     real = cp.run_one
     seen = []

@@ -277,7 +277,7 @@ class PTypeOptions:
     Parameters
     ----------
     kp : float
-        Learning gain on the error [1/s^2]: ``L = kp Dbar^{-1}``.
+        Learning gain on the error [1/s^2], positive: ``L = kp Dbar^{-1}``.
     lead : float
         Learning-step lead delta [s]: the update at t uses the error at t + delta (the phase
         lead a relative-degree-two loop needs).
@@ -299,7 +299,7 @@ class PTypeOptions:
     feedback: object = "auto"
 
     def __post_init__(self):
-        object.__setattr__(self, "kp", finite_float("kp", self.kp))
+        object.__setattr__(self, "kp", finite_float("kp", self.kp, positive=True))
         object.__setattr__(self, "lead", finite_float("lead", self.lead, nonnegative=True))
         _check_q_filter(self)
         choice("base", self.base, BASES)
@@ -329,8 +329,10 @@ class PDTypeOptions:
     feedback: object = "auto"
 
     def __post_init__(self):
-        object.__setattr__(self, "kp", finite_float("kp", self.kp))
-        object.__setattr__(self, "kd", finite_float("kd", self.kd))
+        object.__setattr__(self, "kp", finite_float("kp", self.kp, nonnegative=True))
+        object.__setattr__(self, "kd", finite_float("kd", self.kd, nonnegative=True))
+        if self.kp == 0.0 and self.kd == 0.0:
+            raise ValueError("kp and kd must not both be 0 (the update would learn nothing)")
         object.__setattr__(self, "lead", finite_float("lead", self.lead, nonnegative=True))
         _check_q_filter(self)
         choice("base", self.base, BASES)
