@@ -46,7 +46,7 @@ from compliant_ilc import ArmParams, Problem, get_method, method_options  # noqa
 from compliant_ilc.ilc.lifted import _lifted  # noqa: E402
 from compliant_ilc.model.kernels import pack  # noqa: E402
 from compliant_ilc.simulate import kernels as _k  # noqa: E402
-from compliant_ilc.simulate.trial import _outputs, _prepare, simulate  # noqa: E402
+from compliant_ilc.simulate.trial import kernel_arguments, simulate, trial_setup  # noqa: E402
 from compliant_ilc.system.reference import MinimumJerk  # noqa: E402
 
 TF, HOLD, DT = 5.0, 2.0, 1e-3
@@ -96,35 +96,10 @@ def case(dofs: int, repeats: int) -> list[tuple[str, float]]:
     if not tr.ok:
         raise RuntimeError(f"the benchmark's trial did not complete: {tr.message}")
     # the compiled trial alone
-    c = _prepare(
-        arm,
-        uff=uff,
-        dt=DT,
-        output=C,
-        reference=yd,
-        feedback=fb,
-        nominal=arm,
-        q0=None,
-        qd0=None,
-        qmax=100.0,
-        qdmax=1000.0,
-    )
     K, n, m = uff.shape[0], arm.n, arm.m
-    noise = np.zeros((K, n))
-    outs = _outputs((), K, n, m)
-    args = (
-        pack(arm),
-        pack(arm),
-        c["C"],
-        c["law"],
-        (c["q0"], c["qd0"], c["z0"]),
-        c["dt"],
-        c["uff"],
-        c["yd"],
-        noise,
-        (c["qmax"], c["qdmax"]),
-        outs,
-    )
+    ts = trial_setup(arm, K, dt=DT, output=C, reference=yd, feedback=fb, q0=None, qd0=None, qmax=100.0, qdmax=1000.0)
+    uff_c = np.ascontiguousarray(uff, dtype=float)
+    args = kernel_arguments(pack(arm), pack(arm), ts, uff_c, np.zeros((K, n)), np.zeros((K, m)))
     rows = [
         ("compiled trial (run_trial)", best_time(lambda: _k.run_trial(*args), repeats)),
         (

@@ -256,46 +256,13 @@ def kernel_only(p, uff, ref, fb, w):
     try:
         from compliant_ilc.model.kernels import pack
         from compliant_ilc.simulate import kernels as k
-        from compliant_ilc.simulate.trial import _prepare
+        from compliant_ilc.simulate.trial import kernel_arguments, law_model, trial_setup
     except ImportError:
         return None
-    c = _prepare(
-        p,
-        uff=uff,
-        dt=DT,
-        output=w,
-        reference=ref,
-        feedback=fb,
-        nominal=None,
-        q0=None,
-        qd0=None,
-        qmax=100.0,
-        qdmax=1000.0,
-    )
     K, n, m = uff.shape[0], p.n, p.m
-    W = np.zeros((K, n))
-    outs = [
-        np.zeros((K, n)),
-        np.zeros((K, n)),
-        np.zeros((K, n)),
-        np.zeros((K, 3, m)),
-        np.zeros((K, 3, m)),
-        np.zeros((K, m)),
-        np.zeros((K, m)),
-    ]
-    args = (
-        pack(p),
-        pack(c["nominal"]),
-        c["C"],
-        c["law"],
-        (c["q0"], c["qd0"], c["z0"]),
-        c["dt"],
-        c["uff"],
-        c["yd"],
-        W,
-        (c["qmax"], c["qdmax"]),
-        tuple(outs),
-    )
+    setup = trial_setup(p, K, dt=DT, output=w, reference=ref, feedback=fb, q0=None, qd0=None, qmax=100.0, qdmax=1000.0)
+    uff = np.ascontiguousarray(uff.reshape(K, m))
+    args = kernel_arguments(pack(p), pack(law_model(fb, p)), setup, uff, np.zeros((K, n)), np.zeros((K, m)))
     return lambda: k.run_trial(*args)
 
 
@@ -304,49 +271,34 @@ def batch_kernel_only(plants, nominal, uff, ref, fb, w):
     try:
         from compliant_ilc.model.kernels import pack_batch
         from compliant_ilc.simulate import kernels as k
-        from compliant_ilc.simulate.trial import _prepare
+        from compliant_ilc.simulate.trial import _outputs, trial_setup
 
         B = len(plants)
-        preps = [
-            _prepare(
-                p,
-                uff=uff,
-                dt=DT,
-                output=w,
-                reference=ref,
-                feedback=fb,
-                nominal=nominal,
-                q0=None,
-                qd0=None,
-                qmax=100.0,
-                qdmax=1000.0,
-            )
-            for p in plants
-        ]
-        c0 = preps[0]
         K, n, m = uff.shape[0], plants[0].n, plants[0].m
-        st = lambda key: np.ascontiguousarray(np.stack([c[key] for c in preps]))  # noqa: E731
-        outs = [
+        setup = trial_setup(
+            plants[0], K, dt=DT, output=w, reference=ref, feedback=fb, q0=None, qd0=None, qmax=100.0, qdmax=1000.0
+        )
+        each = lambda a: np.ascontiguousarray(np.broadcast_to(a, (B,) + a.shape))  # noqa: E731
+        inputs = k.trial_inputs(
+            each(setup.q0),
+            each(setup.qd0),
+            each(setup.z0),
+            np.zeros((B, 0)),
+            each(np.reshape(uff, (K, m))),
+            setup.yd,
             np.zeros((B, K, n)),
-            np.zeros((B, K, n)),
-            np.zeros((B, K, n)),
-            np.zeros((B, K, 3, m)),
-            np.zeros((B, K, 3, m)),
             np.zeros((B, K, m)),
-            np.zeros((B, K, m)),
-        ]
+            setup.qmax,
+            setup.qdmax,
+        )
         args = (
             pack_batch(plants),
             pack_batch([nominal] * B),
-            c0["C"],
-            c0["law"],
-            (st("q0"), st("qd0"), st("z0")),
-            c0["dt"],
-            st("uff"),
-            c0["yd"],
-            np.zeros((B, K, n)),
-            (c0["qmax"], c0["qdmax"]),
-            tuple(outs),
+            setup.law,
+            setup.lab_params,
+            setup.dt,
+            inputs,
+            _outputs((B,), K, n, m),
             np.zeros(B, dtype=np.int64),
             np.zeros(B, dtype=np.int64),
         )

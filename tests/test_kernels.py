@@ -61,7 +61,7 @@ def reference_rk4(p, q, qd, u, dt):
 def test_accel(random_arm, random_state, rel_err, n, elastic, input_kind):
     for p, q, qd, u in cases(n, elastic, input_kind, random_arm, random_state, seed_of(n, elastic, input_kind)):
         out = np.full(n, np.nan)
-        assert kernels.accel(q, qd, u, *kernels.pack(p), out)
+        assert kernels.accel(q, qd, u, kernels.pack(p), out)
         expected = p.forward_dynamics(q, qd, u)
         assert rel_err(out, expected) <= TOL
         assert rel_err(kernels.forward_dynamics(p, q, qd, u), expected) <= TOL
@@ -71,10 +71,9 @@ def test_accel(random_arm, random_state, rel_err, n, elastic, input_kind):
 @pytest.mark.parametrize("n", NS)
 def test_mass_and_bias(random_arm, random_state, rel_err, n, elastic):
     for p, q, qd, _ in cases(n, elastic, "torque", random_arm, random_state, seed_of(n, elastic, "torque")):
-        h, gmu, damp, coeff, kappa, _, _ = kernels.pack(p)
         M = np.full((n, n), np.nan)
         N = np.full(n, np.nan)
-        kernels.mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N)
+        kernels.mass_and_bias(q, qd, kernels.pack(p), M, N)
         assert rel_err(M, p.mass_matrix(q)) <= TOL
         np.testing.assert_array_equal(M, M.T)
         assert rel_err(N, p.bias(q, qd)) <= TOL
@@ -89,9 +88,8 @@ def test_input_force_and_decoupling(random_arm, random_state, rel_err, n, elasti
         n, elastic, input_kind, random_arm, random_state, seed_of(n, elastic, input_kind) + 1, count=2
     ):
         pk = kernels.pack(p)
-        _, _, _, coeff, kappa, act, eq = pk
         f = np.full(n, np.nan)
-        kernels.input_force(q, u, coeff, kappa, act, eq, f)
+        kernels.input_force(q, u, pk, f)
         assert rel_err(f, p.input_torque(q, u)) <= TOL
         # D = C M^-1 d(input torque)/du; for a motor equilibrium dT(q - theta)/dtheta = T'(q - theta)
         if input_kind == "torque":
@@ -100,7 +98,7 @@ def test_input_force_and_decoupling(random_arm, random_state, rel_err, n, elasti
             B = p.elastic_stiffness(q, p.S @ u) @ p.S
         C = np.random.default_rng(n).uniform(-1.0, 1.0, (p.m, n))
         D = np.full((p.m, p.m), np.nan)
-        assert kernels.decoupling(q, u, C, *pk, D)
+        assert kernels.decoupling(q, u, C, pk, D)
         assert rel_err(D, C @ np.linalg.solve(p.mass_matrix(q), B)) <= TOL
 
 
@@ -112,7 +110,7 @@ def test_rk4_step(random_arm, random_state, rel_err, n, elastic, input_kind):
     ):
         qn = np.full(n, np.nan)
         qdn = np.full(n, np.nan)
-        assert kernels.rk4_step(q, qd, u, 1e-3, *kernels.pack(p), qn, qdn)
+        assert kernels.rk4_step(q, qd, u, 1e-3, kernels.pack(p), qn, qdn)
         q_ref, qd_ref = reference_rk4(p, q, qd, u, 1e-3)
         assert rel_err(qn, q_ref) <= TOL
         assert rel_err(qdn, qd_ref) <= TOL
@@ -125,7 +123,7 @@ def test_accel_many_equals_a_loop(random_arm):
     QD = rng.uniform(-3.0, 3.0, (5, 3))
     U = rng.uniform(-1.0, 1.0, (5, 2))
     out = np.full((5, 3), np.nan)
-    assert kernels.accel_many(Q, QD, U, *kernels.pack(p), out)
+    assert kernels.accel_many(Q, QD, U, kernels.pack(p), out)
     loop = np.array([kernels.forward_dynamics(p, Q[k], QD[k], U[k]) for k in range(5)])
     np.testing.assert_array_equal(out, loop)
 
@@ -143,15 +141,15 @@ def test_pack_is_cached_and_read_only():
     p = ArmParams.paper(3, elastic="qbmove")
     pk = kernels.pack(p)
     assert kernels.pack(p) is pk
-    for a in pk[:6]:
+    for a in (pk.h, pk.gmu, pk.damp, pk.coeff, pk.kappa, pk.act):
         assert not a.flags.writeable
     with pytest.raises(ValueError):
-        pk[2][0] = 0.0
+        pk.damp[0] = 0.0
     # an equal arm packs to the same numbers; a changed one gets its own pack
     for a, b in zip(kernels.pack(ArmParams.paper(3, elastic="qbmove")), pk):
         np.testing.assert_array_equal(a, b)
     q = p.replace(damping=(0.2, 0.1, 0.1))
-    assert kernels.pack(q)[2][0] == 0.2 and pk[2][0] == 0.1
+    assert kernels.pack(q).damp[0] == 0.2 and pk.damp[0] == 0.1
 
 
 def test_cholesky_rejects_indefinite_matrices():

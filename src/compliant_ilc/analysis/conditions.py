@@ -46,7 +46,7 @@ def decoupling_along(arm: ArmParams, C, q, u) -> np.ndarray:
     U = np.ascontiguousarray(np.asarray(u, dtype=float).reshape(Q.shape[0], arm.m))
     C = np.ascontiguousarray(np.atleast_2d(np.asarray(C, dtype=float)))
     out = np.empty((Q.shape[0], arm.m, arm.m))
-    if not decoupling_many(Q, U, C, *pack(arm), out):
+    if not decoupling_many(Q, U, C, pack(arm), out):
         raise ValueError("q: the mass matrix is not positive definite along these states")
     return out
 

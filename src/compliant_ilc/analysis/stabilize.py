@@ -204,7 +204,7 @@ def _constant_form(fb: Feedback, nominal: ArmParams, C) -> Feedback:
     u_eq = nominal.equilibrium_input(q_up)
     m = nominal.m
     D = np.empty((m, m))
-    if not decoupling(q_up, np.asarray(u_eq, float), np.ascontiguousarray(C, dtype=float), *pack(nominal), D):
+    if not decoupling(q_up, np.asarray(u_eq, float), np.ascontiguousarray(C, dtype=float), pack(nominal), D):
         raise ValueError("the nominal mass matrix is not positive definite at the upright")
     return Feedback(
         gains=fb.gains,

@@ -110,7 +110,7 @@ def straight_decoupling(nominal: ArmParams, C: np.ndarray) -> np.ndarray:
     m = nominal.m
     D = np.empty((1, C.shape[0], m))
     ok = decoupling_many(
-        np.zeros((1, nominal.n)), np.zeros((1, m)), np.ascontiguousarray(C, dtype=float), *pack(nominal), D
+        np.zeros((1, nominal.n)), np.zeros((1, m)), np.ascontiguousarray(C, dtype=float), pack(nominal), D
     )
     if not ok:
         raise ValueError("the nominal mass matrix is not positive definite at the straight configuration")

@@ -200,7 +200,7 @@ class NormOptimalLearner:
         if self._loop.measured:
             z0 = np.zeros((3, m))
             z0[0] = self.C @ np.zeros(nominal.n)
-            self._yd_fb = filtered_reference(self.yd, self._loop.Ad, self._loop.Bd, z0, self._loop.group[0])
+            self._yd_fb = filtered_reference(self.yd, self._loop.Ad, self._loop.Bd, z0, self._loop.lab_params.period)
         self._basis()
         self.u_ff, frac = clip_input(u0.copy(), self.limits, self.dt)
         #: per update, the fraction of samples of the new feedforward moved onto the input limits

@@ -187,7 +187,7 @@ class PaperLearner:
         K = q.shape[0]
         D = np.empty((K, self.C.shape[0], self.nominal.m))
         ok = decoupling_many(
-            np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(u, dtype=float), self.C, *pack(self.nominal), D
+            np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(u, dtype=float), self.C, pack(self.nominal), D
         )
         if not ok:
             raise ValueError("the nominal mass matrix is not positive definite along the trial")

@@ -1,14 +1,9 @@
 """Compiled (numba) dynamics kernels: the expressions of :mod:`.dynamics` in O(n^2) loops.
 
-An arm is passed to the kernels as a *packed model*, the tuple returned by :func:`pack`:
-``(h, gmu, damp, coeff, kappa, act, eq)`` with
-
-* ``h`` (n, n): inertia coefficients h_ks [kg m^2];
-* ``gmu`` (n,): g mu_k [N m];
-* ``damp`` (n,): F_ii [N m s/rad];
-* ``coeff``, ``kappa`` (n,): elastic law ``(A, kappa)`` (:mod:`.elastic`);
-* ``act`` (m,) int64: actuated joint indices;
-* ``eq``: 1 if the input is the motor equilibrium theta_e, 0 for torque.
+An arm is passed to the kernels as a *packed model*, the :class:`PackedArm` returned by
+:func:`pack`; the joint friction of a laboratory as a :class:`Friction`, and the scratch of the
+allocation-free kernels as a :class:`DynamicsScratch`. numba compiles named tuples like plain
+ones: the kernels read the fields by name at no cost.
 
 ``M = T^T H T`` is formed by suffix sums (``T`` lower-triangular ones), the solve is a
 Cholesky factorization; ``cos(phi_k - phi_s)`` uses the addition theorem so that only
@@ -18,7 +13,7 @@ Performance notes
 -----------------
 The public kernels that need scratch (:func:`accel`, :func:`rk4_step`, :func:`decoupling`,
 ...) allocate it on each call, which is convenient but for small n costs more than the
-arithmetic. The private ``_*_ws`` variants take their scratch from the caller; the trial loop
+arithmetic. The ``*_ws`` variants take their scratch from the caller; the trial loop
 of :mod:`compliant_ilc.simulate.kernels` allocates it once per trial. Both paths run the same
 floating-point operations in the same order, so they agree bit for bit.
 
@@ -32,7 +27,7 @@ The loops over many states (:func:`accel_many`, :func:`decoupling_many`) run in 
 of their own without reference counting, called with scratch allocated by the public entry:
 inside a reference-counted function, every row view ``Q[k]`` is counted too.
 
-``M`` and ``N`` come from one pass over the rows (:func:`_mass_bias`), and the arithmetic of
+``M`` and ``N`` come from one pass over the rows (:func:`mass_bias`), and the arithmetic of
 every entry is the same as in the separate loops this module used before, so results did
 not change.
 
@@ -51,7 +46,7 @@ pack cannot go stale); their arrays are read-only.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -63,8 +58,63 @@ _LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-fr
 _LOOP: dict[str, Any] = dict(_JIT, _nrt=False)
 
 
+class PackedArm(NamedTuple):
+    """An arm as the kernels read it (:func:`pack`); stacked along a new axis 0 by :func:`pack_batch`."""
+
+    h: np.ndarray
+    """(n, n): inertia coefficients h_ks [kg m^2]."""
+    gmu: np.ndarray
+    """(n,): g mu_k [N m]."""
+    damp: np.ndarray
+    """(n,): joint damping F_ii [N m s/rad]."""
+    coeff: np.ndarray
+    """(n,): elastic law coefficient A (:mod:`.elastic`) [N m/rad or N m]."""
+    kappa: np.ndarray
+    """(n,): elastic law exponent kappa [1/rad] (0 for a linear spring)."""
+    act: np.ndarray
+    """(m,) int64: actuated joint indices."""
+    eq: np.int64
+    """1 if the input is the motor equilibrium theta_e [rad], 0 for torque [N m]."""
+
+
+class Friction(NamedTuple):
+    """Joint friction ``Fc tanh(qd / v0) + Fv qd`` (:func:`apply_friction`); empty arrays for none."""
+
+    coulomb: np.ndarray
+    """(n,) or (0,): Coulomb friction Fc [N m]."""
+    viscous: np.ndarray
+    """(n,) or (0,): viscous friction Fv on top of the model's damping [N m s/rad]."""
+    v0: float
+    """Velocity scale [rad/s] over which the Coulomb friction is smoothed."""
+
+
+class DynamicsScratch(NamedTuple):
+    """Caller-owned scratch of :func:`rk4_step_ws` (and of the accelerations it evaluates)."""
+
+    M: np.ndarray
+    """(n, n): the mass matrix M(q) on return."""
+    L: np.ndarray
+    """(n, n): its Cholesky factor."""
+    c: np.ndarray
+    """(n,): cos of the absolute link angles."""
+    s: np.ndarray
+    """(n,): sin of the absolute link angles."""
+    w2: np.ndarray
+    """(n,): squared absolute link speeds."""
+    N: np.ndarray
+    """(n,): the spring-free bias (:func:`mass_bias`)."""
+    f: np.ndarray
+    """(n,): the net force."""
+    qt: np.ndarray
+    """(n,): the angles of an RK4 stage."""
+    Vs: np.ndarray
+    """(3, n): the velocities of the last three RK4 stages."""
+    As: np.ndarray
+    """(3, n): their accelerations."""
+
+
 def pack(p):
-    """Packed model tuple of :class:`~compliant_ilc.model.ArmParams` ``p`` for the kernels.
+    """The :class:`PackedArm` of :class:`~compliant_ilc.model.ArmParams` ``p`` for the kernels.
 
     Computed once per arm and kept in its cache of derived values; the arrays are read-only
     (copy them to modify).
@@ -73,14 +123,14 @@ def pack(p):
     pk = d.get("pack")
     if pk is None:
         coeff, kappa = p.elastic_coefficients
-        pk = (
-            np.ascontiguousarray(p.inertia_coefficients),
-            np.ascontiguousarray(p.gravity * p.gravity_coefficients),
-            np.asarray(p.damping, dtype=np.float64).copy(),
-            coeff.astype(np.float64),
-            kappa.astype(np.float64),
-            np.asarray(p.actuated, dtype=np.int64),
-            np.int64(1 if p.input == "equilibrium" else 0),
+        pk = PackedArm(
+            h=np.ascontiguousarray(p.inertia_coefficients),
+            gmu=np.ascontiguousarray(p.gravity * p.gravity_coefficients),
+            damp=np.asarray(p.damping, dtype=np.float64).copy(),
+            coeff=coeff.astype(np.float64),
+            kappa=kappa.astype(np.float64),
+            act=np.asarray(p.actuated, dtype=np.int64),
+            eq=np.int64(1 if p.input == "equilibrium" else 0),
         )
         for a in pk[:6]:
             a.flags.writeable = False
@@ -97,7 +147,7 @@ def pack_batch(params):
     out.append(np.array([pk[6] for pk in packs], dtype=np.int64))
     for a in out[:6]:
         a.flags.writeable = False  # as pack(): a trial of a batch then has the type of a single trial
-    return tuple(out)
+    return PackedArm(*out)
 
 
 def read_only(pk):
@@ -115,7 +165,7 @@ def read_only(pk):
             a = a.view()
             a.flags.writeable = False
         out.append(a)
-    return (*out, pk[6])
+    return PackedArm(*out, pk.eq)
 
 
 @nb.njit(**_JIT)
@@ -138,7 +188,7 @@ def spring_stiffness(delta, A, kap):
 
 
 @nb.njit(**_LEAF)
-def _angles(q, c, s):
+def link_angles(q, c, s):
     """``c``, ``s`` (n,): cos and sin of the absolute link angles phi = cumsum(q)."""
     phi = 0.0
     for k in range(q.shape[0]):
@@ -148,7 +198,7 @@ def _angles(q, c, s):
 
 
 @nb.njit(**_LEAF)
-def _speeds(qd, w2):
+def link_speeds(qd, w2):
     """``w2`` (n,): squared absolute link speeds, cumsum(qd)**2."""
     w = 0.0
     for k in range(qd.shape[0]):
@@ -157,16 +207,18 @@ def _speeds(qd, w2):
 
 
 @nb.njit(**_LEAF)
-def _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, with_bias):
+def mass_bias(q, qd, arm, c, s, w2, M, N, with_bias):
     """M(q) into ``M`` (n, n) and, when ``with_bias``, the bias without the springs into ``N`` (n,).
 
-    ``N = C(q, qd) qd + G(q) + F qd``: the spring torques are added by :func:`_net_force`,
-    which knows the input and so the springs' true deflection. ``c``, ``s`` from
-    :func:`_angles`, ``w2`` from :func:`_speeds` (read only with the bias). One pass over the
-    rows from the last: with ``R[k, j] = sum_{s >= j} H[k, s]``, row k of M is row k + 1 plus
-    row k of R (M = T^T H T), and the Coriolis and gravity terms of joint k are suffix sums over
-    the same rows (C qd = T^T c, G = T^T g mu sin phi).
+    ``N = C(q, qd) qd + G(q) + F qd``: the spring torques are added by :func:`net_force`,
+    which knows the input and so the springs' true deflection. ``arm``: the packed model
+    (:class:`PackedArm`; the springs are not read); ``c``, ``s`` from :func:`link_angles`,
+    ``w2`` from :func:`link_speeds` (read only with the bias). One pass over the rows from the
+    last: with ``R[k, j] = sum_{s >= j} H[k, s]``, row k of M is row k + 1 plus row k of R
+    (M = T^T H T), and the Coriolis and gravity terms of joint k are suffix sums over the same
+    rows (C qd = T^T c, G = T^T g mu sin phi).
     """
+    h, gmu, damp = arm.h, arm.gmu, arm.damp
     n = q.shape[0]
     acc_n = 0.0
     for kk in range(n):
@@ -197,14 +249,16 @@ def _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, with_bias):
 
 
 @nb.njit(**_LEAF)
-def _net_force(q, u, N, coeff, kappa, act, eq, f):
+def net_force(q, u, N, arm, f):
     """``f`` (n,) = S u - N - T(q) for torque input, ``-N - T(q - S u)`` for a motor equilibrium.
 
-    ``N`` is the spring-free bias of :func:`_mass_bias`. Each spring is evaluated once, at its
-    true deflection: writing the motor-equilibrium force as ``T(q) - T(q - S u)`` and
-    subtracting the ``T(q)`` of the bias would cancel catastrophically for a qbMove far from
-    q = 0 (T(pi) is about 1e8 N m) and leave only the last digits of the result.
+    ``N`` is the spring-free bias of :func:`mass_bias`, ``arm`` the packed model (its springs
+    and actuation are read). Each spring is evaluated once, at its true deflection: writing the
+    motor-equilibrium force as ``T(q) - T(q - S u)`` and subtracting the ``T(q)`` of the bias
+    would cancel catastrophically for a qbMove far from q = 0 (T(pi) is about 1e8 N m) and
+    leave only the last digits of the result.
     """
+    coeff, kappa, act, eq = arm.coeff, arm.kappa, arm.act, arm.eq
     for i in range(q.shape[0]):
         d = q[i]
         if eq != 0:
@@ -218,52 +272,63 @@ def _net_force(q, u, N, coeff, kappa, act, eq, f):
 
 
 @nb.njit(**_LEAF)
-def _friction(qd, fric, f):
+def apply_friction(qd, fric, f):
     """Subtract the joint friction ``Fc tanh(qd / v0) + Fv qd`` from the net force ``f`` (n,).
 
-    ``fric = (Fc (n,) [N m], Fv (n,) [N m s/rad], v0 [rad/s])``: Coulomb friction smoothed
-    over the velocity scale ``v0`` (a sign function would make the RK4 right-hand side
-    discontinuous at rest), and viscous friction on top of the model's damping F. Empty
-    arrays (the default of every caller but a laboratory trial) leave ``f`` untouched.
+    ``fric``: the :class:`Friction`; Coulomb friction smoothed over the velocity scale ``v0``
+    (a sign function would make the RK4 right-hand side discontinuous at rest), and viscous
+    friction on top of the model's damping F. Empty arrays (the default of every caller but a
+    laboratory trial) leave ``f`` untouched.
     """
-    fc, fv, v0 = fric
+    fc, fv, v0 = fric.coulomb, fric.viscous, fric.v0
     for i in range(fc.shape[0]):
         f[i] -= fc[i] * np.tanh(qd[i] / v0) + fv[i] * qd[i]
 
 
 @nb.njit(**_JIT)
 def _no_friction():
-    """The ``fric`` argument of :func:`_friction` for a joint without friction (empty arrays)."""
-    return np.empty(0), np.empty(0), 1.0
+    """The :class:`Friction` of joints without friction (empty arrays)."""
+    return Friction(np.empty(0), np.empty(0), 1.0)
+
+
+@nb.njit(**_JIT)
+def _scratch(n):
+    """A :class:`DynamicsScratch` for n joints (the allocating public kernels)."""
+    MM = np.empty((2, n, n))
+    V = np.empty((6, n))
+    ST = np.empty((2, 3, n))
+    return DynamicsScratch(MM[0], MM[1], V[0], V[1], V[2], V[3], V[4], V[5], ST[0], ST[1])
 
 
 @nb.njit(**_LEAF)
-def _accel_ws(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd, M, L, c, s, w2, N, f, fric):
-    """:func:`accel` with caller-owned scratch ``M``, ``L`` (n, n) and ``c, s, w2, N, f`` (n,).
+def _accel_ws(q, qd, u, arm, fric, qdd, ws):
+    """:func:`accel` with caller-owned scratch ``ws`` (:class:`DynamicsScratch`; its RK4 stages unused).
 
-    On return ``M`` holds M(q), ``L`` its Cholesky factor and ``N`` the spring-free bias
-    (:func:`_mass_bias`). ``fric``: joint friction (:func:`_friction`; empty arrays for none).
+    On return ``ws.M`` holds M(q), ``ws.L`` its Cholesky factor and ``ws.N`` the spring-free
+    bias (:func:`mass_bias`). ``fric``: joint friction (:func:`apply_friction`; empty arrays for none).
     """
-    _angles(q, c, s)
-    _speeds(qd, w2)
-    _mass_bias(q, qd, h, gmu, damp, coeff, kappa, c, s, w2, M, N, True)
-    _net_force(q, u, N, coeff, kappa, act, eq, f)
-    _friction(qd, fric, f)
-    if not cholesky(M, L):
+    link_angles(q, ws.c, ws.s)
+    link_speeds(qd, ws.w2)
+    mass_bias(q, qd, arm, ws.c, ws.s, ws.w2, ws.M, ws.N, True)
+    net_force(q, u, ws.N, arm, ws.f)
+    apply_friction(qd, fric, ws.f)
+    if not cholesky(ws.M, ws.L):
         return False
-    cho_solve(L, f, qdd)
+    cho_solve(ws.L, ws.f, qdd)
     return True
 
 
 @nb.njit(**_LEAF)
-def _rk4_ws(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn, qt, Vs, As, M, L, c, s, w2, N, f, fric):
-    """RK4 step from ``(q, qd)`` whose first-stage acceleration ``a1`` is already known.
+def rk4_step_ws(q, qd, a1, u, dt, arm, fric, qn, qdn, ws):
+    """RK4 step of length ``dt`` [s] from ``(q, qd)`` whose first-stage acceleration ``a1`` is known.
 
-    Scratch: ``qt`` (n,), stage velocities ``Vs`` and accelerations ``As`` (3, n), the rest as
-    in :func:`_accel_ws` (``fric`` too). The three remaining stages run as one loop so that the dynamics are
-    compiled (inlined) once, not three times.
+    ``u`` (m,) held over the step, ``arm`` the packed model, ``fric`` the joint friction;
+    writes ``qn``, ``qdn`` (n,). ``ws``: scratch (:class:`DynamicsScratch`). The three
+    remaining stages run as one loop so that the dynamics are compiled (inlined) once, not
+    three times.
     """
     n = q.shape[0]
+    qt, Vs, As = ws.qt, ws.Vs, ws.As
     ok = True
     for st in range(3):
         cst = dt if st == 2 else 0.5 * dt
@@ -274,7 +339,7 @@ def _rk4_ws(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn, qt, 
             else:
                 qt[i] = q[i] + cst * Vs[st - 1, i]
                 Vs[st, i] = qd[i] + cst * As[st - 1, i]
-        ok &= _accel_ws(qt, Vs[st], u, h, gmu, damp, coeff, kappa, act, eq, As[st], M, L, c, s, w2, N, f, fric)
+        ok &= _accel_ws(qt, Vs[st], u, arm, fric, As[st], ws)
     for i in range(n):
         qn[i] = q[i] + dt / 6.0 * (qd[i] + 2.0 * Vs[0, i] + 2.0 * Vs[1, i] + Vs[2, i])
         qdn[i] = qd[i] + dt / 6.0 * (a1[i] + 2.0 * As[0, i] + 2.0 * As[1, i] + As[2, i])
@@ -282,11 +347,12 @@ def _rk4_ws(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn, qt, 
 
 
 @nb.njit(**_LEAF)
-def _decoupling_from_factor(L, q, u, C, coeff, kappa, act, eq, D, x):
+def decoupling_from_factor(L, q, u, C, arm, D, x):
     """D = C M^{-1} dF/du (m, m) into ``D`` given the Cholesky factor ``L`` of M(q).
 
-    ``x`` (n,) is scratch.
+    ``arm``: the packed model (its springs and actuation are read); ``x`` (n,) is scratch.
     """
+    coeff, kappa, act, eq = arm.coeff, arm.kappa, arm.act, arm.eq
     n = q.shape[0]
     for a in range(act.shape[0]):
         i = act[a]
@@ -305,13 +371,13 @@ def _decoupling_from_factor(L, q, u, C, coeff, kappa, act, eq, D, x):
 
 
 @nb.njit(**_LEAF)
-def _decoupling_ws(q, u, C, h, coeff, kappa, act, eq, D, M, L, c, s, x):
+def _decoupling_ws(q, u, C, arm, D, M, L, c, s, x):
     """:func:`decoupling` with caller-owned scratch ``M``, ``L`` (n, n) and ``c, s, x`` (n,)."""
-    _angles(q, c, s)
-    _mass_bias(q, q, h, coeff, coeff, coeff, kappa, c, s, c, M, c, False)  # bias arguments unused
+    link_angles(q, c, s)
+    mass_bias(q, q, arm, c, s, c, M, c, False)  # the bias arguments are unused
     if not cholesky(M, L):
         return False
-    _decoupling_from_factor(L, q, u, C, coeff, kappa, act, eq, D, x)
+    decoupling_from_factor(L, q, u, C, arm, D, x)
     return True
 
 
@@ -319,8 +385,9 @@ def _decoupling_ws(q, u, C, h, coeff, kappa, act, eq, D, M, L, c, s, x):
 
 
 @nb.njit(**_LEAF)
-def input_force(q, u, coeff, kappa, act, eq, out):
-    """Fill ``out`` (n,) with the generalized torque of input ``u`` (m,) at ``q``."""
+def input_force(q, u, arm, out):
+    """Fill ``out`` (n,) with the generalized torque of input ``u`` (m,) at ``q`` (``arm``: :class:`PackedArm`)."""
+    coeff, kappa, act, eq = arm.coeff, arm.kappa, arm.act, arm.eq
     for i in range(q.shape[0]):
         out[i] = 0.0
     for a in range(act.shape[0]):
@@ -332,8 +399,9 @@ def input_force(q, u, coeff, kappa, act, eq, out):
 
 
 @nb.njit(**_LEAF)
-def input_jacobian_columns(q, u, coeff, kappa, act, eq, Bu):
-    """Fill ``Bu`` (n, m) with d(input_force)/du at ``(q, u)``."""
+def input_jacobian_columns(q, u, arm, Bu):
+    """Fill ``Bu`` (n, m) with d(input_force)/du at ``(q, u)`` (``arm``: :class:`PackedArm`)."""
+    coeff, kappa, act, eq = arm.coeff, arm.kappa, arm.act, arm.eq
     for i in range(Bu.shape[0]):
         for a in range(Bu.shape[1]):
             Bu[i, a] = 0.0
@@ -384,70 +452,37 @@ def cho_solve(L, b, x):
 
 
 @nb.njit(**_JIT)
-def mass_and_bias(q, qd, h, gmu, damp, coeff, kappa, M, N):
+def mass_and_bias(q, qd, arm, M, N):
     """Fill ``M`` (n, n) with M(q) and ``N`` (n,) with C qd + G + F qd + T(q) (theta_e = 0)."""
     n = q.shape[0]
     V = np.empty((3, n))
-    _angles(q, V[0], V[1])
-    _speeds(qd, V[2])
-    _mass_bias(q, qd, h, gmu, damp, coeff, kappa, V[0], V[1], V[2], M, N, True)
+    link_angles(q, V[0], V[1])
+    link_speeds(qd, V[2])
+    mass_bias(q, qd, arm, V[0], V[1], V[2], M, N, True)
     for k in range(n):
-        N[k] = N[k] + spring_torque(q[k], coeff[k], kappa[k])
+        N[k] = N[k] + spring_torque(q[k], arm.coeff[k], arm.kappa[k])
 
 
 @nb.njit(**_JIT)
-def accel(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd):
-    """Joint accelerations into ``qdd``; returns False if M is not positive definite."""
-    n = q.shape[0]
-    MM = np.empty((2, n, n))
-    V = np.empty((5, n))
-    return _accel_ws(
-        q, qd, u, h, gmu, damp, coeff, kappa, act, eq, qdd, MM[0], MM[1], V[0], V[1], V[2], V[3], V[4], _no_friction()
-    )
+def accel(q, qd, u, arm, qdd):
+    """Joint accelerations into ``qdd`` (``arm``: :class:`PackedArm`); False if M is not positive definite."""
+    return _accel_ws(q, qd, u, arm, _no_friction(), qdd, _scratch(q.shape[0]))
 
 
 @nb.njit(**_JIT)
-def rk4_step(q, qd, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn):
+def rk4_step(q, qd, u, dt, arm, qn, qdn):
     """One classical RK4 step of length ``dt`` with ``u`` held constant; writes ``qn``, ``qdn``."""
     n = q.shape[0]
-    MM = np.empty((2, n, n))
-    V = np.empty((7, n))
-    ST = np.empty((2, 3, n))
-    a1 = V[5]
+    ws = _scratch(n)
+    a1 = np.empty(n)
     fric = _no_friction()
-    ok = _accel_ws(q, qd, u, h, gmu, damp, coeff, kappa, act, eq, a1, MM[0], MM[1], V[0], V[1], V[2], V[3], V[4], fric)
-    ok &= _rk4_ws(
-        q,
-        qd,
-        a1,
-        u,
-        dt,
-        h,
-        gmu,
-        damp,
-        coeff,
-        kappa,
-        act,
-        eq,
-        qn,
-        qdn,
-        V[6],
-        ST[0],
-        ST[1],
-        MM[0],
-        MM[1],
-        V[0],
-        V[1],
-        V[2],
-        V[3],
-        V[4],
-        fric,
-    )
+    ok = _accel_ws(q, qd, u, arm, fric, a1, ws)
+    ok &= rk4_step_ws(q, qd, a1, u, dt, arm, fric, qn, qdn, ws)
     return ok
 
 
 @nb.njit(**_JIT)
-def decoupling(q, u, C, h, gmu, damp, coeff, kappa, act, eq, D):
+def decoupling(q, u, C, arm, D):
     """Decoupling matrix D = C M^{-1} dF/du (m, m) at ``(q, u)`` into ``D``; False if M singular.
 
     For torque input this is ``C M^{-1} S`` (eq. 38); for a motor-equilibrium input the
@@ -456,50 +491,44 @@ def decoupling(q, u, C, h, gmu, damp, coeff, kappa, act, eq, D):
     n = q.shape[0]
     MM = np.empty((2, n, n))
     V = np.empty((3, n))
-    return _decoupling_ws(q, u, C, h, coeff, kappa, act, eq, D, MM[0], MM[1], V[0], V[1], V[2])
+    return _decoupling_ws(q, u, C, arm, D, MM[0], MM[1], V[0], V[1], V[2])
 
 
 @nb.njit(**_LOOP)
-def _accel_loop(Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out, M, L, c, s, w2, N, f, fric):
+def _accel_loop(Q, QD, U, arm, out, fric, ws):
     ok = True
     for k in range(Q.shape[0]):
-        ok &= _accel_ws(Q[k], QD[k], U[k], h, gmu, damp, coeff, kappa, act, eq, out[k], M, L, c, s, w2, N, f, fric)
+        ok &= _accel_ws(Q[k], QD[k], U[k], arm, fric, out[k], ws)
     return ok
 
 
 @nb.njit(**_JIT)
-def accel_many(Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out):
+def accel_many(Q, QD, U, arm, out):
     """Accelerations for many states: ``Q``, ``QD`` (K, n), ``U`` (K, m) into ``out`` (K, n)."""
-    n = Q.shape[1]
-    MM = np.empty((2, n, n))
-    V = np.empty((5, n))
-    return _accel_loop(
-        Q, QD, U, h, gmu, damp, coeff, kappa, act, eq, out, MM[0], MM[1], V[0], V[1], V[2], V[3], V[4], _no_friction()
-    )
+    return _accel_loop(Q, QD, U, arm, out, _no_friction(), _scratch(Q.shape[1]))
 
 
 @nb.njit(**_LOOP)
-def _decoupling_loop(Q, U, C, h, coeff, kappa, act, eq, out, M, L, c, s, x):
+def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x):
     ok = True
     for k in range(Q.shape[0]):
-        ok &= _decoupling_ws(Q[k], U[k], C, h, coeff, kappa, act, eq, out[k], M, L, c, s, x)
+        ok &= _decoupling_ws(Q[k], U[k], C, arm, out[k], M, L, c, s, x)
     return ok
 
 
 @nb.njit(**_JIT)
-def decoupling_many(Q, U, C, h, gmu, damp, coeff, kappa, act, eq, out):
+def decoupling_many(Q, U, C, arm, out):
     """Decoupling matrices along a trajectory: ``Q`` (K, n), ``U`` (K, m) into ``out`` (K, m, m)."""
     n = Q.shape[1]
     MM = np.empty((2, n, n))
     V = np.empty((3, n))
-    return _decoupling_loop(Q, U, C, h, coeff, kappa, act, eq, out, MM[0], MM[1], V[0], V[1], V[2])
+    return _decoupling_loop(Q, U, C, arm, out, MM[0], MM[1], V[0], V[1], V[2])
 
 
 def forward_dynamics(p, q, qd, u):
     """Compiled counterpart of :func:`.dynamics.forward_dynamics` (same signature and result)."""
-    pk = pack(p)
     out = np.empty(p.n)
-    ok = accel(np.asarray(q, float), np.asarray(qd, float), np.asarray(u, float).reshape(-1), *pk, out)
+    ok = accel(np.asarray(q, float), np.asarray(qd, float), np.asarray(u, float).reshape(-1), pack(p), out)
     if not ok:
         raise ValueError("mass matrix is not positive definite at this q")
     return out
@@ -507,19 +536,17 @@ def forward_dynamics(p, q, qd, u):
 
 def mass_matrix(p, q):
     """Compiled counterpart of :func:`.dynamics.mass_matrix`."""
-    h, gmu, damp, coeff, kappa, _, _ = pack(p)
     n = p.n
     M = np.empty((n, n))
     N = np.empty(n)
-    mass_and_bias(np.asarray(q, float), np.zeros(n), h, gmu, damp, coeff, kappa, M, N)
+    mass_and_bias(np.asarray(q, float), np.zeros(n), pack(p), M, N)
     return M
 
 
 def bias(p, q, qd):
     """Compiled counterpart of :func:`.dynamics.bias`."""
-    h, gmu, damp, coeff, kappa, _, _ = pack(p)
     n = p.n
     M = np.empty((n, n))
     N = np.empty(n)
-    mass_and_bias(np.asarray(q, float), np.asarray(qd, float), h, gmu, damp, coeff, kappa, M, N)
+    mass_and_bias(np.asarray(q, float), np.asarray(qd, float), pack(p), M, N)
     return N

@@ -16,7 +16,7 @@ _LEAF: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy", _nrt=F
 
 
 @nb.njit(**_LEAF)
-def _solve_small_ws(A, b, x, W, r):
+def solve_small_ws(A, b, x, W, r):
     """Solve the small dense system A x = b by Gaussian elimination with partial pivoting.
 
     ``W`` (m, m) and ``r`` (m,) are scratch; ``A`` and ``b`` are not modified.
@@ -76,7 +76,7 @@ def _invert_small_ws(A, Ainv, W, e, x, r):
         for i in range(m):
             e[i] = 0.0
         e[j] = 1.0
-        if not _solve_small_ws(A, e, x, W, r):
+        if not solve_small_ws(A, e, x, W, r):
             return False
         for i in range(m):
             Ainv[i, j] = x[i]
@@ -84,7 +84,7 @@ def _invert_small_ws(A, Ainv, W, e, x, r):
 
 
 @nb.njit(**_LEAF)
-def _dinv_gain(D, scale, G, W, e, x, r):
+def dinv_gain(D, scale, G, W, e, x, r):
     """Gamma = scale * D^{-1} into ``G`` (m, m); False if D is singular. Scratch as :func:`_invert_small_ws`."""
     if not _invert_small_ws(D, G, W, e, x, r):
         return False

@@ -6,13 +6,13 @@ see edits here: after changing this file, touch ``kernels.py`` or delete its cac
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
 
-from ..model.kernels import _decoupling_from_factor, _friction, _net_force, cho_solve
-from ._dense import _solve_small_ws
+from ..model.kernels import apply_friction, cho_solve, decoupling_from_factor, net_force
+from ._dense import solve_small_ws
 
 _JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
 
@@ -35,53 +35,53 @@ def _into_drivers(expr, caller, callee) -> bool:
 _PIECE: dict[str, Any] = dict(_JIT, _nrt=False, inline=_into_drivers)
 
 
+class ImplicitScratch(NamedTuple):
+    """Scratch of :func:`implicit_feedback` (views of the sample's workspace)."""
+
+    f: np.ndarray
+    """(n,): the net force."""
+    x: np.ndarray
+    """(n,): a column of M^{-1} dF/du."""
+    Dp: np.ndarray
+    """(m, m): D at the current iterate."""
+    J: np.ndarray
+    """(m, m): the Newton Jacobian."""
+    W: np.ndarray
+    """(m, m): the small solver's copy of J."""
+    rhs: np.ndarray
+    """(m,): E - Ups2 y''."""
+    e1: np.ndarray
+    """(m,): the size of the terms of the residual."""
+    du: np.ndarray
+    """(m,): the residual."""
+    step: np.ndarray
+    """(m,): the Newton step."""
+    ubest: np.ndarray
+    """(m,): the last accepted iterate."""
+    r: np.ndarray
+    """(m,): the small solver's right-hand side."""
+
+
 @nb.njit(**_PIECE)
-def implicit_feedback(
-    q,
-    qd,
-    uffk,
-    E,
-    G,
-    ups,
-    N,
-    L,
-    C,
-    pc,
-    pk,
-    pa,
-    pe,
-    fric,
-    Dn,
-    reuse,
-    ufb,
-    u,
-    f,
-    a0,
-    x,
-    Dp,
-    J,
-    rhs,
-    e1,
-    du,
-    step,
-    ubest,
-    Wm,
-    r1,
-):
+def implicit_feedback(q, qd, uffk, E, G, ups, C, plant, fric, N, L, Dn, reuse, ufb, u, a0, ws):
     """Solve the algebraic loop of eq. (7) for the feedback ``ufb`` (m,); True if it converged.
 
     Damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), from u_fb = 0. A step that
     does not decrease max |R| (or leaves the finite numbers) is halved, from the last accepted
-    iterate ``ubest``. When that iterate's residual is already at the round-off of the terms of
-    R (a stiff spring far from rest), it is taken as the solution. With torque input R is
+    iterate ``ws.ubest``. When that iterate's residual is already at the round-off of the terms
+    of R (a stiff spring far from rest), it is taken as the solution. With torque input R is
     linear: the first step lands on the root and the iterates are those of plain Newton.
 
-    ``L`` is the Cholesky factor of the plant's M(q), ``N`` its spring-free bias, ``fric`` the
-    joint friction at the velocities ``qd`` (:func:`compliant_ilc.model.kernels._friction`); on return
-    ``u = uffk + ufb`` and ``a0`` holds the accelerations under ``u``. ``reuse``: ``Dn`` is
-    the plant's C M^{-1} S (torque input, nominal = plant) and serves as the Jacobian's D.
-    The other arrays are scratch.
+    ``E`` (m,) is the error without the acceleration term, ``G`` (m, m) the gain, ``ups`` (3,)
+    the law's Upsilon, ``C`` (m, n) the output matrix; ``plant`` the packed plant
+    (:class:`~compliant_ilc.model.kernels.PackedArm`), ``fric`` its joint friction at the
+    velocities ``qd`` (:func:`compliant_ilc.model.kernels.apply_friction`), ``L`` the Cholesky
+    factor of its M(q) and ``N`` its spring-free bias. On return ``u = uffk + ufb`` and ``a0``
+    holds the accelerations under ``u``. ``reuse``: ``Dn`` is the plant's C M^{-1} S (torque
+    input, nominal = plant) and serves as the Jacobian's D. ``ws``: scratch (:class:`ImplicitScratch`).
     """
+    f, x, Dp, J, Wm, r1 = ws.f, ws.x, ws.Dp, ws.J, ws.W, ws.r
+    rhs, e1, du, step, ubest = ws.rhs, ws.e1, ws.du, ws.step, ws.ubest
     n = q.shape[0]
     m = uffk.shape[0]
     converged = False
@@ -95,8 +95,8 @@ def implicit_feedback(
     for _ in range(_NEWTON_ITERATIONS):
         for r in range(m):
             u[r] = uffk[r] + ufb[r]
-        _net_force(q, u, N, pc, pk, pa, pe, f)
-        _friction(qd, fric, f)
+        net_force(q, u, N, plant, f)
+        apply_friction(qd, fric, f)
         cho_solve(L, f, a0)
         # residual R = u_fb - G (E - Ups2 y''(u)), and the size of its terms
         for r in range(m):
@@ -149,14 +149,14 @@ def implicit_feedback(
                 for j in range(m):
                     Dp[i, j] = Dn[i, j]
         else:
-            _decoupling_from_factor(L, q, u, C, pc, pk, pa, pe, Dp, x)
+            decoupling_from_factor(L, q, u, C, plant, Dp, x)
         for i in range(m):
             for j in range(m):
                 v = 0.0
                 for l in range(m):
                     v += G[i, l] * Dp[l, j]
                 J[i, j] = ups[2] * v + (1.0 if i == j else 0.0)
-        if not _solve_small_ws(J, du, step, Wm, r1):
+        if not solve_small_ws(J, du, step, Wm, r1):
             break
         t = 1.0
         for i in range(m):

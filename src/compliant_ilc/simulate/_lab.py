@@ -1,10 +1,9 @@
 """The laboratory (:class:`~compliant_ilc.system.lab.Lab`) as the closed-loop sample reads it.
 
-:func:`lab_law` gives the sub-group ``law[2]`` of :func:`.kernels.closed_loop_sample`,
-``(period, a_servo, lo (m,), hi (m,), rate_step, shaped, servo, delay, qstep, fric, noisy)``:
-controller period and delay in samples, the servo's exact one-sample decay ``exp(-omega_s dt)``,
-the input range, the servo's largest change per sample, flags, the encoder step and the joint
-friction ``(Fc (n,), Fv (n,), v0)``. The laboratory's memory ``w`` (:func:`lab_size`) holds,
+:func:`lab_params` gives the :class:`LabParams` of :func:`.kernels.closed_loop_sample`: the
+controller period and delay in samples, the servo's exact one-sample decay, the input range,
+the servo's largest change per sample, flags, the encoder step and the joint friction. The
+laboratory's memory ``w`` (:func:`lab_size`) holds,
 in order, the servo positions (m, with a servo lag or rate limit), the delay line of measured
 joint angles (delay x n, newest first), the held command (m) and the tick counter (1), the
 last two with a controller period of more than one sample. Everything but the counter is part
@@ -14,18 +13,60 @@ of the state vector of the sensitivities (:func:`lab_exposed`).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
+from ..model.kernels import Friction
 from ..model.params import ArmParams
 from ..system.lab import Lab
 
 
-def lab_law(lab: Lab | None, arm: ArmParams, dt: float) -> tuple:
-    """The sample's laboratory group for ``lab`` on ``arm`` at sample time ``dt`` [s]; None: no effect."""
+class LabParams(NamedTuple):
+    """The laboratory's effects as the closed-loop sample applies them (:func:`lab_params`)."""
+
+    period: int
+    """Controller period [samples]: the law runs at every ``period``-th sample (1: every sample)."""
+    servo_decay: float
+    """The servo's exact decay over one sample, ``exp(-omega_s dt)`` (0: no lag)."""
+    lo: np.ndarray
+    """(m,): lower end of the input range [N m or rad] (-inf: none)."""
+    hi: np.ndarray
+    """(m,): upper end of the input range (inf: none)."""
+    rate_step: float
+    """The servo's largest change of the input in one sample (inf: no rate limit)."""
+    shaped: bool
+    """The applied input differs from the command: a servo, an input range or input noise."""
+    servo: bool
+    """A servo lag or rate limit, whose positions are part of the memory ``w``."""
+    delay: int
+    """Measurement delay [samples]."""
+    encoder_step: float
+    """Encoder resolution [rad] the measured angles are rounded to (0: exact)."""
+    friction: Friction
+    """The joint friction (empty arrays: none)."""
+    noisy: bool
+    """Noise is added to the applied input."""
+
+
+def lab_params(lab: Lab | None, arm: ArmParams, dt: float) -> LabParams:
+    """The :class:`LabParams` of ``lab`` on ``arm`` at sample time ``dt`` [s]; None: no effect."""
     m, n = arm.m, arm.n
     if lab is None:
-        return ideal_group(m)
+        inf = np.full(m, math.inf)
+        return LabParams(
+            period=1,
+            servo_decay=0.0,
+            lo=-inf,
+            hi=inf,
+            rate_step=math.inf,
+            shaped=False,
+            servo=False,
+            delay=0,
+            encoder_step=0.0,
+            friction=Friction(np.empty(0), np.empty(0), 1.0),
+            noisy=False,
+        )
     period = lab.samples("controller_period", dt) if lab.controller_period > 0.0 else 1
     delay = lab.samples("delay", dt)
     lo, hi = lab.input_range(arm.input)
@@ -33,45 +74,42 @@ def lab_law(lab: Lab | None, arm: ArmParams, dt: float) -> tuple:
     limited = math.isfinite(lo) or math.isfinite(hi)
     noisy = lab.input_noise > 0.0
     fc, fv = lab.friction(n)
-    fric = (fc, fv, float(lab.friction_velocity)) if np.any(fc) or np.any(fv) else (np.empty(0), np.empty(0), 1.0)
-    return (
-        int(period),
-        float(math.exp(-lab.servo_bandwidth * dt)),
-        np.full(m, lo),
-        np.full(m, hi),
-        float(lab.servo_rate * dt),
-        bool(servo or limited or noisy),
-        bool(servo),
-        int(delay),
-        float(lab.encoder_resolution),
-        fric,
-        bool(noisy),
+    friction = (
+        Friction(fc, fv, float(lab.friction_velocity))
+        if np.any(fc) or np.any(fv)
+        else Friction(np.empty(0), np.empty(0), 1.0)
+    )
+    return LabParams(
+        period=int(period),
+        servo_decay=float(math.exp(-lab.servo_bandwidth * dt)),
+        lo=np.full(m, lo),
+        hi=np.full(m, hi),
+        rate_step=float(lab.servo_rate * dt),
+        shaped=bool(servo or limited or noisy),
+        servo=bool(servo),
+        delay=int(delay),
+        encoder_step=float(lab.encoder_resolution),
+        friction=friction,
+        noisy=bool(noisy),
     )
 
 
-def ideal_group(m: int) -> tuple:
-    """The group of a laboratory without any effect (every trial without ``lab=``)."""
-    inf = np.full(m, math.inf)
-    return (1, 0.0, -inf, inf, math.inf, False, False, 0, 0.0, (np.empty(0), np.empty(0), 1.0), False)
+def lab_size(lab: LabParams, n: int, m: int) -> int:
+    """Length nw of the laboratory's memory ``w`` (:func:`lab_params`)."""
+    return (m if lab.servo else 0) + lab.delay * n + (m + 1 if lab.period > 1 else 0)
 
 
-def lab_size(group: tuple, n: int, m: int) -> int:
-    """Length nw of the laboratory's memory ``w`` for the group :func:`lab_law` gave."""
-    period, servo, delay = group[0], group[6], group[7]
-    return (m if servo else 0) + delay * n + (m + 1 if period > 1 else 0)
-
-
-def lab_exposed(group: tuple, n: int, m: int) -> int:
+def lab_exposed(lab: LabParams, n: int, m: int) -> int:
     """Components of ``w`` in the sensitivities' state vector: all but the tick counter."""
-    return lab_size(group, n, m) - (1 if group[0] > 1 else 0)
+    return lab_size(lab, n, m) - (1 if lab.period > 1 else 0)
 
 
-def lab_initial(group: tuple, q0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+def lab_initial(lab: LabParams, q0: np.ndarray, u0: np.ndarray) -> np.ndarray:
     """The memory at the start of a trial: servo at the first input ``u0`` (m,) in range, the delay
     line full of the encoder's reading of ``q0`` (n,), the command ``u0`` held, the counter at 0."""
-    period, _, lo, hi, _, _, servo, delay, qstep = group[:9]
+    period, lo, hi, servo, delay, qstep = lab.period, lab.lo, lab.hi, lab.servo, lab.delay, lab.encoder_step
     n, m = q0.shape[0], u0.shape[0]
-    w = np.zeros(lab_size(group, n, m))
+    w = np.zeros(lab_size(lab, n, m))
     ns = m if servo else 0
     if servo:
         w[:m] = np.clip(u0, lo, hi)
@@ -84,7 +122,7 @@ def lab_initial(group: tuple, q0: np.ndarray, u0: np.ndarray) -> np.ndarray:
 
 
 def lab_history(
-    group: tuple, Q: np.ndarray, U: np.ndarray, QM: np.ndarray | None = None, *, start: np.ndarray | None = None
+    lab: LabParams, Q: np.ndarray, U: np.ndarray, QM: np.ndarray | None = None, *, start: np.ndarray | None = None
 ) -> np.ndarray:
     """The memory along a recorded trial (K, nw), rebuilt from its angles and commands.
 
@@ -95,13 +133,14 @@ def lab_history(
     arithmetic (exact lag, rate limit, range), the delay line holds the encoder's readings and
     the held command is the command of the last tick.
     """
-    period, a_servo, lo, hi, rate_step, _, servo, delay, qstep = group[:9]
+    period, a_servo, lo, hi, rate_step = lab.period, lab.servo_decay, lab.lo, lab.hi, lab.rate_step
+    servo, delay, qstep = lab.servo, lab.delay, lab.encoder_step
     Q = np.asarray(Q, dtype=float)
     U = np.asarray(U, dtype=float)
     K, n = Q.shape
     m = U.shape[1]
     u0 = U[0] if start is None else np.asarray(start, dtype=float)
-    W = np.zeros((K, lab_size(group, n, m)))
+    W = np.zeros((K, lab_size(lab, n, m)))
     ns = m if servo else 0
     if servo:
         for r in range(m):

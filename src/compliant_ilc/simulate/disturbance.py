@@ -100,7 +100,7 @@ class DisturbedArm(SimulatedArm):
         uff = np.asarray(u_ff, dtype=float)
         if uff.ndim == 1:
             uff = uff[:, None]
-        d = self.disturbance(self.trials, self._c["t"][: uff.shape[0]], self.arm.m)
+        d = self.disturbance(self.trials, self._setup.t[: uff.shape[0]], self.arm.m)
         self.trials += 1
         tr = super().run(uff + d)
         return dataclasses.replace(tr, u=tr.u - d[: tr.u.shape[0]])

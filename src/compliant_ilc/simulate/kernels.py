@@ -28,22 +28,28 @@ The closed-loop sample
 all in this file, add only what is theirs: :func:`run_trial` and :func:`run_batch` (noise,
 records, state bounds), :func:`_along_loop` (central differences of one sample, behind
 :meth:`.sensitivity.SampledLoop.linearize`, or the law at recorded states and its
-q-derivative, Proposition 1). The arguments come in groups (tuples: a compiled
-call of more than 30 arguments becomes a star-args call, which cannot pass literal sizes):
-``arms = (plant, nominal, C, same)``; ``law``, the controller's parameters with one sub-group
-per part of the loop, ``(feedback, measurement, lab)``, built only by :func:`controller_law`;
-``state = (q, qd, z, w)`` and ``nxt``, the plant's, the filter's and the laboratory's state
-before and after; ``obs = (qm, uffk, ydk, vk)``, what the sample is given: the encoder's
-positions, feedforward, reference, input noise.
+q-derivative, Proposition 1). The arguments travel in named groups (numba compiles a named
+tuple like a plain one, so reading a field by name costs nothing):
+
+* :class:`LoopParams`, what stays fixed over a trial: the packed plant and nominal models, the
+  controller's law (:class:`LawParams`, built only by :func:`law_params`), the laboratory
+  (:class:`._lab.LabParams`, built only by :func:`._lab.lab_params`) and the sample time;
+  built only by :func:`loop_params`, passed through the drivers unopened;
+* :class:`LoopState`, the plant's, the filter's and the laboratory's state before a sample
+  and after it; :class:`SampleInputs`, what the sample is given (the encoder's positions,
+  feedforward, reference, input noise); :class:`SampleOutputs`, what it returns;
+  :class:`SampleWork`, its scratch;
+* :class:`TrialInputs` and :class:`TrialRecords`, a trial's inputs (built only by
+  :func:`trial_inputs`) and records; :class:`Trajectory`, :class:`Jacobians` and
+  :class:`LawRecords`, the recorded states of the sensitivity drivers and what they return.
 
 The laboratory effects (:mod:`compliant_ilc.system.lab`: servo lag, rate and range, delay,
-encoder rounding, controller period, input noise, friction) are the sub-group ``lab``
-(:func:`._lab.lab_law`), read by :func:`closed_loop_sample`; the drivers pass ``law`` through
-unopened. The effects with memory (servo, delay line, held command) live in ``w``, which the
-three functions that map the state to the sensitivities' state vector (:func:`_load_state`,
-:func:`_perturb_state`, :func:`_state_component`) include; friction acts in every RK4 stage
-(:func:`compliant_ilc.model.kernels._friction`). With no effect on, a sample does the same
-floating-point operations as without a laboratory.
+encoder rounding, controller period, input noise, friction) are read by
+:func:`closed_loop_sample` only. The effects with memory (servo, delay line, held command)
+live in ``w``, which the three functions that map the state to the sensitivities' state vector
+(:func:`_load_state`, :func:`_perturb_state`, :func:`_state_component`) include; friction acts
+in every RK4 stage (:func:`compliant_ilc.model.kernels.apply_friction`). With no effect on, a
+sample does the same floating-point operations as without a laboratory.
 
 Status codes returned by :func:`run_trial`: 0 ok, 1 non-finite state, 2 state bound
 exceeded, 3 singular decoupling matrix, 4 mass matrix not positive definite,
@@ -59,27 +65,29 @@ code. For the same reason every compiled caller of :func:`closed_loop_sample` li
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
 
 from ..model.kernels import (
-    _angles,
-    _decoupling_from_factor,
-    _friction,
-    _mass_bias,
-    _net_force,
-    _rk4_ws,
-    _speeds,
+    DynamicsScratch,
+    PackedArm,
+    apply_friction,
     cho_solve,
     cholesky,
+    decoupling_from_factor,
+    link_angles,
+    link_speeds,
+    mass_bias,
+    net_force,
     read_only,
+    rk4_step_ws,
 )
 from ..system.feedback import Feedback, derivative_filter
-from ._dense import _dinv_gain
-from ._implicit import _into_drivers, implicit_feedback
-from ._lab import ideal_group
+from ._dense import dinv_gain
+from ._implicit import ImplicitScratch, _into_drivers, implicit_feedback
+from ._lab import LabParams
 from ._parallel import in_parallel
 
 _JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
@@ -111,7 +119,199 @@ _STEP_FAILED = -4
 
 
 # ---------------------------------------------------------------------------------------------
-# the controller's parameters
+# the groups of arguments
+
+
+class LawParams(NamedTuple):
+    """The controller's law as the closed-loop sample reads it (built by :func:`law_params`)."""
+
+    C: np.ndarray
+    """(m, n): the output matrix, y = C q."""
+    feedback: int
+    """The gain: :data:`FB_NONE` (open loop), :data:`FB_DINV` (scale D^{-1}) or :data:`FB_CONST`."""
+    gamma: np.ndarray
+    """(m, m): the constant gain (with :data:`FB_CONST`)."""
+    scale: float
+    """The factor of D^{-1} (with :data:`FB_DINV`)."""
+    gains: np.ndarray
+    """(3,): Upsilon_0, Upsilon_1, Upsilon_2 of the error."""
+    mode: int
+    """:data:`MODE_MODEL` (y' exact, y'' implicit) or :data:`MODE_MEASURED` (filtered positions)."""
+    Ad: np.ndarray
+    """(3, 3): the measured-mode filter's state matrix at the controller's period."""
+    Bd: np.ndarray
+    """(3,): its input vector."""
+
+
+class LoopParams(NamedTuple):
+    """What stays fixed over a trial: models, law, laboratory, sample time (built by :func:`loop_params`)."""
+
+    plant: PackedArm
+    """The packed plant, whose dynamics close the loop."""
+    nominal: PackedArm
+    """The packed model the law evaluates (D^{-1} at the measured state)."""
+    same: bool
+    """True when the two models are equal (:func:`_same_model`): the plant's factor serves the law."""
+    law: LawParams
+    """The controller's law."""
+    lab: LabParams
+    """The laboratory's effects."""
+    dt: float
+    """Sample time and RK4 step [s]."""
+
+
+class LoopState(NamedTuple):
+    """The state of the loop at one sample."""
+
+    q: np.ndarray
+    """(n,): joint angles [rad]."""
+    qd: np.ndarray
+    """(n,): joint velocities [rad/s]."""
+    z: np.ndarray
+    """(3, m): the filter's estimate of y, y', y'' from the measurements up to the last sample
+    (read in measured mode only)."""
+    w: np.ndarray
+    """(nw,): the laboratory's memory (:func:`._lab.lab_size`)."""
+
+
+class SampleInputs(NamedTuple):
+    """What one sample is given."""
+
+    qm: np.ndarray
+    """(n,): the joint angles as the encoder reads them [rad] (before rounding and delay)."""
+    uff: np.ndarray
+    """(m,): the feedforward."""
+    yd: np.ndarray
+    """(3, m): the reference y_d, y_d', y_d'' (in measured mode, the filtered reference)."""
+    v: np.ndarray
+    """(m,): the input noise."""
+
+
+class SampleOutputs(NamedTuple):
+    """What one sample returns."""
+
+    u: np.ndarray
+    """(m,): the applied input."""
+    ufb: np.ndarray
+    """(m,): its feedback part."""
+    qdd: np.ndarray
+    """(n,): the accelerations under it [rad/s^2]."""
+    ym: np.ndarray
+    """(3, m): what the controller used for y, y', y''."""
+    qc: np.ndarray
+    """(n,): the joint angles the controller measured [rad]."""
+
+
+class SampleWork(NamedTuple):
+    """The scratch of one sample (:func:`sample_work`): blocks whose rows the sample names."""
+
+    n_vectors: np.ndarray
+    """(9, n)."""
+    n_matrices: np.ndarray
+    """(3, n, n)."""
+    stages: np.ndarray
+    """(2, 3, n): RK4 stage velocities and accelerations."""
+    m_vectors: np.ndarray
+    """(9, m)."""
+    m_matrices: np.ndarray
+    """(5, m, m)."""
+    command: np.ndarray
+    """(m,): the controller's command of the sample when the laboratory shapes the input (see
+    :func:`closed_loop_sample`)."""
+
+
+class TrialInputs(NamedTuple):
+    """One trial's inputs (built by :func:`trial_inputs`); a batch's have a leading axis B but ``yd``."""
+
+    q0: np.ndarray
+    """(n,): initial joint angles [rad]."""
+    qd0: np.ndarray
+    """(n,): initial joint velocities [rad/s]."""
+    z0: np.ndarray
+    """(3, m): initial filter state."""
+    w0: np.ndarray
+    """(nw,): initial laboratory memory (:func:`._lab.lab_initial`)."""
+    uff: np.ndarray
+    """(K, m): the feedforward."""
+    yd: np.ndarray
+    """(K, 3, m): the reference as the controller compares it (filtered in measured mode)."""
+    encoder_noise: np.ndarray
+    """(K, n): noise added to the joint angles the encoder reads [rad]."""
+    input_noise: np.ndarray
+    """(K, m): noise added to the applied input."""
+    qmax: float
+    """The trial stops (status 2) when any |q_i| exceeds this [rad]."""
+    qdmax: float
+    """... or any |qd_i| exceeds this [rad/s]."""
+
+
+class TrialRecords(NamedTuple):
+    """The arrays a trial fills, one row per sample (a batch's have a leading axis B)."""
+
+    q: np.ndarray
+    """(K, n): joint angles [rad]."""
+    qd: np.ndarray
+    """(K, n): joint velocities [rad/s]."""
+    qdd: np.ndarray
+    """(K, n): joint accelerations [rad/s^2]."""
+    y: np.ndarray
+    """(K, 3, m): the true output and its derivatives."""
+    y_measured: np.ndarray
+    """(K, 3, m): what the controller used for them."""
+    u: np.ndarray
+    """(K, m): the controller's command."""
+    u_fb: np.ndarray
+    """(K, m): its feedback part."""
+    q_measured: np.ndarray
+    """(K, n): the angles the controller measured."""
+    lab_state: np.ndarray
+    """(K, nw): the laboratory's memory before each sample."""
+    u_applied: np.ndarray
+    """(K, m): the input that acted, the servo's output (equal to ``u`` without a servo, range or
+    input noise)."""
+
+
+class Trajectory(NamedTuple):
+    """Recorded states along which the sensitivity drivers evaluate the sample (K samples)."""
+
+    q: np.ndarray
+    """(K, n): joint angles [rad]; the measured positions equal them (no noise)."""
+    qd: np.ndarray
+    """(K, n): joint velocities [rad/s]."""
+    z: np.ndarray
+    """(K, 3, m): filter states."""
+    w: np.ndarray
+    """(K, nw): the laboratory's memory."""
+    uff: np.ndarray
+    """(K, m): the feedforward."""
+    yd: np.ndarray
+    """(K, 3, m): the reference as the controller compares it."""
+
+
+class Jacobians(NamedTuple):
+    """The linearization of the sampled loop (filled by the linearization driver)."""
+
+    F: np.ndarray
+    """(K - 1, nx, nx): d x_{k+1} / d x_k."""
+    G: np.ndarray
+    """(K - 1, nx, m): d x_{k+1} / d uff_k."""
+
+
+class LawRecords(NamedTuple):
+    """The feedback law at recorded states (filled by the feedback driver)."""
+
+    u: np.ndarray
+    """(K, m): the applied input."""
+    u_fb: np.ndarray
+    """(K, m): its feedback part."""
+    du_fb_dq: np.ndarray
+    """(K, m, n) or (0, m, n): d u_fb / d q."""
+    status: np.ndarray
+    """(K,) int64: 0, or the status code of the sample that failed."""
+
+
+# ---------------------------------------------------------------------------------------------
+# building the groups
 
 
 @functools.lru_cache(maxsize=64)
@@ -119,44 +319,74 @@ def _filter(bandwidth: float, dt: float):
     return derivative_filter(bandwidth, dt)
 
 
-def controller_law(feedback: Feedback | None, m: int, dt: float, lab: tuple | None = None) -> tuple:
-    """The parameter group ``law`` of :func:`closed_loop_sample` for ``feedback`` (None: open loop).
+def law_params(feedback: Feedback | None, C: np.ndarray, dt: float, period: int = 1) -> LawParams:
+    """The :class:`LawParams` of ``feedback`` (None: open loop) on the output ``C`` (m, n).
 
-    ``m``: number of inputs and outputs; ``dt``: sample time [s]; ``lab``: the laboratory group
-    (:func:`._lab.lab_law`; None: no effect). The measured-mode filter is discretized at the
-    controller's period. Returns ``((fb_mode, gamma_const (m, m), gamma_scale, ups (3,)),
-    (meas_mode, Ad (3, 3), Bd (3,)), lab)``.
+    ``dt``: sample time [s]; ``period``: the controller's period in samples
+    (:attr:`._lab.LabParams.period`), at which the measured-mode filter is discretized.
     """
-    if lab is None:
-        lab = ideal_group(m)
+    C = c_float(C)
+    m = C.shape[0]
     if feedback is None:
-        return (FB_NONE, np.zeros((m, m)), 1.0, np.zeros(3)), (MODE_MODEL, np.eye(3), np.zeros(3)), lab
+        return LawParams(C, FB_NONE, np.zeros((m, m)), 1.0, np.zeros(3), MODE_MODEL, np.eye(3), np.zeros(3))
     if not isinstance(feedback, Feedback):
         raise ValueError(f"feedback must be a Feedback, got {type(feedback).__name__}")
-    fb = (FB_DINV if isinstance(feedback.gamma, str) else FB_CONST,
-          np.ascontiguousarray(feedback.gamma_matrix(m), dtype=float), float(feedback.scale),
-          np.ascontiguousarray(feedback.gains, dtype=float))
+    kind = FB_DINV if isinstance(feedback.gamma, str) else FB_CONST
+    gamma = np.ascontiguousarray(feedback.gamma_matrix(m), dtype=float)
+    gains = np.ascontiguousarray(feedback.gains, dtype=float)
     if feedback.mode == "measured":
-        Ad, Bd = _filter(float(feedback.bandwidth), float(dt) * lab[0])
-        return fb, (MODE_MEASURED, Ad, Bd), lab
-    return fb, (MODE_MODEL, np.eye(3), np.zeros(3)), lab
+        Ad, Bd = _filter(float(feedback.bandwidth), float(dt) * period)
+        return LawParams(C, kind, gamma, float(feedback.scale), gains, MODE_MEASURED, Ad, Bd)
+    return LawParams(C, kind, gamma, float(feedback.scale), gains, MODE_MODEL, np.eye(3), np.zeros(3))
 
 
 @nb.njit(**_LEAF)
 def _same_model(plant, nominal):
     """True when the nominal packed model equals the plant's (the controller knows the plant)."""
-    ph, pg, pd, pc, pk, _, pe = plant
-    nh, ng, nd, nc, nk, _, ne = nominal
-    if pe != ne:
+    if plant.eq != nominal.eq:
         return False
-    n = pg.shape[0]
+    n = plant.gmu.shape[0]
     for i in range(n):
-        if pg[i] != ng[i] or pd[i] != nd[i] or pc[i] != nc[i] or pk[i] != nk[i]:
+        if (
+            plant.gmu[i] != nominal.gmu[i]
+            or plant.damp[i] != nominal.damp[i]
+            or plant.coeff[i] != nominal.coeff[i]
+            or plant.kappa[i] != nominal.kappa[i]
+        ):
             return False
         for j in range(n):
-            if ph[i, j] != nh[i, j]:
+            if plant.h[i, j] != nominal.h[i, j]:
                 return False
     return True
+
+
+@nb.njit(**_JIT)
+def _loop_params(plant, nominal, law, lab, dt):
+    """:func:`loop_params` on arguments in their compiled form (also called per trial of a batch)."""
+    return LoopParams(plant, nominal, _same_model(plant, nominal), law, lab, dt)
+
+
+def loop_params(plant: PackedArm, nominal: PackedArm, law: LawParams, lab: LabParams, dt: float) -> LoopParams:
+    """The :class:`LoopParams` of a trial: packed plant and nominal models
+    (:func:`compliant_ilc.model.kernels.pack`), the law (:func:`law_params`), the laboratory
+    (:func:`._lab.lab_params`) and the sample time ``dt`` [s]."""
+    return _loop_params(read_only(plant), read_only(nominal), law, lab, float(dt))
+
+
+def c_float(a) -> np.ndarray:
+    """``a`` as a writable C-contiguous float64 array, the one array type the drivers are compiled for."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
+
+
+def trial_inputs(q0, qd0, z0, w0, uff, yd, encoder_noise, input_noise, qmax: float, qdmax: float) -> TrialInputs:
+    """The :class:`TrialInputs` of one trial (or of a batch, every array but ``yd`` with a leading
+    axis B), in the one array type the drivers are compiled for."""
+    f = c_float
+    return TrialInputs(
+        f(q0), f(qd0), f(z0), f(w0), f(uff), f(yd), f(encoder_noise), f(input_noise), float(qmax), float(qdmax)
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -164,56 +394,47 @@ def _same_model(plant, nominal):
 
 
 @nb.njit(**_JIT)
-def _sample_work(n, m):
-    """``(VW (9, n), MM (3, n, n), ST (2, 3, n), SM (10, m), MMm (5, m, m))``: see :func:`closed_loop_sample`."""
-    return (np.empty((9, n)), np.empty((3, n, n)), np.empty((2, 3, n)), np.zeros((10, m)), np.empty((5, m, m)))
+def sample_work(n, m):
+    """The :class:`SampleWork` of a sample of n joints and m inputs."""
+    return SampleWork(
+        np.empty((9, n)), np.empty((3, n, n)), np.empty((2, 3, n)), np.zeros((9, m)), np.empty((5, m, m)), np.zeros(m)
+    )
 
 
 @nb.njit(**_PIECE)
 def _gain(D, scale, G, W, e, x, r):
-    """:func:`._dense._dinv_gain`, inlined as a piece of the sample (see :func:`_into_drivers`)."""
-    return _dinv_gain(D, scale, G, W, e, x, r)
+    """:func:`._dense.dinv_gain`, a piece of the sample (:func:`._implicit._into_drivers`)."""
+    return dinv_gain(D, scale, G, W, e, x, r)
 
 
 @nb.njit(**_PIECE)
-def _rk4(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn, qt, Vs, As, M, L, c, s, w2, N, f, fric):
-    """:func:`compliant_ilc.model.kernels._rk4_ws`, inlined as a piece of the sample (:func:`_into_drivers`)."""
-    return _rk4_ws(q, qd, a1, u, dt, h, gmu, damp, coeff, kappa, act, eq, qn, qdn, qt, Vs, As, M, L, c, s, w2, N, f,
-                   fric)
+def _rk4(q, qd, a1, u, dt, arm, fric, qn, qdn, ws):
+    """:func:`compliant_ilc.model.kernels.rk4_step_ws`, a piece of the sample (:func:`._implicit._into_drivers`)."""
+    return rk4_step_ws(q, qd, a1, u, dt, arm, fric, qn, qdn, ws)
 
 
 @nb.njit(**_LEAF)
-def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin, mpin):
+def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin):
     """One sample of the closed loop: effects, gain, feedback (eq. 7), accelerations, filter, RK4 step.
 
     Parameters
     ----------
-    arms : tuple
-        ``(plant, nominal, C, same)``: packed plant and nominal models, output matrix (m, n),
-        and True when the two models are equal (:func:`_same_model`).
-    law : tuple
-        The controller's parameters (:func:`controller_law`).
-    dt : float
-        Sample time and RK4 step [s].
-    state : tuple
-        ``(q (n,), qd (n,), z (3, m), w (nw,))``: the plant's state at t_k, the filter state
-        (the estimate of y, y', y'' from the measurements up to k-1; read in measured mode
-        only) and the laboratory's memory (:func:`lab_size`).
-    obs : tuple
-        ``(qm (n,), uffk (m,), ydk (3, m), vk (m,))``: joint positions as the encoder reads
-        them [rad] (before rounding and delay), feedforward, reference y_d, y_d', y_d'' (in
-        measured mode, the filtered reference), and the input noise.
-    nxt : tuple
-        ``(qn, qdn, zn, wn)`` receive the state at t_{k+1} (``qn``, ``qdn`` only with ``advance``).
-    outs : tuple
-        ``(u, ufb (m,), qdd (n,), ym (3, m), qc (n,))`` receive the applied input, its feedback
-        part, the accelerations under it, what the controller used for y, y', y'', and the joint
-        angles it measured.
-    work : tuple
-        Scratch (:func:`_sample_work`). When the laboratory shapes the input (servo, range or
-        input noise), ``work[3][9]`` (m,) receives the controller's command of the sample (u_ff
-        plus the commanded feedback, after the zero-order hold, before servo, range and noise),
-        which the trial drivers record as the command.
+    loop : LoopParams
+        Models, law, laboratory and sample time (:func:`loop_params`).
+    state : LoopState
+        The state at t_k.
+    inputs : SampleInputs
+        The encoder's angles, feedforward, reference and input noise of the sample.
+    nxt : LoopState
+        Receives the state at t_{k+1} (``q``, ``qd`` only with ``advance``).
+    outs : SampleOutputs
+        Receive the applied input, its feedback part, the accelerations under it, what the
+        controller used for y, y', y'', and the joint angles it measured.
+    work : SampleWork
+        Scratch (:func:`sample_work`). When the laboratory shapes the input (servo, range or
+        input noise), ``work.command`` (m,) receives the controller's command of the sample
+        (u_ff plus the commanded feedback, after the zero-order hold, before servo, range and
+        noise), which the trial drivers record as the command.
     advance : bool
         Take the RK4 step (the input held over the sample).
     npin, mpin : int
@@ -235,28 +456,30 @@ def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin
     noisy. The laboratory (:mod:`compliant_ilc.system.lab`) acts in the order of that module:
     measurement, controller tick, servo and range, input noise; friction in every RK4 stage.
     """
-    plant, nominal, C, same = arms
-    ph, pg, pd, pc, pk, pa, pe = plant
-    nh, ng, nd, nc, nk, na, ne = nominal
-    fbl, msl, lbl = law
-    fb_mode, gamma_const, gamma_scale, ups = fbl
-    meas_mode, Ad, Bd = msl
-    period, a_servo, lo, hi, rate_step, shaped, servo, delay, qstep, fric, noisy = lbl
-    q, qd, z, w = state
-    qm, uffk, ydk, vk = obs
-    qn, qdn, zn, wn = nxt
-    u, ufb, qdd, ym, qc = outs
-    VW, MM, ST, SM, MMm = work
+    plant, nominal, same, law, lab, dt = loop.plant, loop.nominal, loop.same, loop.law, loop.lab, loop.dt
+    C, fb_mode, gamma_const, gamma_scale, ups = law.C, law.feedback, law.gamma, law.scale, law.gains
+    meas_mode, Ad, Bd = law.mode, law.Ad, law.Bd
+    period, a_servo, lo, hi, rate_step = lab.period, lab.servo_decay, lab.lo, lab.hi, lab.rate_step
+    shaped, servo, delay, noisy = lab.shaped, lab.servo, lab.delay, lab.noisy
+    qstep, fric = lab.encoder_step, lab.friction
+    q, qd, z, w = state.q, state.qd, state.z, state.w
+    qm, uffk, ydk, vk = inputs.qm, inputs.uff, inputs.yd, inputs.v
+    qn, qdn, zn, wn = nxt.q, nxt.qd, nxt.z, nxt.w
+    u, ufb, qdd, ym, qc = outs.u, outs.ufb, outs.qdd, outs.ym, outs.qc
+    VW, MM, ST, SM, MMm = work.n_vectors, work.n_matrices, work.stages, work.m_vectors, work.m_matrices
+    ucmd = work.command
     n = q.shape[0]
     m = uffk.shape[0]
     c, s, w2, N, f, qt, x, fs, a0 = VW[0], VW[1], VW[2], VW[3], VW[4], VW[5], VW[6], VW[7], VW[8]
     Vs, As = ST[0], ST[1]  # RK4 stage velocities and accelerations (3, n)
     M, L, LN = MM[0], MM[1], MM[2]  # L: Cholesky factor of M(q); LN: of the nominal M at the measured q
     E, rhs, du, e1, r1, x1, step, ubest, ymeas = SM[0], SM[1], SM[2], SM[3], SM[4], SM[5], SM[6], SM[7], SM[8]
-    ucmd = SM[9]
     Dn, G, Dp, J, Wm = MMm[0], MMm[1], MMm[2], MMm[3], MMm[4]
-    if not _pinned(work, n, m, npin, mpin) or (npin != 0 and C.shape[1] != npin) \
-            or (mpin != 0 and (pa.shape[0] != mpin or na.shape[0] != mpin or C.shape[0] != mpin)):
+    if (
+        not _pinned(work, n, m, npin, mpin)
+        or (npin != 0 and C.shape[1] != npin)
+        or (mpin != 0 and (plant.act.shape[0] != mpin or nominal.act.shape[0] != mpin or C.shape[0] != mpin))
+    ):
         return 4  # (the drivers guarantee the sizes; the checks tell the compiler)
     # --- measurement: encoder rounding, then the delay line w[ns:oh] (newest first)
     ns = m if servo else 0
@@ -288,18 +511,18 @@ def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin
     # --- gain from the nominal model at the measured state and the feedforward input (see the
     # module notes); when the plant's factor serves, from that
     if fb_mode == FB_DINV and not reuse and tick:
-        _angles(qc, c, s)
-        _mass_bias(qc, qc, nh, ng, nd, nc, nk, c, s, w2, M, N, False)
+        link_angles(qc, c, s)
+        mass_bias(qc, qc, nominal, c, s, w2, M, N, False)
         if not cholesky(M, LN):
             return 4
     # --- plant terms at the true state
-    _angles(q, c, s)
-    _speeds(qd, w2)
-    _mass_bias(q, qd, ph, pg, pd, pc, pk, c, s, w2, M, N, True)
+    link_angles(q, c, s)
+    link_speeds(qd, w2)
+    mass_bias(q, qd, plant, c, s, w2, M, N, True)
     if not cholesky(M, L):
         return 4
     if fb_mode == FB_DINV and tick:
-        _decoupling_from_factor(L if reuse else LN, qc, uffk, C, nc, nk, na, ne, Dn, x)
+        decoupling_from_factor(L if reuse else LN, qc, uffk, C, nominal, Dn, x)
         if not _gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
             return 3
     elif fb_mode == FB_CONST:
@@ -318,8 +541,7 @@ def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin
             ym[2, r] = z[2, r]
         if active:
             for r in range(m):
-                E[r] = (ups[0] * (ydk[0, r] - z[0, r]) + ups[1] * (ydk[1, r] - z[1, r])
-                        + ups[2] * (ydk[2, r] - z[2, r]))
+                E[r] = ups[0] * (ydk[0, r] - z[0, r]) + ups[1] * (ydk[1, r] - z[1, r]) + ups[2] * (ydk[2, r] - z[2, r])
             for i in range(m):
                 v = 0.0
                 for j in range(m):
@@ -338,8 +560,25 @@ def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin
             E[r] = ups[0] * (ydk[0, r] - ymeas[r]) + ups[1] * (ydk[1, r] - yv) + ups[2] * ydk[2, r]
         converged = not active
         if active:
-            converged = implicit_feedback(q, qd, uffk, E, G, ups, N, L, C, pc, pk, pa, pe, fric, Dn,
-                                          reuse and pe == 0, ufb, u, f, a0, x, Dp, J, rhs, e1, du, step, ubest, Wm, r1)
+            converged = implicit_feedback(
+                q,
+                qd,
+                uffk,
+                E,
+                G,
+                ups,
+                C,
+                plant,
+                fric,
+                N,
+                L,
+                Dn,
+                reuse and plant.eq == 0,
+                ufb,
+                u,
+                a0,
+                ImplicitScratch(f, x, Dp, J, Wm, rhs, e1, du, step, ubest, r1),
+            )
             # the converged iterate's acceleration is the one under the applied input
             have_qdd = converged
         if not converged:
@@ -385,8 +624,8 @@ def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin
         for i in range(n):
             qdd[i] = a0[i]
     else:
-        _net_force(q, u, N, pc, pk, pa, pe, f)
-        _friction(qd, fric, f)
+        net_force(q, u, N, plant, f)
+        apply_friction(qd, fric, f)
         cho_solve(L, f, qdd)
     if meas_mode == MODE_MODEL:
         for r in range(m):
@@ -409,7 +648,7 @@ def closed_loop_sample(arms, law, dt, state, obs, nxt, outs, work, advance, npin
     if not advance:
         return 0
     # the first RK4 stage is qdd: same state, same input, same operations
-    if not _rk4(q, qd, qdd, u, dt, ph, pg, pd, pc, pk, pa, pe, qn, qdn, qt, Vs, As, M, L, c, s, w2, fs, f, fric):
+    if not _rk4(q, qd, qdd, u, dt, plant, fric, qn, qdn, DynamicsScratch(M, L, c, s, w2, fs, f, qt, Vs, As)):
         return _STEP_FAILED
     return 0
 
@@ -469,12 +708,18 @@ def _pinned(work, n, m, npin, mpin):
     After a True return every loop bound taken from these shapes is that constant, which
     lets the compiler unroll the small loops.
     """
-    VW, MM, ST, SM, MMm = work
+    VW, MM, ST, SM, MMm = work.n_vectors, work.n_matrices, work.stages, work.m_vectors, work.m_matrices
     if npin != 0:
         if n != npin or VW.shape[1] != npin or MM.shape[1] != npin or MM.shape[2] != npin or ST.shape[2] != npin:
             return False
     if mpin != 0:
-        if m != mpin or SM.shape[1] != mpin or MMm.shape[1] != mpin or MMm.shape[2] != mpin:
+        if (
+            m != mpin
+            or SM.shape[1] != mpin
+            or MMm.shape[1] != mpin
+            or MMm.shape[2] != mpin
+            or work.command.shape[0] != mpin
+        ):
             return False
     return True
 
@@ -494,92 +739,54 @@ def pinned_sizes(n, m):
 # trials
 
 
-def c_float(a) -> np.ndarray:
-    """``a`` as a writable C-contiguous float64 array, the one array type the drivers are compiled for."""
-    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
-        return a
-    return np.array(a, dtype=np.float64, order="C")
+def run_trial(loop: LoopParams, inputs: TrialInputs, outs: TrialRecords):
+    """Simulate one closed-loop trial; fills the records ``outs`` and returns ``(status, last)``.
 
-
-def _inputs(plant, nominal, C, state0, uff, yd, noise):
-    """The inputs of :func:`run_trial` and :func:`run_batch` in the one form their loops are compiled for."""
-    if isinstance(noise, tuple):
-        noise = tuple(c_float(a) for a in noise)
-    else:
-        noise = c_float(noise)
-    return (read_only(plant), read_only(nominal), c_float(C), tuple(c_float(a) for a in state0), c_float(uff),
-            c_float(yd), noise)
-
-
-def _full(state0, noise, outs, lead, K, m):
-    """Default the laboratory's parts of :func:`run_trial`'s arguments (no memory, no input noise)."""
-    if len(state0) == 3:
-        state0 = (*state0, np.zeros(lead + (0,)))
-    if not isinstance(noise, tuple):
-        noise = (noise, np.zeros(lead + (K, m)))
-    if len(outs) == 7:
-        outs = (*outs, np.empty(outs[0].shape), np.empty(lead + (K, state0[3].shape[-1])))
-    if len(outs) == 9:
-        outs = (*outs, np.empty(outs[5].shape))
-    return state0, noise, outs
-
-
-def run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs):
-    """Simulate one closed-loop trial; fills the output arrays and returns ``(status, last)``.
-
-    ``plant``, ``nominal``: packed models (:func:`compliant_ilc.model.kernels.pack`); ``C``
-    (m, n) output matrix; ``law`` the controller (:func:`controller_law`); ``state0 = (q0 (n,),
-    qd0 (n,), z0 (3, m), w0 (nw,))`` (``w0``: the laboratory's memory, :func:`._lab.lab_initial`;
-    may be left out without one); ``dt`` [s]; ``uff`` (K, m) feedforward; ``yd`` (K, 3, m) the
-    reference as the controller compares it (filtered in measured mode); ``noise = (W (K, n),
-    V (K, m))`` [rad] added to the joint angles the encoder reads and to the applied input (an
-    array: ``W`` alone); ``bounds = (qmax, qdmax)`` (status 2 beyond them); ``outs = (Q, QD,
-    QDD (K, n), Y, YM (K, 3, m), U, UFB (K, m), QM (K, n), WR (K, nw), UA (K, m))`` receive the
-    records (true output and derivatives ``Y``, what the controller used ``YM``, the controller's
-    command and its feedback part, the angles the controller measured, the laboratory's memory
-    before each sample, the input that acted: the servo's output; the last three, or the last
-    one, may be left out). Without a laboratory's servo, range or input noise ``UA`` equals
-    ``U``. Returns the status code (:data:`STATUS_MESSAGES`) and the last valid sample.
+    ``loop``: models, law, laboratory and sample time (:func:`loop_params`); ``inputs``: the
+    initial state, feedforward, reference, noises and state bounds (:func:`trial_inputs`; status
+    2 beyond the bounds); ``outs``: the records, K rows each (the controller's command and its
+    feedback part, the true output and what the controller used, the angles it measured, the
+    laboratory's memory before each sample, the input that acted: the servo's output; without
+    a laboratory's servo, range or input noise ``u_applied`` equals ``u``). Returns the status
+    code (:data:`STATUS_MESSAGES`) and the last valid sample.
 
     The workspace is allocated once per trial; the time loop (:func:`_trial_loop`) allocates
     nothing and calls :func:`closed_loop_sample` once per sample. The sizes in
     :data:`PINNED_SIZES` (the paper's arms) run a copy of the loop compiled with n and m known.
     """
-    entry = _TRIAL_ENTRIES[pinned_sizes(state0[0].shape[0], uff.shape[1])]
-    plant, nominal, C, state0, uff, yd, noise = _inputs(plant, nominal, C, state0, uff, yd, noise)
-    state0, noise, outs = _full(state0, noise, outs, (), uff.shape[0], uff.shape[1])
-    return entry(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs)
+    entry = _TRIAL_ENTRIES[pinned_sizes(inputs.q0.shape[0], inputs.uff.shape[1])]
+    return entry(loop, inputs, outs)
 
 
 # One compiled entry point per pinned size, called from Python. Each passes its sizes as
 # constants, so that only the sizes actually used get compiled; a single entry taking the sizes
 # as arguments would make numba retype every call from Python to find the constants.
 @nb.njit(**_JIT)
-def _trial_any(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs):
-    return _run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs, 0, 0)
+def _trial_any(loop, inputs, outs):
+    return _run_trial(loop, inputs, outs, 0, 0)
 
 
 @nb.njit(**_JIT)
-def _trial_21(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs):
-    return _run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs, 2, 1)
+def _trial_21(loop, inputs, outs):
+    return _run_trial(loop, inputs, outs, 2, 1)
 
 
 @nb.njit(**_JIT)
-def _trial_31(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs):
-    return _run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs, 3, 1)
+def _trial_31(loop, inputs, outs):
+    return _run_trial(loop, inputs, outs, 3, 1)
 
 
 _TRIAL_ENTRIES = {(0, 0): _trial_any, (2, 1): _trial_21, (3, 1): _trial_31}
 
 
 @nb.njit(**_JIT)
-def _run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs, npin, mpin):
+def _run_trial(loop, inputs, outs, npin, mpin):
     """:func:`run_trial` compiled for one pinned size: allocate the workspace, run :func:`_trial_loop`."""
     nb.literally(npin)  # first, so that the attempt without constants stops before any work
     nb.literally(mpin)
-    q0, qd0, z0, w0 = state0
+    q0, qd0, z0, w0 = inputs.q0, inputs.qd0, inputs.z0, inputs.w0
     n = q0.shape[0]
-    m = uff.shape[1]
+    m = inputs.uff.shape[1]
     V = np.empty((6, n))
     for i in range(n):
         V[0, i] = q0[i]
@@ -592,36 +799,38 @@ def _run_trial(plant, nominal, C, law, state0, dt, uff, yd, noise, bounds, outs,
     WW = np.empty((2, w0.shape[0]))
     for i in range(w0.shape[0]):
         WW[0, i] = w0[i]
-    same = _same_model(plant, nominal)
-    return _trial_loop((plant, nominal, C, same), law, dt, uff, yd, noise, bounds, outs, (V, ZZ, SO, WW),
-                       _sample_work(n, m), npin, mpin)
+    return _trial_loop(loop, inputs, outs, (V, ZZ, SO, WW), sample_work(n, m), npin, mpin)
 
 
 @nb.njit(**_LOOP)
-def _trial_loop(arms, law, dt, uff, yd, noise, bounds, outs, own, work, npin, mpin):
+def _trial_loop(loop, inputs, outs, own, work, npin, mpin):
     """The time loop of :func:`run_trial` on a preallocated workspace; returns ``(status, last)``.
 
     ``own = (V (6, n), ZZ (2, 3, m), SO (2, m), WW (2, nw))``: rows 0 and 1 of ``V``, ``ZZ[0]``
     and ``WW[0]`` hold the initial state; ``work`` is the sample's scratch. ``npin``, ``mpin`` as
     in :func:`_pinned`.
     """
-    qmax, qdmax = bounds
-    Q, QD, QDD, Y, YM, U, UFB, QM, WR, UA = outs
+    qmax, qdmax = inputs.qmax, inputs.qdmax
+    uff, yd, noise, vnoise = inputs.uff, inputs.yd, inputs.encoder_noise, inputs.input_noise
+    Q, QD, QDD, Y, YM = outs.q, outs.qd, outs.qdd, outs.y, outs.y_measured
+    U, UFB, QM, WR, UA = outs.u, outs.u_fb, outs.q_measured, outs.lab_state, outs.u_applied
     V, ZZ, SO, WW = own
-    noise, vnoise = noise
-    C = arms[2]
+    C = loop.law.C
     K = uff.shape[0]
     n = V.shape[1]
     m = uff.shape[1]
-    if not _pinned(work, n, m, npin, mpin) or (npin != 0 and (C.shape[1] != npin or noise.shape[1] != npin)) \
-            or (mpin != 0 and (C.shape[0] != mpin or SO.shape[1] != mpin or ZZ.shape[2] != mpin)):
+    if (
+        not _pinned(work, n, m, npin, mpin)
+        or (npin != 0 and (C.shape[1] != npin or noise.shape[1] != npin))
+        or (mpin != 0 and (C.shape[0] != mpin or SO.shape[1] != mpin or ZZ.shape[2] != mpin))
+    ):
         return -1, -1  # (the dispatch in run_trial guarantees the sizes; the checks tell the compiler)
     q, qd, qn, qdn, qm, qdd = V[0], V[1], V[2], V[3], V[4], V[5]
     z, zn = ZZ[0], ZZ[1]
     w, wn = WW[0], WW[1]
     u, ufb = SO[0], SO[1]
-    ucmd = work[3][9]  # the command before the servo (closed_loop_sample writes it when shaped)
-    shaped = law[2][5]
+    ucmd = work.command  # the command before the servo (closed_loop_sample writes it when shaped)
+    shaped = loop.lab.shaped
     ym = YM[0]
     status = 0
     last = -1
@@ -632,8 +841,17 @@ def _trial_loop(arms, law, dt, uff, yd, noise, bounds, outs, own, work, npin, mp
         for i in range(nw):
             WR[k, i] = w[i]
         ym = YM[k]
-        st = closed_loop_sample(arms, law, dt, (q, qd, z, w), (qm, uff[k], yd[k], vnoise[k]), (qn, qdn, zn, wn),
-                                (u, ufb, qdd, ym, QM[k]), work, k < K - 1, npin, mpin)
+        st = closed_loop_sample(
+            loop,
+            LoopState(q, qd, z, w),
+            SampleInputs(qm, uff[k], yd[k], vnoise[k]),
+            LoopState(qn, qdn, zn, wn),
+            SampleOutputs(u, ufb, qdd, ym, QM[k]),
+            work,
+            k < K - 1,
+            npin,
+            mpin,
+        )
         if st > 0:
             status = st
             break
@@ -689,57 +907,98 @@ def _trial_loop(arms, law, dt, uff, yd, noise, bounds, outs, own, work, npin, mp
     return status, last
 
 
-def run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last):
+def run_batch(
+    plants: PackedArm,
+    nominals: PackedArm,
+    law: LawParams,
+    lab: LabParams,
+    dt: float,
+    inputs: TrialInputs,
+    outs: TrialRecords,
+    status: np.ndarray,
+    last: np.ndarray,
+):
     """Run B independent trials in parallel; every per-plant array has a leading axis B.
 
     ``plants``, ``nominals``: stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`);
-    ``state0``, ``uff``, ``noise`` and ``outs`` as in :func:`run_trial` with a leading axis B;
-    ``C``, ``law``, ``yd`` and ``bounds`` are shared. The trials run in chunks on the threads of
-    :func:`in_parallel`; ``status`` and ``last`` (B,) receive what :func:`run_trial` returns
-    for each.
+    ``law``, ``lab`` and ``dt`` as in :func:`loop_params`, shared; ``inputs`` and ``outs`` as in
+    :func:`run_trial` with a leading axis B (but ``inputs.yd``, shared). The trials run in chunks
+    on the threads of :func:`in_parallel`; ``status`` and ``last`` (B,) receive what
+    :func:`run_trial` returns for each.
     """
-    entry = _BATCH_ENTRIES[pinned_sizes(state0[0].shape[1], uff.shape[2])]
-    plants, nominals, C, state0, uff, yd, noise = _inputs(plants, nominals, C, state0, uff, yd, noise)
-    B = uff.shape[0]
-    state0, noise, outs = _full(state0, noise, outs, (B,), uff.shape[1], uff.shape[2])
+    entry = _BATCH_ENTRIES[pinned_sizes(inputs.q0.shape[1], inputs.uff.shape[2])]
+    plants, nominals, dt = read_only(plants), read_only(nominals), float(dt)
+    B = inputs.uff.shape[0]
     chunks = max(1, min(B, 2 * nb.get_num_threads()))
-    in_parallel(entry, [(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last,
-                         (c * B) // chunks, ((c + 1) * B) // chunks) for c in range(chunks)])
+    in_parallel(
+        entry,
+        [
+            (plants, nominals, law, lab, dt, inputs, outs, status, last, (c * B) // chunks, ((c + 1) * B) // chunks)
+            for c in range(chunks)
+        ],
+    )
 
 
 @nb.njit(**_JIT)
-def _batch_any(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1):
-    _run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1, 0, 0)
+def _batch_any(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
+    _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, 0, 0)
 
 
 @nb.njit(**_JIT)
-def _batch_21(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1):
-    _run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1, 2, 1)
+def _batch_21(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
+    _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, 2, 1)
 
 
 @nb.njit(**_JIT)
-def _batch_31(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1):
-    _run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1, 3, 1)
+def _batch_31(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
+    _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, 3, 1)
 
 
 _BATCH_ENTRIES = {(0, 0): _batch_any, (2, 1): _batch_21, (3, 1): _batch_31}
 
 
+@nb.njit(**_LEAF)
+def _member(arms, b):
+    """Arm ``b`` of stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`)."""
+    return PackedArm(arms.h[b], arms.gmu[b], arms.damp[b], arms.coeff[b], arms.kappa[b], arms.act[b], arms.eq[b])
+
+
 @nb.njit(**_JIT)
-def _run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, outs, status, last, b0, b1, npin, mpin):
+def _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, npin, mpin):
     """Trials ``b0 <= b < b1`` of :func:`run_batch`."""
     nb.literally(npin)
     nb.literally(mpin)
-    ph, pg, pd, pc, pk, pa, pe = plants
-    nh, ng, nd, nc, nk, na, ne = nominals
-    q0, qd0, z0, w0 = state0
-    W, V = noise
-    Q, QD, QDD, Y, YM, U, UFB, QM, WR, UA = outs
+    I, R = inputs, outs
     for b in range(b0, b1):
-        s, l = _run_trial((ph[b], pg[b], pd[b], pc[b], pk[b], pa[b], pe[b]),
-                          (nh[b], ng[b], nd[b], nc[b], nk[b], na[b], ne[b]),
-                          C, law, (q0[b], qd0[b], z0[b], w0[b]), dt, uff[b], yd, (W[b], V[b]), bounds,
-                          (Q[b], QD[b], QDD[b], Y[b], YM[b], U[b], UFB[b], QM[b], WR[b], UA[b]), npin, mpin)
+        s, l = _run_trial(
+            _loop_params(_member(plants, b), _member(nominals, b), law, lab, dt),
+            TrialInputs(
+                I.q0[b],
+                I.qd0[b],
+                I.z0[b],
+                I.w0[b],
+                I.uff[b],
+                I.yd,
+                I.encoder_noise[b],
+                I.input_noise[b],
+                I.qmax,
+                I.qdmax,
+            ),
+            TrialRecords(
+                R.q[b],
+                R.qd[b],
+                R.qdd[b],
+                R.y[b],
+                R.y_measured[b],
+                R.u[b],
+                R.u_fb[b],
+                R.q_measured[b],
+                R.lab_state[b],
+                R.u_applied[b],
+            ),
+            npin,
+            mpin,
+        )
         status[b] = s
         last[b] = l
 
@@ -749,18 +1008,18 @@ def _run_batch(plants, nominals, C, law, state0, dt, uff, yd, noise, bounds, out
 
 
 @nb.njit(**_JIT)
-def _linearize_any(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1):
-    return _linearize_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, 0, 0)
+def _linearize_any(loop, path, h, jac, k0, k1):
+    return _linearize_run(loop, path, h, jac, k0, k1, 0, 0)
 
 
 @nb.njit(**_JIT)
-def _linearize_21(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1):
-    return _linearize_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, 2, 1)
+def _linearize_21(loop, path, h, jac, k0, k1):
+    return _linearize_run(loop, path, h, jac, k0, k1, 2, 1)
 
 
 @nb.njit(**_JIT)
-def _linearize_31(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1):
-    return _linearize_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, 3, 1)
+def _linearize_31(loop, path, h, jac, k0, k1):
+    return _linearize_run(loop, path, h, jac, k0, k1, 3, 1)
 
 
 # the entries of the sensitivity drivers, called by SampledLoop: samples k0 <= k < k1 of the
@@ -769,36 +1028,39 @@ LINEARIZE_ENTRIES = {(0, 0): _linearize_any, (2, 1): _linearize_21, (3, 1): _lin
 
 
 @nb.njit(**_JIT)
-def _linearize_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, k0, k1, npin, mpin):
+def _linearize_run(loop, path, h, jac, k0, k1, npin, mpin):
     nb.literally(npin)
     nb.literally(mpin)
-    m = UFF.shape[1]
-    return _along_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, np.empty((0, m)), np.empty((0, m)),
-                      np.empty((0, m, Q.shape[1])), np.empty(0, dtype=np.int64), k0, k1, k1 >= 0, npin, mpin)  # lin
+    m = path.uff.shape[1]
+    none = LawRecords(
+        np.empty((0, m)), np.empty((0, m)), np.empty((0, m, path.q.shape[1])), np.empty(0, dtype=np.int64)
+    )
+    return _along_run(loop, path, h, jac, none, k0, k1, k1 >= 0, npin, mpin)  # lin
 
 
 @nb.njit(**_JIT)
-def _along_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, status, k0, k1, lin, npin,
-               mpin):
+def _along_run(loop, path, h, jac, law_out, k0, k1, lin, npin, mpin):
     """The workspace of :func:`_along_loop`, for :func:`_linearize_run` and :func:`_feedback_run`."""
-    n = Q.shape[1]
-    m = UFF.shape[1]
-    return _along_loop((plant, nominal, C, _same_model(plant, nominal)), law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB,
-                       DUDQ, status, k0, k1, lin, (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)),
-                                                  np.empty((3, m)), np.empty((2, W.shape[1]))), _sample_work(n, m),
-                       npin, mpin)
+    n = path.q.shape[1]
+    m = path.uff.shape[1]
+    own = (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)), np.empty((3, m)), np.empty((2, path.w.shape[1])))
+    return _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, sample_work(n, m), npin, mpin)
 
 
 @nb.njit(**_LOOP)
-def _along_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, status, k0, k1, lin, own, work, npin,
-                mpin):
+def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, npin, mpin):
     """Samples ``k0 <= k < k1`` of the linearization (``lin``; returns the first that failed, or -1)
     or of the feedback law along recorded states: one loop, so the sample is compiled once per size.
 
+    ``path``: the recorded states (:class:`Trajectory`); ``h``: the difference step; ``jac``
+    (:class:`Jacobians`) receives the linearization, ``law_out`` (:class:`LawRecords`) the law.
     Linearization: the state vector is ``(q, qd, z (measured mode), w without the tick counter)``;
     the measured positions are the state's, the noises zero."""
+    Q, QD, Z, W, UFF, YD = path.q, path.qd, path.z, path.w, path.uff, path.yd
+    F, G = jac.F, jac.G
+    U, UFB, DUDQ, status = law_out.u, law_out.u_fb, law_out.du_fb_dq, law_out.status
     V, ZZ, SM, ym, WW = own
-    C = arms[2]
+    C = loop.law.C
     n = V.shape[1]
     m = SM.shape[1]
     if not _pinned(work, n, m, npin, mpin) or (mpin != 0 and (ZZ.shape[2] != mpin or ym.shape[1] != mpin)):
@@ -810,7 +1072,7 @@ def _along_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, stat
     for r in range(m):
         vk[r] = 0.0
     nx = F.shape[1]
-    nz = nx - 2 * n - (w.shape[0] - (1 if law[2][0] > 1 else 0))
+    nz = nx - 2 * n - (w.shape[0] - (1 if loop.lab.period > 1 else 0))
     evaluations = 2 * (nx + m) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
     for k in range(k0, k1):
         if not lin:
@@ -838,8 +1100,17 @@ def _along_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, stat
                         z[0, r] += d * C[r, i]
             for i2 in range(n):
                 qm[i2] = q[i2]
-            st = closed_loop_sample(arms, law, dt, (q, qd, z, w), (qm, uff, YD[k], vk), (qn, qdn, zn, wn),
-                                    (u, ufb, qdd, ym, qc), work, lin, npin, mpin)
+            st = closed_loop_sample(
+                loop,
+                LoopState(q, qd, z, w),
+                SampleInputs(qm, uff, YD[k], vk),
+                LoopState(qn, qdn, zn, wn),
+                SampleOutputs(u, ufb, qdd, ym, qc),
+                work,
+                lin,
+                npin,
+                mpin,
+            )
             if st != 0:
                 if lin:
                     return k
@@ -873,27 +1144,28 @@ def _along_loop(arms, law, dt, Q, QD, Z, W, UFF, YD, h, F, G, U, UFB, DUDQ, stat
 
 
 @nb.njit(**_JIT)
-def _feedback_any(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status):
-    _feedback_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status, 0, 0)
+def _feedback_any(loop, path, h, law_out):
+    _feedback_run(loop, path, h, law_out, 0, 0)
 
 
 @nb.njit(**_JIT)
-def _feedback_21(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status):
-    _feedback_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status, 2, 1)
+def _feedback_21(loop, path, h, law_out):
+    _feedback_run(loop, path, h, law_out, 2, 1)
 
 
 @nb.njit(**_JIT)
-def _feedback_31(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status):
-    _feedback_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status, 3, 1)
+def _feedback_31(loop, path, h, law_out):
+    _feedback_run(loop, path, h, law_out, 3, 1)
 
 
 FEEDBACK_ENTRIES = {(0, 0): _feedback_any, (2, 1): _feedback_21, (3, 1): _feedback_31}
 
 
 @nb.njit(**_JIT)
-def _feedback_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, U, UFB, DUDQ, status, npin, mpin):
+def _feedback_run(loop, path, h, law_out, npin, mpin):
     nb.literally(npin)
     nb.literally(mpin)
+    K = path.q.shape[0]
     # k0 = 0 and lin = False as values, not constants: the types of _linearize_run's call, one compilation
-    _along_run(plant, nominal, C, law, dt, Q, QD, Z, W, UFF, YD, h, np.empty((0, 0, 0)), np.empty((0, 0, 0)), U, UFB,
-               DUDQ, status, Q.shape[0] - Q.shape[0], Q.shape[0], Q.shape[0] < 0, npin, mpin)
+    none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)))
+    _along_run(loop, path, h, none, law_out, K - K, K, K < 0, npin, mpin)

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from .._checks import positive_int
-from ..model.kernels import _friction, _net_force
+from ..model.kernels import Friction, PackedArm, apply_friction, net_force, read_only
 from ..model.mjcf import to_mjcf
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
@@ -47,7 +47,7 @@ from ..system.lab import Lab
 from . import _lab
 from . import kernels as _k
 from .plant import SimulatedArm
-from .trial import _STATUS, Trial, _lab_noise, _noise
+from .trial import _STATUS, Trial, TrialSetup, _lab_noise, _noise
 
 __all__ = ["ENGINES", "MujocoArm", "import_mujoco"]
 
@@ -73,16 +73,17 @@ class _Passive:
     Adds to ``qfrc_passive`` the qbMove spring torques ``-tau_e(q - theta_e)`` (Sec. IV-B;
     ``theta_e`` is the actuator's ``ctrl`` at a joint driven by its motor equilibrium, else zero)
     and the laboratory's joint friction, both by the library's compiled laws
-    (:func:`compliant_ilc.model.kernels._net_force` without the bias,
-    :func:`compliant_ilc.model.kernels._friction`). Acts only on its own model (MuJoCo's
+    (:func:`compliant_ilc.model.kernels.net_force` without the bias,
+    :func:`compliant_ilc.model.kernels.apply_friction`). Acts only on its own model (MuJoCo's
     callbacks are global).
     """
 
-    def __init__(self, model, arm: ArmParams, packed: tuple, fric: tuple):
+    def __init__(self, model, arm: ArmParams, packed: PackedArm, fric: Friction):
         self.address = model._address
-        _, _, _, self.coeff, self.kappa, self.act, self.eq = packed
+        self.packed = packed
+        self.eq = packed.eq
         self.springs = arm.elastic == "qbmove"
-        self.fric = fric if fric[0].shape[0] > 0 else None
+        self.fric = fric if fric.coulomb.shape[0] > 0 else None
         self.zero_n, self.zero_m, self.f = np.zeros(arm.n), np.zeros(arm.m), np.zeros(arm.n)
 
     def __call__(self, m, d) -> None:
@@ -91,11 +92,11 @@ class _Passive:
         f = self.f
         if self.springs:
             u = d.ctrl if self.eq else self.zero_m  # a torque input is MuJoCo's motor
-            _net_force(d.qpos, u, self.zero_n, self.coeff, self.kappa, self.act, self.eq, f)
+            net_force(d.qpos, u, self.zero_n, self.packed, f)
         else:
             f[:] = 0.0
         if self.fric is not None:
-            _friction(d.qvel, self.fric, f)
+            apply_friction(d.qvel, self.fric, f)
         d.qfrc_passive[:] += f
 
 
@@ -194,17 +195,15 @@ class MujocoArm(SimulatedArm):
         self.__dict__.update(state)
         # unpickled arrays are writable; read-only, as pack() makes them, they keep the compiled
         # sample's signature (a writable one would be compiled once more)
-        for packed in self._packs:
-            for a in packed[:6]:
-                a.flags.writeable = False
+        self._packs = tuple(read_only(packed) for packed in self._packs)
 
     def _engine(self):
         if self._mj is None:
             mujoco = import_mujoco()
             model = mujoco.MjModel.from_xml_string(self.mjcf)
             data = mujoco.MjData(model)
-            fric = self._c["group"][9]
-            needed = self.arm.elastic == "qbmove" or fric[0].shape[0] > 0
+            fric = self._setup.lab_params.friction
+            needed = self.arm.elastic == "qbmove" or fric.coulomb.shape[0] > 0
             passive = _Passive(model, self.arm, self._packs[0], fric) if needed else None
             self._mj = (mujoco, model, data, passive)
         return self._mj
@@ -214,33 +213,32 @@ class MujocoArm(SimulatedArm):
         """MuJoCo's ``MjModel`` of the arm (built from :attr:`mjcf` on first use)."""
         return self._engine()[1]
 
-    def _trial(self, c: dict, uff: np.ndarray, *, rng=None) -> Trial:
+    def _trial(self, setup: TrialSetup, uff: np.ndarray, *, rng=None) -> Trial:
         """The trial loop: the compiled controller per sample, MuJoCo's RK4 over it (module notes)."""
         mujoco, model, data, passive = self._engine()
         K, m = uff.shape
         n = self.arm.n
         rng = self._rng if rng is None else rng
         W = _noise(rng, self._noise, K, n)  # the encoder noise, then the input noise (as SimulatedArm)
-        V = _lab_noise(rng, c, K, m)
-        w = _lab.lab_initial(c["group"], c["q0"], uff[0])
+        V = _lab_noise(rng, setup.lab, K, m)
+        w = _lab.lab_initial(setup.lab_params, setup.q0, uff[0])
         nw = w.shape[0]
         Q, QD, QDD, QM = np.empty((K, n)), np.empty((K, n)), np.empty((K, n)), np.empty((K, n))
         YM, U, UFB, WR = np.empty((K, 3, m)), np.empty((K, m)), np.empty((K, m)), np.empty((K, nw))
         UA = np.empty((K, m))
-        plant, nominal = self._packs
-        arms = (plant, nominal, c["C"], bool(_k._same_model(plant, nominal)))
-        law, dt, yd = c["law"], c["dt"], c["yd"]
-        qmax, qdmax = c["qmax"], c["qdmax"]
-        q, qd, z = c["q0"].copy(), c["qd0"].copy(), c["z0"].copy()
+        loop = _k.loop_params(*self._packs, setup.law, setup.lab_params, setup.dt)
+        yd, qmax, qdmax = setup.yd, setup.qmax, setup.qdmax
+        q, qd, z = setup.q0.copy(), setup.qd0.copy(), setup.z0.copy()
         qn, qdn, zn, wn = np.empty(n), np.empty(n), np.empty((3, m)), np.empty(nw)
         qm, qdd, qc = np.empty(n), np.empty(n), np.empty(n)
         uk, ydk, vk, ym = np.empty(m), np.empty((3, m)), np.empty(m), np.empty((3, m))
         u, ufb = np.empty(m), np.empty(m)
         # the argument groups of the sample, built once: the loop refills their arrays
-        state, obs, nxt, outs = (q, qd, z, w), (qm, uk, ydk, vk), (qn, qdn, zn, wn), (u, ufb, qdd, ym, qc)
-        work = _k._sample_work(n, m)
-        shaped = bool(law[2][5])
-        ucmd = work[3][9]  # the command before the servo, written by the sample when the laboratory shapes it
+        state, nxt = _k.LoopState(q, qd, z, w), _k.LoopState(qn, qdn, zn, wn)
+        inputs, outs = _k.SampleInputs(qm, uk, ydk, vk), _k.SampleOutputs(u, ufb, qdd, ym, qc)
+        work = _k.sample_work(n, m)
+        shaped = bool(setup.lab_params.shaped)
+        ucmd = work.command  # the command before the servo, written by the sample when the laboratory shapes it
         sample = _k.closed_loop_sample
         forward, rk4 = mujoco.mj_forward, mujoco.mj_RungeKutta
         qbound, qdbound = qmax * qmax, qdmax * qdmax
@@ -258,7 +256,7 @@ class MujocoArm(SimulatedArm):
                 ydk[:] = yd[k]
                 vk[:] = V[k]
                 WR[k] = w
-                st = sample(arms, law, dt, state, obs, nxt, outs, work, False, 0, 0)
+                st = sample(loop, state, inputs, nxt, outs, work, False, 0, 0)
                 if st > 0:
                     status = st
                     break
@@ -293,13 +291,13 @@ class MujocoArm(SimulatedArm):
         finally:
             if passive is not None:
                 mujoco.set_mjcb_passive(previous)
-        return _mujoco_trial(c, (Q, QD, QDD, QM, YM, U, UFB, WR, UA), status, last)
+        return _mujoco_trial(setup, (Q, QD, QDD, QM, YM, U, UFB, WR, UA), status, last)
 
 
-def _mujoco_trial(c, records, status, last) -> Trial:
+def _mujoco_trial(setup: TrialSetup, records, status, last) -> Trial:
     """The :class:`Trial` of a MuJoCo run, cut at the last valid sample (as the simulator's)."""
     Q, QD, QDD, QM, YM, U, UFB, WR, UA = (a[: last + 1] for a in records)
-    C, t = c["C"], c["t"]
+    C, t = setup.C, setup.t
     code = _STATUS.get(int(status), "error")
     msg = "" if status == 0 else f"stopped at t = {t[max(last, 0)]:.3f} s: {_k.STATUS_MESSAGES[int(status)]}"
     Y = np.stack([Q @ C.T, QD @ C.T, QDD @ C.T], axis=1)
@@ -315,7 +313,7 @@ def _mujoco_trial(c, records, status, last) -> Trial:
         status=code,
         message=msg,
         q_measured=QM,
-        velocities_measured=not c["measured"],
-        lab_state=WR if c["lab"] is not None else None,
-        u_applied=None if c["lab"] is None or np.array_equal(UA, U) else UA,
+        velocities_measured=not setup.measured,
+        lab_state=WR if setup.lab is not None else None,
+        u_applied=None if setup.lab is None or np.array_equal(UA, U) else UA,
     )

@@ -21,7 +21,18 @@ from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab
 from .record import Record
-from .trial import Trial, _check_nominal, _check_plant, _check_uff, _rng, _setup, _total_noise, law_model, run_prepared
+from .trial import (
+    Trial,
+    TrialSetup,
+    _check_nominal,
+    _check_plant,
+    _check_uff,
+    _rng,
+    _total_noise,
+    law_model,
+    run_prepared,
+    trial_setup,
+)
 
 __all__ = ["Plant", "SimulatedArm", "check_input", "check_state"]
 
@@ -123,7 +134,7 @@ class SimulatedArm:
         self.noise = finite_float("noise", noise, nonnegative=True)
         yd = real_array("reference", reference, shape=(None, 3, arm.m), min_rows=2)
         q0, qd0 = _initial_state(arm, q0, qd0)
-        self._c = _setup(
+        self._setup = trial_setup(
             arm,
             yd.shape[0],
             dt=dt,
@@ -136,7 +147,7 @@ class SimulatedArm:
             qdmax=qdmax,
             lab=lab,
         )
-        self.lab: Lab | None = self._c["lab"]
+        self.lab: Lab | None = self._setup.lab
         self._noise = _total_noise(self.noise, self.lab)
         self._packs = (pack(arm), pack(law_model(feedback, self.nominal)))
         self._rng = _rng(seed, self._noise + (0.0 if self.lab is None else self.lab.input_noise))
@@ -145,24 +156,24 @@ class SimulatedArm:
     @property
     def dt(self) -> float:
         """Sample time [s]."""
-        return float(self._c["dt"])
+        return float(self._setup.dt)
 
     @property
     def samples(self) -> int:
         """Samples per trial K."""
-        return int(self._c["t"].shape[0])
+        return int(self._setup.t.shape[0])
 
     @property
     def C(self) -> np.ndarray:
         """Output matrix (m, n)."""
-        return self._c["C"]
+        return self._setup.C
 
     def run(self, u_ff) -> Trial:
         """Simulate one trial with feedforward ``u_ff`` (K, m); returns the :class:`Trial` (``.record``)."""
         uff = _check_uff(check_input(u_ff, self.arm.m), self.arm.m)
         if uff.shape[0] != self.samples:
             raise ValueError(f"u_ff must have {self.samples} samples (the reference's), got {uff.shape[0]}")
-        return self._trial(self._c, uff)
+        return self._trial(self._setup, uff)
 
     def continuation(self, u, duration: float, *, q0, qd0) -> Trial:
         """``duration`` seconds more with the input ``u`` (m,) held and the feedback on, from (q0, qd0).
@@ -178,13 +189,13 @@ class SimulatedArm:
         q0, qd0 = _initial_state(self.arm, q0, qd0)
         K = int(round(duration / self.dt)) + 1
         yd = np.zeros((K, 3, m))
-        yd[:, 0, :] = self._c["yd_true"][-1, 0, :]
-        c = _setup(
+        yd[:, 0, :] = self._setup.yd_true[-1, 0, :]
+        setup = trial_setup(
             self.arm, K, dt=self.dt, output=self.C, reference=yd, feedback=self.feedback, q0=q0, qd0=qd0, **self._bounds
         )
-        return self._trial(c, np.repeat(u, K, axis=0), rng=copy.deepcopy(self._rng))
+        return self._trial(setup, np.repeat(u, K, axis=0), rng=copy.deepcopy(self._rng))
 
-    def _trial(self, c: dict, uff: np.ndarray, *, rng=None) -> Trial:
-        """One trial of the prepared set-up ``c`` with feedforward ``uff``: the engine's part of a plant
+    def _trial(self, setup: TrialSetup, uff: np.ndarray, *, rng=None) -> Trial:
+        """One trial of the prepared ``setup`` with feedforward ``uff``: the engine's part of a plant
         (noise from ``rng``, by default the trials' generator)."""
-        return run_prepared(*self._packs, c, uff, self._rng if rng is None else rng, self._noise)
+        return run_prepared(*self._packs, setup, uff, self._rng if rng is None else rng, self._noise)

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from ..model import elastic as _el
-from ..model.kernels import pack, read_only
+from ..model.kernels import pack
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab, as_lab
@@ -71,7 +71,7 @@ class SampledLoop:
         self.dt = float(dt)
         lab = as_lab(lab)
         self.lab = None if lab is None else lab.without("quantization", "encoder_noise", "input_noise")
-        self.group = _lab.lab_law(self.lab, plant, self.dt)
+        self.lab_params = _lab.lab_params(self.lab, plant, self.dt)
         self._eq = None
         self.set_feedback(feedback)
 
@@ -83,10 +83,11 @@ class SampledLoop:
         model = law_model(feedback, self.nominal)
         if getattr(self, "_law_model", None) is not model:
             self._law_model, self.pn = model, pack(model)
-        self.law = _sk.controller_law(feedback, self.plant.m, self.dt, self.group)
-        _, self.Ad, self.Bd = self.law[1]
+        self.law = _sk.law_params(feedback, self.C, self.dt, self.lab_params.period)
+        self.Ad, self.Bd = self.law.Ad, self.law.Bd
+        self.loop = _sk.loop_params(self.pp, self.pn, self.law, self.lab_params, self.dt)
         n, m = self.plant.n, self.plant.m
-        self.nx = 2 * n + (3 * m if self.measured else 0) + _lab.lab_exposed(self.group, n, m)
+        self.nx = 2 * n + (3 * m if self.measured else 0) + _lab.lab_exposed(self.lab_params, n, m)
 
     def lab_history(self, Q, U, *, start=None) -> np.ndarray:
         """The laboratory's memory (K, nw) along recorded angles ``Q`` (K, n) and commands ``U`` (K, m).
@@ -94,15 +95,19 @@ class SampledLoop:
         ``start`` (m,): the input the servo started at (the first feedforward sample; default
         ``U[0]``). See :func:`compliant_ilc.simulate._lab.lab_history`; (K, 0) without a laboratory.
         """
-        return _lab.lab_history(self.group, _array(Q), _array(U), start=None if start is None else _array(start))
+        return _lab.lab_history(self.lab_params, _array(Q), _array(U), start=None if start is None else _array(start))
 
     @property
     def measured(self) -> bool:
         """The feedback estimates the output's derivatives by its filter, whose state is then part of x."""
-        return self.law[1][0] == _sk.MODE_MEASURED
+        return self.law.mode == _sk.MODE_MEASURED
 
-    def _args(self):
-        return read_only(self.pp), read_only(self.pn), self.C, self.law, self.dt
+    def _path(self, Q, QD, Z, W, UFF, YD) -> _sk.Trajectory:
+        """The recorded states ``Q`` (K, n) and the rest as the compiled drivers take them."""
+        K, n = Q.shape
+        m = self.plant.m
+        W = self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W)
+        return _sk.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
 
     def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
@@ -151,8 +156,7 @@ class SampledLoop:
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))
         entry = _sk.LINEARIZE_ENTRIES[_sk.pinned_sizes(n, m)]
-        W = self.lab_history(Q, UFF) if W is None else _array(W)
-        args = (*self._args(), Q, _array(QD), _array(Z), W, _array(UFF), _array(YD), float(h), F, G)
+        args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), _sk.Jacobians(F, G))
         fail = np.array(
             in_parallel(entry, [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk) for c in range(nchunk)])
         )
@@ -195,20 +199,7 @@ class SampledLoop:
         DUDQ = np.empty((K if step > 0.0 else 0, m, n))
         status = np.empty(K, dtype=np.int64)
         entry = _sk.FEEDBACK_ENTRIES[_sk.pinned_sizes(n, m)]
-        entry(
-            *self._args(),
-            Q,
-            _array(QD),
-            _array(Z, (K, 3, m)),
-            self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W),
-            _array(UFF, (K, m)),
-            _array(YD, (K, 3, m)),
-            float(step),
-            U,
-            UFB,
-            DUDQ,
-            status,
-        )
+        entry(self.loop, self._path(Q, QD, Z, W, UFF, YD), float(step), _sk.LawRecords(U, UFB, DUDQ, status))
         return U, UFB, DUDQ, status
 
     def stiffness_along(self, Q, QD, Z, UFF, YD, *, step: float = 1e-6):

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba as nb
 import numpy as np
 
 from .. import plots
 from .._checks import finite_float, real_array
-from ..model.kernels import pack, pack_batch
+from ..model.kernels import PackedArm, pack, pack_batch
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab, as_lab
@@ -201,11 +201,51 @@ def law_model(feedback, nominal: ArmParams) -> ArmParams:
     return nominal if feedback is None else feedback.law_model(nominal)
 
 
-def _setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdmax, lab=None):
-    """Everything of a trial that depends on the plant only through n and m (shared by a batch)."""
+class TrialSetup(NamedTuple):
+    """Everything of a trial that depends on the plant only through n and m (shared by a batch).
+
+    Built only by :func:`trial_setup`; what the compiled loop reads of it goes into
+    :func:`.kernels.loop_params` and :func:`.kernels.trial_inputs`.
+    """
+
+    t: np.ndarray
+    """(K,): sample times [s]."""
+    yd: np.ndarray
+    """(K, 3, m): the reference as the controller compares it (filtered in measured mode)."""
+    yd_true: np.ndarray
+    """(K, 3, m): the reference y_d, y_d', y_d''."""
+    q0: np.ndarray
+    """(n,): initial joint angles [rad]."""
+    qd0: np.ndarray
+    """(n,): initial joint velocities [rad/s]."""
+    z0: np.ndarray
+    """(3, m): the filter's initial state (the output and its velocity at the initial state)."""
+    dt: float
+    """Sample time [s]."""
+    measured: bool
+    """The feedback estimates the output's derivatives from the positions (measured mode)."""
+    qmax: float
+    """State bound on |q_i| [rad]."""
+    qdmax: float
+    """State bound on |qd_i| [rad/s]."""
+    lab: Lab | None
+    """The laboratory (None: ideal)."""
+    lab_params: _lab.LabParams
+    """The laboratory as the compiled sample reads it."""
+    law: _k.LawParams
+    """The controller's law, with the output matrix."""
+
+    @property
+    def C(self) -> np.ndarray:
+        """The output matrix (m, n)."""
+        return self.law.C
+
+
+def trial_setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdmax, lab=None) -> TrialSetup:
+    """The checked :class:`TrialSetup` of K samples (see :func:`simulate` for the parameters)."""
     dt = finite_float("dt", dt, positive=True)
     lab = as_lab(lab)
-    group = _lab.lab_law(lab, plant, dt)
+    lab_params = _lab.lab_params(lab, plant, dt)
     C = np.ascontiguousarray(output_matrix(plant, output))
     t = np.arange(K) * dt
     if reference is None:
@@ -220,7 +260,7 @@ def _setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdmax, l
         raise ValueError(f"reference must give shape ({K}, 3, {plant.m}), got {yd.shape}")
     q0 = np.zeros(plant.n) if q0 is None else real_array("q0", q0, shape=(plant.n,))
     qd0 = np.zeros(plant.n) if qd0 is None else real_array("qd0", qd0, shape=(plant.n,))
-    law = _k.controller_law(feedback, plant.m, dt, group)
+    law = _k.law_params(feedback, C, dt, lab_params.period)
     measured = feedback is not None and feedback.mode == "measured"
     z0 = np.zeros((3, plant.m))
     z0[0] = C @ q0
@@ -231,45 +271,22 @@ def _setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdmax, l
         # same causal filter (same delay), so the feedback acts on the filtered error F(y_d - y)
         # and vanishes when the output tracks; comparing a lagged estimate with the raw
         # reference would leave a bias that the learning update accumulates trial after trial.
-        yd_fb = filtered_reference(yd, law[1][1], law[1][2], z0, group[0])
-    return dict(
-        C=C,
+        yd_fb = filtered_reference(yd, law.Ad, law.Bd, z0, lab_params.period)
+    return TrialSetup(
         t=t,
         yd=np.ascontiguousarray(yd_fb),
         yd_true=yd,
         q0=q0,
         qd0=qd0,
-        law=law,
         z0=z0,
         dt=dt,
         measured=measured,
         qmax=finite_float("qmax", qmax, positive=True),
         qdmax=finite_float("qdmax", qdmax, positive=True),
         lab=lab,
-        group=group,
+        lab_params=lab_params,
+        law=law,
     )
-
-
-def _prepare(plant, *, uff, dt, output, reference, feedback, nominal, q0, qd0, qmax, qdmax, lab=None):
-    """Checked kernel arguments of one trial, as a dict (see :func:`simulate` for the parameters)."""
-    _check_plant(plant)
-    uff = _check_uff(uff, plant.m)
-    c = _setup(
-        plant,
-        uff.shape[0],
-        dt=dt,
-        output=output,
-        reference=reference,
-        feedback=feedback,
-        q0=q0,
-        qd0=qd0,
-        qmax=qmax,
-        qdmax=qdmax,
-        lab=lab,
-    )
-    c["uff"] = uff
-    c["nominal"] = law_model(feedback, _check_nominal(plant, nominal))
-    return c
 
 
 def filtered_reference(yd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, z0: np.ndarray, period: int = 1) -> np.ndarray:
@@ -338,31 +355,28 @@ def _noise(rng, noise, K, n):
     return noise * rng.standard_normal((K, n))
 
 
-def _outputs(lead, K, n, m, nw=0) -> tuple[np.ndarray, ...]:
-    """Uninitialized record arrays ``Q, QD, QDD`` (lead + (K, n)), ``Y, YM`` (lead + (K, 3, m)),
-    ``U, UFB`` (lead + (K, m)), ``QM`` (lead + (K, n)), ``WR`` (lead + (K, nw)) and ``UA``
-    (lead + (K, m)).
+def _outputs(lead, K, n, m, nw=0) -> _k.TrialRecords:
+    """Uninitialized records of ``lead`` trials of K samples (:class:`.kernels.TrialRecords`).
 
     The loop writes every valid sample, and the rest is cut off by :func:`_wrap`.
     """
     e = np.empty
-    return (
-        e(lead + (K, n)),
-        e(lead + (K, n)),
-        e(lead + (K, n)),
-        e(lead + (K, 3, m)),
-        e(lead + (K, 3, m)),
-        e(lead + (K, m)),
-        e(lead + (K, m)),
-        e(lead + (K, n)),
-        e(lead + (K, nw)),
-        e(lead + (K, m)),
+    return _k.TrialRecords(
+        q=e(lead + (K, n)),
+        qd=e(lead + (K, n)),
+        qdd=e(lead + (K, n)),
+        y=e(lead + (K, 3, m)),
+        y_measured=e(lead + (K, 3, m)),
+        u=e(lead + (K, m)),
+        u_fb=e(lead + (K, m)),
+        q_measured=e(lead + (K, n)),
+        lab_state=e(lead + (K, nw)),
+        u_applied=e(lead + (K, m)),
     )
 
 
-def _lab_noise(rng, c, K, m):
+def _lab_noise(rng, lab: Lab | None, K, m):
     """The input noise (K, m) of a laboratory (zeros without one), drawn after the encoder noise."""
-    lab = c["lab"]
     if lab is None or lab.input_noise == 0.0:
         return np.zeros((K, m))
     return lab.input_noise * rng.standard_normal((K, m))
@@ -374,33 +388,34 @@ def _total_noise(noise, lab: Lab | None) -> float:
     return noise if lab is None or lab.encoder_noise == 0.0 else float(np.hypot(noise, lab.encoder_noise))
 
 
-def _wrap(t, Q, QD, QDD, Y, YM, U, UFB, QM, WR, status, last, noise, velocities, lab, UA=None):
+def _wrap(t, rec: _k.TrialRecords, status, last, noise, velocities, lab) -> Trial:
     """The :class:`Trial` of a finished run; the arrays are the caller's own, not copied, when it completed.
 
-    Without a laboratory the measured angles are ``Q + noise`` (``QM`` unused), with one ``QM``;
-    the applied input ``UA`` is kept when it differs from the command ``U``.
+    Without a laboratory the measured angles are ``rec.q + noise`` (``rec.q_measured`` unused),
+    with one ``rec.q_measured``; the applied input is kept when it differs from the command.
     """
+    Q, UA, U = rec.q, rec.u_applied, rec.u
     s = int(status)
     n_ok = int(last) + 1
-    ua = None if lab is None or UA is None or np.array_equal(UA[:n_ok], U[:n_ok]) else UA
+    ua = None if lab is None or np.array_equal(UA[:n_ok], U[:n_ok]) else UA
     code = _STATUS.get(s, "error")
     msg = "" if s == 0 else f"stopped at t = {t[max(n_ok - 1, 0)]:.3f} s: {_k.STATUS_MESSAGES.get(s, 'error')}"
     if n_ok == t.shape[0]:
-        qm = QM if lab is not None else Q if noise is None else Q + noise
+        qm = rec.q_measured if lab is not None else Q if noise is None else Q + noise
         return Trial(
             t=t,
             q=Q,
-            qd=QD,
-            qdd=QDD,
-            y=Y,
-            y_measured=YM,
+            qd=rec.qd,
+            qdd=rec.qdd,
+            y=rec.y,
+            y_measured=rec.y_measured,
             u=U,
-            u_fb=UFB,
+            u_fb=rec.u_fb,
             status=code,
             message=msg,
             q_measured=qm,
             velocities_measured=velocities,
-            lab_state=WR if lab is not None else None,
+            lab_state=rec.lab_state if lab is not None else None,
             u_applied=ua,
         )
     # stopped early: copies, so that the unused rest of the records is freed
@@ -408,17 +423,17 @@ def _wrap(t, Q, QD, QDD, Y, YM, U, UFB, QM, WR, status, last, noise, velocities,
     return Trial(
         t=t[:n_ok].copy(),
         q=q,
-        qd=QD[:n_ok].copy(),
-        qdd=QDD[:n_ok].copy(),
-        y=Y[:n_ok].copy(),
-        y_measured=YM[:n_ok].copy(),
+        qd=rec.qd[:n_ok].copy(),
+        qdd=rec.qdd[:n_ok].copy(),
+        y=rec.y[:n_ok].copy(),
+        y_measured=rec.y_measured[:n_ok].copy(),
         u=U[:n_ok].copy(),
-        u_fb=UFB[:n_ok].copy(),
+        u_fb=rec.u_fb[:n_ok].copy(),
         status=code,
         message=msg,
-        q_measured=QM[:n_ok].copy() if lab is not None else q if noise is None else q + noise[:n_ok],
+        q_measured=rec.q_measured[:n_ok].copy() if lab is not None else q if noise is None else q + noise[:n_ok],
         velocities_measured=velocities,
-        lab_state=WR[:n_ok].copy() if lab is not None else None,
+        lab_state=rec.lab_state[:n_ok].copy() if lab is not None else None,
         u_applied=None if ua is None else ua[:n_ok].copy(),
     )
 
@@ -479,54 +494,59 @@ def simulate(
     -------
     Trial
     """
-    c = _prepare(
+    _check_plant(plant)
+    uff = _check_uff(uff, plant.m)
+    setup = trial_setup(
         plant,
-        uff=uff,
+        uff.shape[0],
         dt=dt,
         output=output,
         reference=reference,
         feedback=feedback,
-        nominal=nominal,
         q0=q0,
         qd0=qd0,
         qmax=qmax,
         qdmax=qdmax,
         lab=lab,
     )
-    total = _total_noise(noise, c["lab"])
-    rng = _rng(seed, total + (0.0 if c["lab"] is None else c["lab"].input_noise))
-    return run_prepared(pack(plant), pack(c["nominal"]), c, c["uff"], rng, total)
+    nominal = law_model(feedback, _check_nominal(plant, nominal))
+    total = _total_noise(noise, setup.lab)
+    rng = _rng(seed, total + (0.0 if setup.lab is None else setup.lab.input_noise))
+    return run_prepared(pack(plant), pack(nominal), setup, uff, rng, total)
 
 
 def run_prepared(
-    plant_pack: tuple, nominal_pack: tuple, c: dict, uff: np.ndarray, rng: np.random.Generator | None, noise: float
+    plant_pack: PackedArm,
+    nominal_pack: PackedArm,
+    setup: TrialSetup,
+    uff: np.ndarray,
+    rng: np.random.Generator | None,
+    noise: float,
 ) -> Trial:
-    """One trial on checked arguments: ``c`` from :func:`_setup`, ``uff`` from :func:`_check_uff`.
+    """One trial on checked arguments: ``setup`` from :func:`trial_setup`, ``uff`` from :func:`_check_uff`.
 
     The one place where a single trial calls the compiled loop; :func:`simulate` and the
     simulated plant (:class:`~compliant_ilc.simulate.plant.SimulatedArm`) both come here.
     """
-    K, n, m = uff.shape[0], c["q0"].shape[0], uff.shape[1]
+    K, n, m = uff.shape[0], setup.q0.shape[0], uff.shape[1]
     W = _noise(rng, noise, K, n)
-    V = _lab_noise(rng, c, K, m)
-    w0 = _lab.lab_initial(c["group"], c["q0"], uff[0])
-    outs = _outputs((), K, n, m, w0.shape[0])
-    status, last = _k.run_trial(
-        plant_pack,
-        nominal_pack,
-        c["C"],
-        c["law"],
-        (c["q0"], c["qd0"], c["z0"], w0),
-        c["dt"],
-        uff,
-        c["yd"],
-        (W, V),
-        (c["qmax"], c["qdmax"]),
-        outs,
-    )
-    Q, QD, QDD, Y, YM, U, UFB, QM, WR, UA = outs
-    W_ = None if noise == 0.0 else W
-    return _wrap(c["t"], Q, QD, QDD, Y, YM, U, UFB, QM, WR, status, last, W_, not c["measured"], c["lab"], UA)
+    V = _lab_noise(rng, setup.lab, K, m)
+    loop, inputs, outs = kernel_arguments(plant_pack, nominal_pack, setup, uff, W, V)
+    status, last = _k.run_trial(loop, inputs, outs)
+    return _wrap(setup.t, outs, status, last, None if noise == 0.0 else W, not setup.measured, setup.lab)
+
+
+def kernel_arguments(
+    plant_pack: PackedArm, nominal_pack: PackedArm, setup: TrialSetup, uff: np.ndarray, W: np.ndarray, V: np.ndarray
+) -> tuple[_k.LoopParams, _k.TrialInputs, _k.TrialRecords]:
+    """The arguments of :func:`.kernels.run_trial` for one trial of ``setup`` with feedforward
+    ``uff`` (K, m), encoder noise ``W`` (K, n) and input noise ``V`` (K, m): the loop's
+    parameters, the trial's inputs and fresh records."""
+    K, n, m = uff.shape[0], setup.q0.shape[0], uff.shape[1]
+    w0 = _lab.lab_initial(setup.lab_params, setup.q0, uff[0])
+    loop = _k.loop_params(plant_pack, nominal_pack, setup.law, setup.lab_params, setup.dt)
+    inputs = _k.trial_inputs(setup.q0, setup.qd0, setup.z0, w0, uff, setup.yd, W, V, setup.qmax, setup.qdmax)
+    return loop, inputs, _outputs((), K, n, m, w0.shape[0])
 
 
 def simulate_batch(
@@ -594,7 +614,7 @@ def simulate_batch(
         raise ValueError(f"uff must have shape (K, m) or ({B}, K, m), got {np.shape(uff)}")
     K = uff.shape[1]
     # the reference, the output matrix and the feedback are the same for every trial: once per batch
-    c = _setup(
+    setup = trial_setup(
         p0,
         K,
         dt=dt,
@@ -607,50 +627,31 @@ def simulate_batch(
         qdmax=qdmax,
         lab=lab,
     )
-    noise = _total_noise(noise, c["lab"])
+    noise = _total_noise(noise, setup.lab)
     rngs = np.random.default_rng(seed).spawn(B)
     W = np.stack([_noise(r, noise, K, n) for r in rngs])
-    V = np.stack([_lab_noise(r, c, K, m) for r in rngs])
-    w0 = np.stack([_lab.lab_initial(c["group"], c["q0"], uff[b, 0]) for b in range(B)])
+    V = np.stack([_lab_noise(r, setup.lab, K, m) for r in rngs])
+    w0 = np.stack([_lab.lab_initial(setup.lab_params, setup.q0, uff[b, 0]) for b in range(B)])
     outs = _outputs((B,), K, n, m, w0.shape[1])
     status = np.zeros(B, dtype=np.int64)
     last = np.zeros(B, dtype=np.int64)
     each = lambda a: np.ascontiguousarray(np.broadcast_to(a, (B,) + a.shape))  # noqa: E731
+    inputs = _k.trial_inputs(
+        each(setup.q0), each(setup.qd0), each(setup.z0), w0, uff, setup.yd, W, V, setup.qmax, setup.qdmax
+    )
     _k.run_batch(
-        pack_batch(plants),
-        pack_batch(nominals),
-        c["C"],
-        c["law"],
-        (each(c["q0"]), each(c["qd0"]), each(c["z0"]), w0),
-        c["dt"],
-        uff,
-        c["yd"],
-        (W, V),
-        (c["qmax"], c["qdmax"]),
-        outs,
-        status,
-        last,
+        pack_batch(plants), pack_batch(nominals), setup.law, setup.lab_params, setup.dt, inputs, outs, status, last
     )
     # each trial gets its own time vector (the records are views of the batch's arrays)
-    Q, QD, QDD, Y, YM, U, UFB, QM, WR, UA = outs
     return [
         _wrap(
-            c["t"].copy() if b else c["t"],
-            Q[b],
-            QD[b],
-            QDD[b],
-            Y[b],
-            YM[b],
-            U[b],
-            UFB[b],
-            QM[b],
-            WR[b],
+            setup.t.copy() if b else setup.t,
+            _k.TrialRecords(*(a[b] for a in outs)),
             status[b],
             last[b],
             None if noise == 0.0 else W[b],
-            not c["measured"],
-            c["lab"],
-            UA[b],
+            not setup.measured,
+            setup.lab,
         )
         for b in range(B)
     ]
