@@ -271,6 +271,7 @@ def batch_kernel_only(plants, nominal, uff, ref, fb, w):
     try:
         from compliant_ilc.model.kernels import pack_batch
         from compliant_ilc.simulate import kernels as k
+        from compliant_ilc.simulate._groups import trial_inputs
         from compliant_ilc.simulate.trial import _outputs, trial_setup
 
         B = len(plants)
@@ -279,7 +280,7 @@ def batch_kernel_only(plants, nominal, uff, ref, fb, w):
             plants[0], K, dt=DT, output=w, reference=ref, feedback=fb, q0=None, qd0=None, qmax=100.0, qdmax=1000.0
         )
         each = lambda a: np.ascontiguousarray(np.broadcast_to(a, (B,) + a.shape))  # noqa: E731
-        inputs = k.trial_inputs(
+        inputs = trial_inputs(
             each(setup.q0),
             each(setup.qd0),
             each(setup.z0),

@@ -63,7 +63,7 @@ class ImplicitScratch(NamedTuple):
 
 
 @nb.njit(**_PIECE)
-def implicit_feedback(q, qd, uffk, E, G, ups, C, plant, fric, N, L, Dn, reuse, ufb, u, a0, ws):
+def implicit_feedback(q, qd, uffk, E, G, law, plant, fric, N, L, Dn, reuse, ufb, u, a0, ws):
     """Solve the algebraic loop of eq. (7) for the feedback ``ufb`` (m,); True if it converged.
 
     Damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), from u_fb = 0. A step that
@@ -72,14 +72,15 @@ def implicit_feedback(q, qd, uffk, E, G, ups, C, plant, fric, N, L, Dn, reuse, u
     of R (a stiff spring far from rest), it is taken as the solution. With torque input R is
     linear: the first step lands on the root and the iterates are those of plain Newton.
 
-    ``E`` (m,) is the error without the acceleration term, ``G`` (m, m) the gain, ``ups`` (3,)
-    the law's Upsilon, ``C`` (m, n) the output matrix; ``plant`` the packed plant
+    ``E`` (m,) is the error without the acceleration term, ``G`` (m, m) the gain, ``law`` the
+    law (:class:`._groups.LawParams`: its output matrix and Upsilon); ``plant`` the packed plant
     (:class:`~compliant_ilc.model.kernels.PackedArm`), ``fric`` its joint friction at the
     velocities ``qd`` (:func:`compliant_ilc.model.kernels.apply_friction`), ``L`` the Cholesky
     factor of its M(q) and ``N`` its spring-free bias. On return ``u = uffk + ufb`` and ``a0``
     holds the accelerations under ``u``. ``reuse``: ``Dn`` is the plant's C M^{-1} S (torque
     input, nominal = plant) and serves as the Jacobian's D. ``ws``: scratch (:class:`ImplicitScratch`).
     """
+    C, ups = law.C, law.gains
     f, x, Dp, J, Wm, r1 = ws.f, ws.x, ws.Dp, ws.J, ws.W, ws.r
     rhs, e1, du, step, ubest = ws.rhs, ws.e1, ws.du, ws.step, ws.ubest
     n = q.shape[0]

@@ -53,20 +53,7 @@ def lab_params(lab: Lab | None, arm: ArmParams, dt: float) -> LabParams:
     """The :class:`LabParams` of ``lab`` on ``arm`` at sample time ``dt`` [s]; None: no effect."""
     m, n = arm.m, arm.n
     if lab is None:
-        inf = np.full(m, math.inf)
-        return LabParams(
-            period=1,
-            servo_decay=0.0,
-            lo=-inf,
-            hi=inf,
-            rate_step=math.inf,
-            shaped=False,
-            servo=False,
-            delay=0,
-            encoder_step=0.0,
-            friction=Friction(np.empty(0), np.empty(0), 1.0),
-            noisy=False,
-        )
+        lab = Lab()  # every field at its default: no effect
     period = lab.samples("controller_period", dt) if lab.controller_period > 0.0 else 1
     delay = lab.samples("delay", dt)
     lo, hi = lab.input_range(arm.input)
@@ -74,11 +61,10 @@ def lab_params(lab: Lab | None, arm: ArmParams, dt: float) -> LabParams:
     limited = math.isfinite(lo) or math.isfinite(hi)
     noisy = lab.input_noise > 0.0
     fc, fv = lab.friction(n)
-    friction = (
-        Friction(fc, fv, float(lab.friction_velocity))
-        if np.any(fc) or np.any(fv)
-        else Friction(np.empty(0), np.empty(0), 1.0)
-    )
+    frictionless = not (np.any(fc) or np.any(fv))
+    if frictionless:
+        fc, fv = np.empty(0), np.empty(0)  # empty arrays: no friction term in the RK4 stages
+    friction = Friction(fc, fv, 1.0 if frictionless else float(lab.friction_velocity))
     return LabParams(
         period=int(period),
         servo_decay=float(math.exp(-lab.servo_bandwidth * dt)),

@@ -44,6 +44,7 @@ from ..model.mjcf import to_mjcf
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab
+from . import _groups as _g
 from . import _lab
 from . import kernels as _k
 from .plant import SimulatedArm
@@ -226,7 +227,7 @@ class MujocoArm(SimulatedArm):
         Q, QD, QDD, QM = np.empty((K, n)), np.empty((K, n)), np.empty((K, n)), np.empty((K, n))
         YM, U, UFB, WR = np.empty((K, 3, m)), np.empty((K, m)), np.empty((K, m)), np.empty((K, nw))
         UA = np.empty((K, m))
-        loop = _k.loop_params(*self._packs, setup.law, setup.lab_params, setup.dt)
+        loop = _g.loop_params(*self._packs, setup.law, setup.lab_params, setup.dt)
         yd, qmax, qdmax = setup.yd, setup.qmax, setup.qdmax
         q, qd, z = setup.q0.copy(), setup.qd0.copy(), setup.z0.copy()
         qn, qdn, zn, wn = np.empty(n), np.empty(n), np.empty((3, m)), np.empty(nw)
@@ -234,9 +235,9 @@ class MujocoArm(SimulatedArm):
         uk, ydk, vk, ym = np.empty(m), np.empty((3, m)), np.empty(m), np.empty((3, m))
         u, ufb = np.empty(m), np.empty(m)
         # the argument groups of the sample, built once: the loop refills their arrays
-        state, nxt = _k.LoopState(q, qd, z, w), _k.LoopState(qn, qdn, zn, wn)
-        inputs, outs = _k.SampleInputs(qm, uk, ydk, vk), _k.SampleOutputs(u, ufb, qdd, ym, qc)
-        work = _k.sample_work(n, m)
+        state, nxt = _g.LoopState(q, qd, z, w), _g.LoopState(qn, qdn, zn, wn)
+        inputs, outs = _g.SampleInputs(qm, uk, ydk, vk), _g.SampleOutputs(u, ufb, qdd, ym, qc)
+        work = _g.sample_work(n, m)
         shaped = bool(setup.lab_params.shaped)
         ucmd = work.command  # the command before the servo, written by the sample when the laboratory shapes it
         sample = _k.closed_loop_sample

@@ -20,6 +20,7 @@ from ..model.kernels import pack
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab, as_lab
+from . import _groups as _g
 from . import _lab
 from . import kernels as _sk
 from ._parallel import in_parallel
@@ -29,7 +30,7 @@ __all__ = ["SampledLoop"]
 
 
 def _array(a, shape=None) -> np.ndarray:
-    a = _sk.c_float(a)  # one array type for the compiled drivers (see c_float)
+    a = _g.c_float(a)  # one array type for the compiled drivers (see c_float)
     return a if shape is None else a.reshape(shape)
 
 
@@ -83,9 +84,9 @@ class SampledLoop:
         model = law_model(feedback, self.nominal)
         if getattr(self, "_law_model", None) is not model:
             self._law_model, self.pn = model, pack(model)
-        self.law = _sk.law_params(feedback, self.C, self.dt, self.lab_params.period)
+        self.law = _g.law_params(feedback, self.C, self.dt, self.lab_params.period)
         self.Ad, self.Bd = self.law.Ad, self.law.Bd
-        self.loop = _sk.loop_params(self.pp, self.pn, self.law, self.lab_params, self.dt)
+        self.loop = _g.loop_params(self.pp, self.pn, self.law, self.lab_params, self.dt)
         n, m = self.plant.n, self.plant.m
         self.nx = 2 * n + (3 * m if self.measured else 0) + _lab.lab_exposed(self.lab_params, n, m)
 
@@ -100,14 +101,14 @@ class SampledLoop:
     @property
     def measured(self) -> bool:
         """The feedback estimates the output's derivatives by its filter, whose state is then part of x."""
-        return self.law.mode == _sk.MODE_MEASURED
+        return self.law.mode == _g.MODE_MEASURED
 
-    def _path(self, Q, QD, Z, W, UFF, YD) -> _sk.Trajectory:
+    def _path(self, Q, QD, Z, W, UFF, YD) -> _g.Trajectory:
         """The recorded states ``Q`` (K, n) and the rest as the compiled drivers take them."""
         K, n = Q.shape
         m = self.plant.m
         W = self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W)
-        return _sk.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
+        return _g.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
 
     def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
@@ -156,7 +157,7 @@ class SampledLoop:
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))
         entry = _sk.LINEARIZE_ENTRIES[_sk.pinned_sizes(n, m)]
-        args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), _sk.Jacobians(F, G))
+        args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), _g.Jacobians(F, G))
         fail = np.array(
             in_parallel(entry, [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk) for c in range(nchunk)])
         )
@@ -199,7 +200,7 @@ class SampledLoop:
         DUDQ = np.empty((K if step > 0.0 else 0, m, n))
         status = np.empty(K, dtype=np.int64)
         entry = _sk.FEEDBACK_ENTRIES[_sk.pinned_sizes(n, m)]
-        entry(self.loop, self._path(Q, QD, Z, W, UFF, YD), float(step), _sk.LawRecords(U, UFB, DUDQ, status))
+        entry(self.loop, self._path(Q, QD, Z, W, UFF, YD), float(step), _g.LawRecords(U, UFB, DUDQ, status))
         return U, UFB, DUDQ, status
 
     def stiffness_along(self, Q, QD, Z, UFF, YD, *, step: float = 1e-6):

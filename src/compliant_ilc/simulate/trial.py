@@ -15,6 +15,7 @@ from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.lab import Lab, as_lab
 from ..system.output import output_matrix
+from . import _groups as _g
 from . import _lab
 from . import kernels as _k
 from .record import Record
@@ -205,7 +206,7 @@ class TrialSetup(NamedTuple):
     """Everything of a trial that depends on the plant only through n and m (shared by a batch).
 
     Built only by :func:`trial_setup`; what the compiled loop reads of it goes into
-    :func:`.kernels.loop_params` and :func:`.kernels.trial_inputs`.
+    :func:`._groups.loop_params` and :func:`._groups.trial_inputs`.
     """
 
     t: np.ndarray
@@ -232,7 +233,7 @@ class TrialSetup(NamedTuple):
     """The laboratory (None: ideal)."""
     lab_params: _lab.LabParams
     """The laboratory as the compiled sample reads it."""
-    law: _k.LawParams
+    law: _g.LawParams
     """The controller's law, with the output matrix."""
 
     @property
@@ -260,7 +261,7 @@ def trial_setup(plant, K, *, dt, output, reference, feedback, q0, qd0, qmax, qdm
         raise ValueError(f"reference must give shape ({K}, 3, {plant.m}), got {yd.shape}")
     q0 = np.zeros(plant.n) if q0 is None else real_array("q0", q0, shape=(plant.n,))
     qd0 = np.zeros(plant.n) if qd0 is None else real_array("qd0", qd0, shape=(plant.n,))
-    law = _k.law_params(feedback, C, dt, lab_params.period)
+    law = _g.law_params(feedback, C, dt, lab_params.period)
     measured = feedback is not None and feedback.mode == "measured"
     z0 = np.zeros((3, plant.m))
     z0[0] = C @ q0
@@ -355,13 +356,13 @@ def _noise(rng, noise, K, n):
     return noise * rng.standard_normal((K, n))
 
 
-def _outputs(lead, K, n, m, nw=0) -> _k.TrialRecords:
-    """Uninitialized records of ``lead`` trials of K samples (:class:`.kernels.TrialRecords`).
+def _outputs(lead, K, n, m, nw=0) -> _g.TrialRecords:
+    """Uninitialized records of ``lead`` trials of K samples (:class:`._groups.TrialRecords`).
 
     The loop writes every valid sample, and the rest is cut off by :func:`_wrap`.
     """
     e = np.empty
-    return _k.TrialRecords(
+    return _g.TrialRecords(
         q=e(lead + (K, n)),
         qd=e(lead + (K, n)),
         qdd=e(lead + (K, n)),
@@ -388,7 +389,7 @@ def _total_noise(noise, lab: Lab | None) -> float:
     return noise if lab is None or lab.encoder_noise == 0.0 else float(np.hypot(noise, lab.encoder_noise))
 
 
-def _wrap(t, rec: _k.TrialRecords, status, last, noise, velocities, lab) -> Trial:
+def _wrap(t, rec: _g.TrialRecords, status, last, noise, velocities, lab) -> Trial:
     """The :class:`Trial` of a finished run; the arrays are the caller's own, not copied, when it completed.
 
     Without a laboratory the measured angles are ``rec.q + noise`` (``rec.q_measured`` unused),
@@ -538,14 +539,14 @@ def run_prepared(
 
 def kernel_arguments(
     plant_pack: PackedArm, nominal_pack: PackedArm, setup: TrialSetup, uff: np.ndarray, W: np.ndarray, V: np.ndarray
-) -> tuple[_k.LoopParams, _k.TrialInputs, _k.TrialRecords]:
+) -> tuple[_g.LoopParams, _g.TrialInputs, _g.TrialRecords]:
     """The arguments of :func:`.kernels.run_trial` for one trial of ``setup`` with feedforward
     ``uff`` (K, m), encoder noise ``W`` (K, n) and input noise ``V`` (K, m): the loop's
     parameters, the trial's inputs and fresh records."""
     K, n, m = uff.shape[0], setup.q0.shape[0], uff.shape[1]
     w0 = _lab.lab_initial(setup.lab_params, setup.q0, uff[0])
-    loop = _k.loop_params(plant_pack, nominal_pack, setup.law, setup.lab_params, setup.dt)
-    inputs = _k.trial_inputs(setup.q0, setup.qd0, setup.z0, w0, uff, setup.yd, W, V, setup.qmax, setup.qdmax)
+    loop = _g.loop_params(plant_pack, nominal_pack, setup.law, setup.lab_params, setup.dt)
+    inputs = _g.trial_inputs(setup.q0, setup.qd0, setup.z0, w0, uff, setup.yd, W, V, setup.qmax, setup.qdmax)
     return loop, inputs, _outputs((), K, n, m, w0.shape[0])
 
 
@@ -636,7 +637,7 @@ def simulate_batch(
     status = np.zeros(B, dtype=np.int64)
     last = np.zeros(B, dtype=np.int64)
     each = lambda a: np.ascontiguousarray(np.broadcast_to(a, (B,) + a.shape))  # noqa: E731
-    inputs = _k.trial_inputs(
+    inputs = _g.trial_inputs(
         each(setup.q0), each(setup.qd0), each(setup.z0), w0, uff, setup.yd, W, V, setup.qmax, setup.qdmax
     )
     _k.run_batch(
@@ -646,7 +647,7 @@ def simulate_batch(
     return [
         _wrap(
             setup.t.copy() if b else setup.t,
-            _k.TrialRecords(*(a[b] for a in outs)),
+            _g.TrialRecords(*(a[b] for a in outs)),
             status[b],
             last[b],
             None if noise == 0.0 else W[b],
