@@ -239,7 +239,10 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
     (d / CHECKPOINT).write_bytes(blob[: len(blob) // 2])
     code, _, err = run(["swingup", "--resume", str(d)])
     assert code == 2 and "damaged" in one_error_line(err)
-    (d / CHECKPOINT).write_bytes(pickle.dumps({"format": 1}))
+    (d / CHECKPOINT).write_bytes(pickle.dumps({"format": 2}))
+    code, _, err = run(["swingup", "--resume", str(d)])
+    assert code == 2 and "not a checkpoint" in one_error_line(err) and "pickled" in one_error_line(err)
+    atomic_savez(d / CHECKPOINT, state=np.array(json.dumps({"format": 2})))
     code, _, err = run(["swingup", "--resume", str(d)])
     assert code == 2 and "not a checkpoint" in one_error_line(err)
 

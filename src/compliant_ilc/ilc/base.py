@@ -2,10 +2,11 @@
 
 Every learning law implements :class:`Learner`: ``feedforward()`` gives the input of the next
 trial, ``update(record)`` learns from the record of the trial just run, and ``options`` is a
-frozen dataclass of its settings. A law registers under a name with :func:`register`,
-together with the function that builds it (and its in-trial feedback) for a
-:class:`Problem`; :func:`compliant_ilc.swing_up`, the command line, the reproduction and
-campaigns pick laws by that name. A new law is one new module that calls :func:`register`
+frozen dataclass of its settings; a learner whose runs can be resumed from a run directory also
+implements :class:`Resumable` (``state()`` and ``restore(scalars, arrays)``). A law registers
+under a name with :func:`register`, together with the function that builds it (and its
+in-trial feedback) for a :class:`Problem`; :func:`compliant_ilc.swing_up`, the command line,
+the reproduction and campaigns pick laws by that name. A new law is one new module that calls :func:`register`
 (imported by :mod:`compliant_ilc.ilc`).
 """
 
@@ -27,6 +28,7 @@ from ..system.lab import Lab
 __all__ = [
     "Learner",
     "Method",
+    "Resumable",
     "Problem",
     "Setup",
     "get_method",
@@ -56,6 +58,28 @@ class Learner(Protocol):
 
     def update(self, record: Record) -> None:
         """Learn from the record of the trial just run (measured positions, the command sent, ...)."""
+        ...
+
+
+@runtime_checkable
+class Resumable(Protocol):
+    """A learner (or plant) whose state between trials a checkpoint can hold without pickling it.
+
+    ``state()`` gives what changed since the object was built, as ``(scalars, arrays)``: a dict
+    of JSON data and a dict of numeric numpy arrays (no objects, no code). ``restore(scalars,
+    arrays)``, on an object built again for the same problem (the same spec's phases), sets
+    that state back, so the next trials give the numbers of a run that was not stopped; it
+    raises ValueError for a state that is damaged or not one of its own. The package's
+    learners and simulated plants implement it; a learner without it runs as before, but the
+    run directory cannot checkpoint its runs (:meth:`~compliant_ilc.ilc.store.RunDirectory.checkpoint`).
+    """
+
+    def state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """``(scalars, arrays)``: the state since construction (JSON data; named numeric arrays)."""
+        ...
+
+    def restore(self, scalars: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        """Set the state of :meth:`state` back (ValueError when it is damaged or foreign)."""
         ...
 
 

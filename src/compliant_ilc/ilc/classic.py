@@ -52,6 +52,7 @@ from ..simulate.record import Record, as_record
 from ..simulate.sensitivity import SampledLoop
 from ..simulate.trial import filtered_reference
 from ..system.feedback import Feedback
+from . import _state
 from .base import Problem, Setup, register
 from .lifted import clip_input
 from .norm_optimal import FEEDBACK_CHOICES, NormOptimalOptions, _choose_feedback
@@ -594,6 +595,23 @@ class ClassicLearner:
             self.clipped.append(frac)
         self.iteration += 1
         self.history.append(rec)
+
+    # ------------------------------------------------------------------ checkpoint
+    def state(self) -> tuple[dict, dict]:
+        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`): the feedforward and the updates' records."""
+        scalars = dict(iteration=self.iteration, clipped=list(self.clipped), history=[dict(h) for h in self.history])
+        return scalars, dict(u_ff=self.u_ff)
+
+    def restore(self, scalars: dict, arrays: dict) -> None:
+        """Set the :meth:`state` of a learner built for the same problem back (ValueError when foreign)."""
+        owner = f"the {self.law} learner's state"
+        _state.keys(owner, scalars, ("iteration", "clipped", "history"))
+        _state.keys(owner + " (arrays)", arrays, ("u_ff",))
+        u_ff = _state.array(owner, arrays, "u_ff", self.u_ff.shape)
+        iteration = _state.integer(f"{owner}: iteration", scalars["iteration"])
+        clipped = _state.float_list(f"{owner}: clipped", scalars["clipped"])
+        history = _state.scalar_dicts(f"{owner}: history", scalars["history"])
+        self.u_ff, self.iteration, self.clipped, self.history = u_ff.copy(), iteration, clipped, history
 
 
 # ---------------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ simulated trials of the nominal model (a warm start that uses no plant trial).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -38,17 +39,38 @@ from ..simulate.sensitivity import SampledLoop
 from ..simulate.trial import filtered_reference, simulate
 from ..system.feedback import Feedback, paper_feedback
 from ..system.lab import Lab
+from . import _state
 from .base import Problem, Setup, register
 from .lifted import _lifted, _trust_step, clip_input, limit_rows
 from .norm_options import FEEDBACK_CHOICES, NormOptimalOptions
 from .paper import smoothed_derivatives
-from .refine import ModelRefiner, refine_model, replan
+from .refine import ModelRefiner, refine_model, replan, use_model
 
 __all__ = ["FEEDBACK_CHOICES", "NormOptimalOptions", "NormOptimalLearner", "build_norm_optimal"]
 
 #: The longest measurement delay [samples] the model loop of the update includes (its state holds
 #: n joint angles per delayed sample; a longer delay is left out of the model, with a note).
 MODEL_DELAY_SAMPLES = 5
+
+#: The scalars of :meth:`NormOptimalLearner.state`.
+_STATE_KEYS = (
+    "iteration",
+    "radius",
+    "clipped",
+    "history",
+    "warm_history",
+    "warm_trials",
+    "rewarm_trials",
+    "rewarm_due",
+    "stalled",
+    "notes",
+    "pending",
+    "last_step",
+    "nominal",
+    "best",
+    "best_record",
+    "refiner",
+)
 
 # ---------------------------------------------------------------------------------------------
 # options and learner
@@ -529,6 +551,107 @@ class NormOptimalLearner:
         rec["step"] = step
         if changed and self._rewarm_due:
             self._rewarm()
+
+    # ------------------------------------------------------------------ checkpoint
+    def state(self) -> tuple[dict, dict]:
+        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`).
+
+        The feedforward, the step control (trust radius, best trial and its linearized model,
+        pending step), the records of the updates and of the warm start, the notes, the refined
+        model and the refiner's records. The warm start's result is part of it: a rebuilt learner
+        warm-starts again (the same numbers, deterministically) and this state then replaces it.
+        """
+        scalars: dict = dict(
+            iteration=self.iteration,
+            radius=self.radius,
+            clipped=list(self.clipped),
+            history=copy.deepcopy(self.history),
+            warm_history=copy.deepcopy(self.warm_history),
+            warm_trials=self.warm_trials,
+            rewarm_trials=self.rewarm_trials,
+            rewarm_due=bool(self._rewarm_due),
+            stalled=bool(self._stalled),
+            notes=list(self.notes),
+            pending=None if self._pending is None else dict(self._pending),
+            last_step=getattr(self, "_last_step", None),
+            nominal=None if self.nominal is self._gamma_model else self.nominal.to_dict(),
+            best=None if self._best is None else dict(cost=self._best.cost, rms=self._best.rms),
+            best_record=None,
+            refiner=None,
+        )
+        arrays: dict = dict(u_ff=self.u_ff)
+        if self._best is not None:
+            b = self._best
+            arrays.update({"best.u_ff": b.u_ff, "best.H": b.H, "best.Hobj": b.Hobj, "best.g": b.g})
+        if self._best_record is not None:
+            scalars["best_record"], rec = _state.record_state(self._best_record)
+            arrays.update(_state.prefixed(rec, "best_record"))
+        if self.refiner is not None:
+            scalars["refiner"], ref = self.refiner.state()
+            arrays.update(_state.prefixed(ref, "refiner"))
+        return scalars, arrays
+
+    def restore(self, scalars: dict, arrays: dict) -> None:
+        """Set the :meth:`state` of a learner built for the same problem back (ValueError when foreign)."""
+        owner = "the norm-optimal learner's state"
+        _state.keys(owner, scalars, _STATE_KEYS)
+        K, m = self.u_ff.shape
+        nt = self.n_coefficients
+        u_ff = _state.array(owner, arrays, "u_ff", (K, m))
+        best = None
+        if scalars["best"] is not None:
+            b = _state.keys(f"{owner}: best", scalars["best"], ("cost", "rms"))
+            best = _Base(
+                u_ff=_state.array(owner, arrays, "best.u_ff", (K, m)).copy(),
+                cost=float(_state.number(f"{owner}: best cost", b["cost"])),  # type: ignore[arg-type]
+                H=_state.array(owner, arrays, "best.H", (nt, nt)).copy(),
+                Hobj=_state.array(owner, arrays, "best.Hobj", (nt, nt)).copy(),
+                g=_state.array(owner, arrays, "best.g", (nt,)).copy(),
+                rms=float(_state.number(f"{owner}: best rms", b["rms"])),  # type: ignore[arg-type]
+            )
+        n = self.nominal.n
+        rec = None
+        if scalars["best_record"] is not None:
+            rec = _state.record_from_state(
+                f"{owner}: best record", scalars["best_record"], _state.sub(arrays, "best_record"), n=n, m=m
+            )
+        allowed = {"u_ff"} | ({"best.u_ff", "best.H", "best.Hobj", "best.g"} if best is not None else set())
+        extra = sorted(k for k in arrays if k not in allowed and not k.startswith(("best_record.", "refiner.")))
+        if extra:
+            raise ValueError(f"{owner}: unexpected array {extra[0]!r}")
+        if (scalars["refiner"] is None) != (self.refiner is None):
+            raise ValueError(
+                f"{owner}: {'a' if self.refiner is None else 'no'} model refiner where the options say otherwise"
+            )
+        if self.refiner is not None:
+            self.refiner.restore(scalars["refiner"], _state.sub(arrays, "refiner"))
+        pending = scalars["pending"]
+        if pending is not None:
+            p = _state.keys(f"{owner}: pending", pending, ("pred", "step"))
+            pending = {k: _state.number(f"{owner}: pending {k}", v) for k, v in p.items()}
+        if scalars["nominal"] is not None:
+            arm = ArmParams.from_dict(scalars["nominal"], f"{owner}: nominal")
+            if (arm.n, arm.m) != (n, m):
+                raise ValueError(
+                    f"{owner}: its nominal has {arm.n} links and {arm.m} inputs, the learner's {n} and {m}"
+                )
+            use_model(self, arm)
+        self.u_ff = u_ff.copy()
+        self._best, self._best_record, self._pending = best, rec, pending
+        self.iteration = _state.integer(f"{owner}: iteration", scalars["iteration"])
+        self.radius = float(_state.number(f"{owner}: radius", scalars["radius"]))  # type: ignore[arg-type]
+        self.clipped = _state.float_list(f"{owner}: clipped", scalars["clipped"])
+        self.history = _state.scalar_dicts(f"{owner}: history", scalars["history"])
+        self.warm_history = _state.scalar_dicts(f"{owner}: warm_history", scalars["warm_history"])
+        self.warm_trials = _state.integer(f"{owner}: warm_trials", scalars["warm_trials"])
+        self.rewarm_trials = _state.integer(f"{owner}: rewarm_trials", scalars["rewarm_trials"])
+        self._rewarm_due = _state.flag(f"{owner}: rewarm_due", scalars["rewarm_due"])
+        self._stalled = _state.flag(f"{owner}: stalled", scalars["stalled"])
+        self.notes = _state.strings(f"{owner}: notes", scalars["notes"])
+        if scalars["last_step"] is not None:
+            self._last_step = float(_state.number(f"{owner}: last_step", scalars["last_step"]))  # type: ignore[arg-type]
+        elif hasattr(self, "_last_step"):
+            del self._last_step
 
     # ------------------------------------------------------------------ model refinement
     @property

@@ -26,6 +26,7 @@ from ..model.kernels import decoupling_many, pack
 from ..model.params import ArmParams
 from ..simulate.record import Record, as_record
 from ..system.feedback import GAIN_RULES, paper_feedback
+from . import _state
 from .base import Problem, Setup, options_from, register
 from .lifted import clip_input
 
@@ -271,6 +272,22 @@ class PaperLearner:
     def feedforward(self) -> np.ndarray:
         """The feedforward input to apply in the next trial, shape (K, m)."""
         return self.u_ff.copy()
+
+    # ------------------------------------------------------------------ checkpoint
+    def state(self) -> tuple[dict, dict]:
+        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`): the feedforward, the updates, phi_2."""
+        return dict(iteration=self.iteration, clipped=list(self.clipped), phi2=self._phi2), dict(u_ff=self.u_ff)
+
+    def restore(self, scalars: dict, arrays: dict) -> None:
+        """Set the :meth:`state` of a learner built for the same problem back (ValueError when foreign)."""
+        owner = "the paper learner's state"
+        _state.keys(owner, scalars, ("iteration", "clipped", "phi2"))
+        _state.keys(owner + " (arrays)", arrays, ("u_ff",))
+        u_ff = _state.array(owner, arrays, "u_ff", self.u_ff.shape)
+        iteration = _state.integer(f"{owner}: iteration", scalars["iteration"])
+        clipped = _state.float_list(f"{owner}: clipped", scalars["clipped"])
+        phi2 = _state.number(f"{owner}: phi2", scalars["phi2"], optional=True)
+        self.u_ff, self.iteration, self.clipped, self._phi2 = u_ff.copy(), iteration, clipped, phi2
 
 
 @register(

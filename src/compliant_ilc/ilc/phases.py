@@ -48,6 +48,7 @@ __all__ = [
     "build_plant",
     "check_run_size",
     "design_run",
+    "learning_run",
     "run_phase",
     "swing_up",
 ]
@@ -366,6 +367,16 @@ def run_phase(
 ) -> LearningResult:
     """Phase 4: the trials of ``plant`` and the learner's updates; the result (``elapsed``: the set-up's seconds)."""
     cb = callbacks if callbacks is not None else Callbacks()
+    run = learning_run(spec, design, controller, plant)
+    run.elapsed = elapsed
+    return resume_learning(run, progress=cb.progress, on_trial=cb.on_trial)
+
+
+def learning_run(spec: SwingUpSpec, design: Design, controller: Controller, plant: Plant) -> LearningRun:
+    """The :class:`~compliant_ilc.ilc.run.LearningRun` of the phases before any trial (what :func:`run_phase` runs).
+
+    Its ``origin`` is the spec's dict, from which a run directory's checkpoint rebuilds it.
+    """
     config = spec.to_dict()
     setup = controller.setup
     run = LearningRun(
@@ -385,10 +396,10 @@ def run_phase(
         design=dict(design.to_dict(), feedback=feedback_dict(setup.feedback)),
         method=spec.learning.method,
         keep=spec.run.keep_trials,
+        origin=config,
     )
     run.report = controller.report
-    run.elapsed = elapsed
-    return resume_learning(run, progress=cb.progress, on_trial=cb.on_trial)
+    return run
 
 
 def swing_up(

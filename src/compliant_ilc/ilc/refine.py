@@ -10,6 +10,7 @@ whatever model this holds.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections import deque
@@ -20,8 +21,9 @@ from ..analysis.identification import identify, parameter_names
 from ..model.params import ArmParams
 from ..simulate.record import Record
 from ..simulate.sensitivity import SampledLoop
+from . import _state
 
-__all__ = ["EXACT_RMS", "REFINE_CHOICES", "ModelRefiner", "refine_model", "replan"]
+__all__ = ["EXACT_RMS", "REFINE_CHOICES", "ModelRefiner", "refine_model", "replan", "use_model"]
 
 #: Below this residual RMS [rad] a model explains noise-free records to round-off: it is kept.
 EXACT_RMS = 1e-9
@@ -124,6 +126,46 @@ class ModelRefiner:
         self.estimates.append(entry)
         return accepted
 
+    # ------------------------------------------------------------------ checkpoint
+    def state(self) -> tuple[dict, dict]:
+        """What the fits changed (:class:`~compliant_ilc.ilc.base.Resumable`): estimate, records kept, log."""
+        records = [_state.record_state(r) for r in self._records]
+        scalars = dict(
+            arm=None if self.arm is self.nominal else self.arm.to_dict(),
+            estimates=copy.deepcopy(self.estimates),
+            records=[sc for sc, _ in records],
+        )
+        arrays = dict(std=self._std)
+        for i, (_, arr) in enumerate(records):
+            arrays.update(_state.prefixed(arr, f"record{i}"))
+        return scalars, arrays
+
+    def restore(self, scalars: dict, arrays: dict) -> None:
+        """Set the :meth:`state` of a refiner built from the same model back (ValueError when foreign)."""
+        owner = "the model refiner's state"
+        _state.keys(owner, scalars, ("arm", "estimates", "records"))
+        arm = self.nominal if scalars["arm"] is None else ArmParams.from_dict(scalars["arm"], f"{owner}: arm")
+        if (arm.n, arm.m) != (self.nominal.n, self.nominal.m):
+            raise ValueError(f"{owner}: its model has {arm.n} links and {arm.m} inputs, the learner's {self.nominal.n}")
+        std = _state.array(owner, arrays, "std", (len(self.names),))
+        records = scalars["records"]
+        if not isinstance(records, list) or len(records) > (self._records.maxlen or 0):
+            raise ValueError(f"{owner}: records must be a list of at most {self._records.maxlen} trials")
+        prefixes = tuple(f"record{i}." for i in range(len(records)))
+        extra = sorted(k for k in arrays if k != "std" and not k.startswith(prefixes))
+        if extra:
+            raise ValueError(f"{owner}: unexpected array {extra[0]!r}")
+        kept = [
+            _state.record_from_state(
+                f"{owner}: record {i}", sc, _state.sub(arrays, f"record{i}"), n=self.nominal.n, m=self.nominal.m
+            )
+            for i, sc in enumerate(records)
+        ]
+        self.arm, self._std = arm, std.copy()
+        self._records.clear()
+        self._records.extend(kept)  # type: ignore[arg-type]
+        self.estimates = _state.scalar_dicts(f"{owner}: estimates", scalars["estimates"])
+
 
 def refine_model(learner, record: Record) -> bool:
     """The norm-optimal learner's refit after a plant trial; True when its model changed.
@@ -149,12 +191,18 @@ def refine_model(learner, record: Record) -> bool:
     # a model that explains the trials much better than the one the feedforward was planned on:
     # plan again on it (the warm start's model trials) before the next plant trial
     learner._rewarm_due = o.refine_warm and last["residual_rms"] < 0.5 * last["previous_rms"]
-    learner.nominal = refiner.arm
-    old = learner._loop
-    learner._loop = SampledLoop(
-        learner.nominal, learner._gamma_model, learner.C, old.feedback, learner.dt, **_loop_extras(old)
-    )
+    use_model(learner, refiner.arm)
     return True
+
+
+def use_model(learner, arm: ArmParams) -> None:
+    """Make ``arm`` the norm-optimal learner's nominal and linearize its sampled loop with it.
+
+    The feedback's Gamma keeps the controller's model, which the plant's feedback uses.
+    """
+    learner.nominal = arm
+    old = learner._loop
+    learner._loop = SampledLoop(arm, learner._gamma_model, learner.C, old.feedback, learner.dt, **_loop_extras(old))
 
 
 def _loop_extras(loop) -> dict:

@@ -10,6 +10,7 @@ same numbers as the run that was not stopped. Ctrl-C during :meth:`LearningRun.r
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable
@@ -24,6 +25,7 @@ from ..simulate.plant import Plant, SimulatedArm
 from ..simulate.record import as_record
 from ..simulate.trial import Trial
 from ..system.feedback import Feedback
+from . import _state
 from .base import Learner
 from .result import LearningResult
 
@@ -33,6 +35,9 @@ __all__ = ["KEEP_TRIALS", "LearningInterrupted", "LearningRun"]
 #: ``"auto"``: all when ``iterations`` trials of the first one's size fit in
 #: :data:`~compliant_ilc._limits.TRIAL_BUDGET` (256 MiB), else the ends.
 KEEP_TRIALS = ("auto", "all", "ends")
+
+#: The records a run keeps per iteration (lists of floats).
+_PER_ITERATION = ("rms", "rms_hold", "max_u", "share", "saturation")
 
 
 class LearningInterrupted(KeyboardInterrupt):
@@ -80,6 +85,9 @@ class LearningRun:
         Wall time spent so far [s], over every resumption.
     report : AnalysisReport or None
         The pre-run analysis, used to explain a divergence.
+    origin : dict or None
+        The spec the run was built from (:meth:`SwingUpSpec.to_dict`, at its first length), from
+        which a checkpoint rebuilds it; None for a run built by hand (:func:`run_learning`).
     """
 
     def __init__(
@@ -101,6 +109,7 @@ class LearningRun:
         method: str,
         keep: str = "all",
         design: dict | None = None,
+        origin: dict | None = None,
     ):
         self.plant = plant
         self.learner = learner
@@ -109,6 +118,7 @@ class LearningRun:
         self.settle, self.divergence_factor = float(settle), float(divergence_factor)
         self.diagnostics, self.config, self.method = list(diagnostics), dict(config), method
         self.design = dict(design or {})
+        self.origin = None if origin is None else copy.deepcopy(origin)
         self.keep = choice("keep_trials", keep, KEEP_TRIALS)
         self._keep_asked = self.keep  # "auto" is resolved at the first trial, and again by extend()
         self._learned = 0  # the last trial the learner has learned from
@@ -280,6 +290,101 @@ class LearningRun:
             and isinstance(last, Trial)
         ):
             self.continuation = self.plant.continuation(last.u[-1], self.settle, q0=last.q[-1], qd0=last.qd[-1])
+
+    # ------------------------------------------------------------------ checkpoint
+    def state(self) -> tuple[dict, dict]:
+        """The run's progress as JSON data and arrays: its records per iteration, status and counters.
+
+        Not the learner, the plant, the kept trials or the continuation (each has its own state),
+        nor what the run was built with (rebuilt from :attr:`origin`).
+        """
+        scalars = dict(
+            iterations=self.iterations,
+            keep=self.keep,
+            keep_asked=self._keep_asked,
+            learned=self._learned,
+            extended=self._extended,
+            done=self.done,
+            finished=self.finished,
+            status=self.status,
+            reason=self.reason,
+            continued=self._continued,
+            elapsed=self.elapsed,
+            dt=self.dt,
+            trial_iterations=list(self.trial_iterations),
+            diagnostics=list(self.diagnostics),
+        )
+        n = self.nominal.n
+        arrays = {k: np.asarray(getattr(self, k), dtype=float) for k in _PER_ITERATION}
+        arrays.update(
+            final_q=np.asarray(self.final_q, dtype=float).reshape(-1, n),
+            final_qd=np.asarray(self.final_qd, dtype=float).reshape(-1, n),
+        )
+        if self.t is not None:
+            arrays.update(t=self.t, in_track=self._in_track)
+        return scalars, arrays
+
+    def restore(self, scalars: dict, arrays: dict, *, trials: list, continuation: Trial | None) -> None:
+        """Set the :meth:`state` of a run built alike back, with its kept ``trials`` and ``continuation``.
+
+        Raises
+        ------
+        ValueError
+            When the state is damaged or not one of such a run (keys, types, lengths, shapes).
+        """
+        owner = "the run's state"
+        _state.keys(owner, scalars, self.state()[0].keys())
+        S = dict(scalars)
+        iterations = _state.integer(f"{owner}: iterations", S["iterations"], minimum=1)
+        done = _state.integer(f"{owner}: done", S["done"])
+        learned = _state.integer(f"{owner}: learned", S["learned"])
+        if done > iterations + 1 or learned > done:
+            raise ValueError(
+                f"{owner}: {done} trials done and {learned} learned from do not fit {iterations} iterations"
+            )
+        keep, asked = S["keep"], S["keep_asked"]
+        if keep not in KEEP_TRIALS or asked not in KEEP_TRIALS:
+            raise ValueError(f"{owner}: keep must be one of {', '.join(KEEP_TRIALS)}, got {keep!r}")
+        if S["status"] not in ("ok", "diverged") or not isinstance(S["reason"], str):
+            raise ValueError(f"{owner}: status {S['status']!r} is not ok or diverged")
+        kept = S["trial_iterations"]
+        if not isinstance(kept, list) or len(kept) != len(trials):
+            raise ValueError(f"{owner}: trial_iterations must list the {len(trials)} trials kept")
+        kept = [_state.integer(f"{owner}: trial_iterations", j, minimum=1) for j in kept]
+        n = self.nominal.n
+        per = {k: _state.array(owner, arrays, k, (None,)) for k in _PER_ITERATION if k != "saturation"}
+        J = per["rms"].shape[0]
+        if any(a.shape[0] != J for a in per.values()):
+            raise ValueError(f"{owner}: the per-iteration records have different lengths")
+        saturation = _state.array(owner, arrays, "saturation", (None,))
+        if saturation.shape[0] not in (0, J):
+            raise ValueError(f"{owner}: 'saturation' has {saturation.shape[0]} entries, the run {J} iterations")
+        final_q = _state.array(owner, arrays, "final_q", (J, n))
+        final_qd = _state.array(owner, arrays, "final_qd", (J, n))
+        t = in_track = None
+        if "t" in arrays:
+            t = _state.array(owner, arrays, "t", (self.yd.shape[0],))
+            in_track = _state.array(owner, arrays, "in_track", t.shape, kind="b")
+        extra = sorted(set(arrays) - {*_PER_ITERATION, "final_q", "final_qd", "t", "in_track"})
+        if extra:
+            raise ValueError(f"{owner}: unexpected array {extra[0]!r}")
+        self.iterations, self.done, self._learned = iterations, done, learned
+        self.keep, self._keep_asked = keep, asked
+        self._extended = _state.flag(f"{owner}: extended", S["extended"])
+        self.finished = _state.flag(f"{owner}: finished", S["finished"])
+        self._continued = _state.flag(f"{owner}: continued", S["continued"])
+        self.status, self.reason = S["status"], S["reason"]
+        self.elapsed = float(_state.number(f"{owner}: elapsed", S["elapsed"]))  # type: ignore[arg-type]
+        self.dt = float(_state.number(f"{owner}: dt", S["dt"]))  # type: ignore[arg-type]
+        self.diagnostics = _state.strings(f"{owner}: diagnostics", S["diagnostics"])
+        for k, a in per.items():
+            setattr(self, k, [float(x) for x in a])
+        self.saturation = [float(x) for x in saturation]
+        self.final_q, self.final_qd = [r.copy() for r in final_q], [r.copy() for r in final_qd]
+        if t is not None:
+            self.t, self._in_track = t.copy(), in_track.copy()  # type: ignore[union-attr]
+        self.trials, self.trial_iterations = list(trials), kept
+        self.continuation = continuation
 
     # ------------------------------------------------------------------ the run
     def run(

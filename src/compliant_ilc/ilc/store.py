@@ -7,8 +7,10 @@ run there is refused with the holder's pid and command), and writes
 - ``summary.json``: :meth:`LearningResult.to_dict` plus ``run_id``;
 - ``data.npz``: the sample times, the reference, the per-iteration RMS, the output matrix and
   the arrays of the kept trials (``trial_iterations`` says which), plus ``run_id``;
-- ``checkpoint.pkl`` and ``trials/``: the :class:`~compliant_ilc.ilc.run.LearningRun` after the
-  last finished trial, its kept trials one file each (Python pickles: load only runs you wrote);
+- ``checkpoint.npz`` and ``trials/``: the state of the :class:`~compliant_ilc.ilc.run.LearningRun`
+  after the last finished trial (its progress, the learner's and the plant's state), its kept
+  trials one file each. Arrays and JSON only, no pickles: :meth:`RunDirectory.load` rebuilds the
+  run from its spec and sets that state back, and runs no code from the files, whoever wrote them;
 - the figures (``rms.png``, ``tracking.png``, ``joints.png``, ``input.png``).
 
 Every file goes to a temporary name in the directory and is renamed over the old one, so
@@ -22,14 +24,15 @@ and iteration count (``iterations``), so a reader can tell which run and trial t
 from __future__ import annotations
 
 import contextlib
-import copy
 import json
 import os
-import pickle
+import re
 import shutil
 import tempfile
 import time
 import uuid
+import warnings
+from collections.abc import Callable
 
 import numpy as np
 
@@ -44,18 +47,21 @@ from .._files import (
     json_text,
 )
 from .._version import __version__
+from . import _state
 from .result import LearningResult
 from .run import LearningRun
 
 __all__ = ["CHECKPOINT", "RunDirectory"]
 
 #: File name of the checkpoint in a run directory, and the folder of its trials.
-CHECKPOINT = "checkpoint.pkl"
+CHECKPOINT = "checkpoint.npz"
 TRIALS = "trials"
-_FORMAT = 1
+#: The checkpoint of earlier versions (a pickle): never loaded; a new run removes it.
+_PICKLED = "checkpoint.pkl"
+_FORMAT = 2
 #: ``data.npz`` is rewritten after a trial once this many times its last writing time has passed.
 _DATA_SPACING = 10.0
-_RECORD_FILES = ("config.json", "summary.json", "data.npz", CHECKPOINT)
+_RECORD_FILES = ("config.json", "summary.json", "data.npz", CHECKPOINT, _PICKLED)
 
 
 class RunDirectory:
@@ -116,38 +122,31 @@ class RunDirectory:
     def checkpoint(self, run: LearningRun) -> None:
         """Write the checkpoint of ``run`` and its record so far (the ``on_trial`` of a run).
 
-        Each kept trial is written once (``trials/trial-NNNNN.pkl``); the checkpoint holds the
-        rest of the run's state and the names of its trial files.
+        Each kept trial is written once (``trials/trial-NNNNN.npz``); ``checkpoint.npz`` holds the
+        rest of the run's state (its progress, the learner's and the plant's state) and the names
+        of its trial files. Nothing is pickled.
 
         Raises
         ------
         TypeError
-            When the run cannot be pickled (a plant or learner of the user's that holds, e.g.,
-            an open connection).
+            When the run is built from a spec but its learner or plant cannot give its state
+            (:class:`~compliant_ilc.ilc.base.Resumable`: a law or plant of the user's without
+            ``state()`` and ``restore()``), or its trials are neither Trials nor Records.
         """
         with deferred_interrupt():
+            doc, arrays = _run_state(run, self.run_id)
             tdir = self.file(TRIALS)
             os.makedirs(tdir, exist_ok=True)
             names = []
             for j, tr in zip(run.trial_iterations, run.trials, strict=True):
-                name = f"trial-{j:05d}.pkl"
+                name = f"trial-{j:05d}.npz"
                 if name not in self._trial_files:
-                    atomic_write(os.path.join(tdir, name), _dumps(tr))
+                    scalars, rec = _state.record_state(tr)
+                    _savez(os.path.join(tdir, name), scalars, rec)
                     self._trial_files.add(name)
                 names.append(name)
-            state = copy.copy(run)
-            state.trials = []
-            blob = _dumps(
-                dict(
-                    format=_FORMAT,
-                    version=__version__,
-                    run_id=self.run_id,
-                    config=run.config,
-                    run=state,
-                    trial_files=names,
-                )
-            )
-            atomic_write(self.file(CHECKPOINT), blob)
+            doc["trial_files"] = names
+            _savez(self.file(CHECKPOINT), doc, arrays)
             for name in self._trial_files - set(names):  # trials no longer kept ("ends")
                 with contextlib.suppress(OSError):
                     os.unlink(os.path.join(tdir, name))
@@ -223,35 +222,81 @@ class RunDirectory:
             shutil.rmtree(tmp, ignore_errors=True)
 
     # ------------------------------------------------------------------ resume
-    def load(self) -> LearningRun:
+    def load(self, *, on_phase: Callable[[str], None] | None = None) -> LearningRun:
         """The run checkpointed in this directory, to continue with :func:`~compliant_ilc.ilc.loop.resume_learning`.
+
+        The run is built again from its spec (``config.json``, at the length it was started
+        with) through the phases of :func:`~compliant_ilc.ilc.phases.swing_up`, which are
+        deterministic: the design, the learner's set-up (a warm start runs again) and the plant.
+        Then the checkpoint's state replaces what they built: the run's progress, the learner's
+        and the plant's state (:class:`~compliant_ilc.ilc.base.Resumable`) and the kept trials.
+        The files are read as arrays (``allow_pickle=False``) and JSON only: loading a run
+        directory, whoever wrote it, runs no code from it.
+
+        Parameters
+        ----------
+        on_phase : callable, optional
+            ``on_phase(text)`` as each phase of the rebuilding starts.
 
         Raises
         ------
         ValueError
-            When there is no checkpoint, it cannot be read, it was written by another version of
-            the package, or the directory's ``config.json`` is not the checkpoint's configuration.
+            When there is no checkpoint, it cannot be read or holds anything but a checkpoint's
+            state (a damaged or foreign file, pickled data, objects), it was written by another
+            version of the package, the directory's ``config.json`` is not the checkpoint's
+            configuration, or the run was built by hand (:func:`~compliant_ilc.ilc.loop.run_learning`)
+            and cannot be rebuilt.
         """
-        path = self.file(CHECKPOINT)
         where = f"{self.name} {self.path!r}"
-        if not os.path.exists(path):
-            raise ValueError(f"{where} has no checkpoint ({CHECKPOINT}): there is no run to resume there")
-        try:
-            with open(path, "rb") as f:
-                state = pickle.load(f)
-        except Exception as exc:  # a damaged pickle raises anything
-            raise ValueError(f"the checkpoint {path!r} cannot be read ({type(exc).__name__}): it is damaged") from None
-        if (
-            not isinstance(state, dict)
-            or state.get("format") != _FORMAT
-            or not isinstance(state.get("run"), LearningRun)
-        ):
-            raise ValueError(f"{path!r} is not a checkpoint of this package")
-        if state.get("version") != __version__:
+        doc, arrays, config = self._read_checkpoint(where)
+        run = _rebuild(doc, config, f"the checkpoint in {where}", on_phase)
+        trials = [self._read_trial(name, run, where) for name in doc["trial_files"]]
+        cont = None
+        if doc["continuation"] is not None:
+            cont = _state.record_from_state(
+                "the checkpoint's continuation",
+                doc["continuation"],
+                _state.sub(arrays, "continuation"),
+                n=run.arm.n,
+                m=run.arm.m,
+            )
+        run.restore(doc["run"], _state.sub(arrays, "run"), trials=trials, continuation=cont)  # type: ignore[arg-type]
+        run.learner.restore(doc["learner"], _state.sub(arrays, "learner"))  # type: ignore[attr-defined]
+        run.plant.restore(doc["plant"], _state.sub(arrays, "plant"))  # type: ignore[attr-defined]
+        if isinstance(run.config.get("run"), dict):
+            run.config["run"] = dict(run.config["run"], iterations=run.iterations)
+        if _jsonable(run.config) != config:
             raise ValueError(
-                f"the checkpoint {path!r} was written by compliant-ilc {state.get('version')}, this is "
+                f"the configuration in {self.file('config.json')!r} is not that of the run its checkpoint "
+                "rebuilds: refusing to resume"
+            )
+        self._trial_files = set(doc["trial_files"])
+        self.run_id = doc["run_id"]
+        return run
+
+    def _read_checkpoint(self, where: str) -> tuple[dict, dict, dict]:
+        """The checkpoint's document and arrays and ``config.json``, checked against each other."""
+        path = self.file(CHECKPOINT)
+        if not os.path.exists(path):
+            if os.path.exists(self.file(_PICKLED)):
+                raise ValueError(
+                    f"{where} holds a checkpoint of an earlier version ({_PICKLED}, a Python pickle): it is "
+                    "not loaded, since loading a pickle can run code; run it again"
+                )
+            raise ValueError(f"{where} has no checkpoint ({CHECKPOINT}): there is no run to resume there")
+        doc, arrays = _loadz(path, "the checkpoint")
+        if doc.get("format") != _FORMAT or set(doc) != set(_DOC_KEYS):
+            raise ValueError(f"{path!r} is not a checkpoint of this package")
+        if doc["version"] != __version__:
+            raise ValueError(
+                f"the checkpoint {path!r} was written by compliant-ilc {doc['version']}, this is "
                 f"{__version__}: it cannot be resumed"
             )
+        names = doc["trial_files"]
+        if not isinstance(doc["run_id"], str) or not (
+            isinstance(names, list) and all(isinstance(n, str) and _TRIAL_NAME.fullmatch(n) for n in names)
+        ):
+            raise ValueError(f"{path!r} is not a checkpoint of this package (its run id or trial files)")
         try:
             with open(self.file("config.json")) as f:
                 config = json.load(f)
@@ -259,33 +304,143 @@ class RunDirectory:
             raise ValueError(
                 f"{where} has no readable config.json: the checkpoint cannot be checked against it"
             ) from None
-        if _jsonable(state["config"]) != config:
+        if _jsonable(doc["config"]) != config:
             raise ValueError(
                 f"the configuration in {self.file('config.json')!r} does not match its checkpoint "
                 "(edited, or written by another run): refusing to resume"
             )
-        run = state["run"]
-        trials = []
-        for name in state.get("trial_files", []):
-            try:
-                with open(os.path.join(self.file(TRIALS), name), "rb") as f:
-                    trials.append(pickle.load(f))
-            except Exception as exc:  # a missing or damaged trial file
-                raise ValueError(
-                    f"the checkpoint in {where} is incomplete: its trial file {name} cannot be read "
-                    f"({type(exc).__name__})"
-                ) from None
-        run.trials = trials
-        self._trial_files = set(state.get("trial_files", []))
-        self.run_id = state.get("run_id") or self.run_id
-        return run
+        return doc, arrays, config
+
+    def _read_trial(self, name: str, run: LearningRun, where: str):
+        path = os.path.join(self.file(TRIALS), name)
+        if not os.path.exists(path):
+            raise ValueError(f"the checkpoint in {where} is incomplete: its trial file {name} is missing")
+        scalars, arrays = _loadz(path, f"the trial file {name}")
+        return _state.record_from_state(f"the trial file {name}", scalars, arrays, n=run.arm.n, m=run.arm.m)
 
 
-def _dumps(obj) -> bytes:
+#: The entries of a checkpoint's document (the JSON in ``checkpoint.npz``).
+_DOC_KEYS = (
+    "format",
+    "version",
+    "run_id",
+    "config",
+    "origin",
+    "run",
+    "learner",
+    "plant",
+    "continuation",
+    "trial_files",
+)
+_TRIAL_NAME = re.compile(r"trial-\d{5,}\.npz")
+
+
+def _resumable(obj, what: str) -> tuple[dict, dict]:
+    """``obj.state()`` checked to be JSON data and numeric arrays; TypeError when it has none."""
+    if not (callable(getattr(obj, "state", None)) and callable(getattr(obj, "restore", None))):
+        raise TypeError(
+            f"the run cannot be checkpointed: its {what} ({type(obj).__name__}) has no state() and restore() "
+            "(compliant_ilc.ilc.base.Resumable), so it could not be resumed"
+        )
+    scalars, arrays = obj.state()
+    if not isinstance(scalars, dict) or not isinstance(arrays, dict):
+        raise TypeError(f"the {what}'s state() must return (dict, dict), got {type(scalars).__name__}")
+    return scalars, arrays
+
+
+def _run_state(run: LearningRun, run_id: str) -> tuple[dict, dict]:
+    """The checkpoint's document and arrays for ``run`` (without the trial files' names)."""
+    scalars, arrays = run.state()
+    doc: dict = dict(
+        format=_FORMAT,
+        version=__version__,
+        run_id=run_id,
+        config=run.config,
+        origin=run.origin,
+        run=scalars,
+        learner=None,
+        plant=None,
+        continuation=None,
+        trial_files=[],
+    )
+    out = _state.prefixed(arrays, "run")
+    if run.origin is not None:  # a run built by hand is not rebuilt: its learner's state is of no use
+        for what, obj in (("learner", run.learner), ("plant", run.plant)):
+            doc[what], arr = _resumable(obj, what)
+            out.update(_state.prefixed(arr, what))
+    if run.continuation is not None:
+        doc["continuation"], arr = _state.record_state(run.continuation)
+        out.update(_state.prefixed(arr, "continuation"))
+    return doc, out
+
+
+def _rebuild(doc: dict, config: dict, owner: str, on_phase) -> LearningRun:
+    """The run of the checkpoint's spec before its first trial, through the phases of ``swing_up``."""
+    from .loop import AssumptionWarning
+    from .phases import Callbacks, build_controller, build_plant, design_run, learning_run
+    from .spec import SwingUpSpec
+
+    origin = doc["origin"]
+    if origin is None:
+        raise ValueError(
+            f"{owner} is of a run built by hand (run_learning), not from a spec (SwingUpSpec): it cannot be "
+            "rebuilt from its config.json to be resumed"
+        )
+    if (
+        not isinstance(origin, dict)
+        or not isinstance(origin.get("run"), dict)
+        or not isinstance(config.get("run"), dict)
+    ):
+        raise ValueError(f"{owner} holds no spec of its run")
+    if _jsonable(dict(origin, run=dict(origin["run"], iterations=config["run"].get("iterations")))) != config:
+        raise ValueError(f"{owner}: the spec it was built from is not its configuration's")
+    spec = SwingUpSpec.from_dict(origin, f"{owner}: spec")
+    callbacks = Callbacks(on_phase=on_phase)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AssumptionWarning)  # reported when the run started
+        design = design_run(spec, callbacks)
+        controller = build_controller(spec, design, callbacks)
+    return learning_run(spec, design, controller, build_plant(spec, design, controller))
+
+
+def _savez(path: str, scalars: dict, arrays: dict) -> None:
+    """``arrays`` and the JSON of ``scalars`` (the array ``state``) in one .npz, written atomically."""
+    for k, a in arrays.items():
+        if not isinstance(a, np.ndarray) or a.dtype.kind not in "biuf":
+            raise TypeError(f"the state's entry {k!r} must be a numeric array, got {type(a).__name__}")
     try:
-        return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    except (pickle.PicklingError, AttributeError, TypeError) as exc:
-        raise TypeError(f"the run cannot be checkpointed ({exc}): its plant and learner must be picklable") from None
+        text = json_text(scalars, indent=None, strict=False)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"the run's state is not JSON data ({exc}): it cannot be checkpointed") from None
+    atomic_savez(path, state=np.array(text), **arrays)
+
+
+def _loadz(path: str, what: str) -> tuple[dict, dict]:
+    """The JSON document and the arrays of a file of :func:`_savez`; ValueError for anything else.
+
+    ``allow_pickle=False``: an object array or a pickle in the file is refused, never loaded.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError("not an .npz")
+            arrays = {k: z[k] for k in z.files}
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise ValueError(f"{what} {path!r} is not a checkpoint of this package: it holds pickled data") from None
+        raise ValueError(f"{what} {path!r} cannot be read ({exc}): it is damaged") from None
+    except Exception as exc:  # a damaged zip raises anything (BadZipFile, EOFError, OSError, ...)
+        raise ValueError(f"{what} {path!r} cannot be read ({type(exc).__name__}): it is damaged") from None
+    text = arrays.pop("state", None)
+    if text is None or text.dtype.kind != "U" or text.ndim != 0:
+        raise ValueError(f"{what} {path!r} is not a checkpoint of this package")
+    try:
+        doc = json.loads(str(text))
+    except ValueError:
+        raise ValueError(f"{what} {path!r} is damaged: its state is not JSON") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{what} {path!r} is not a checkpoint of this package")
+    return doc, arrays
 
 
 def _jsonable(obj):

@@ -95,6 +95,20 @@ class DisturbedArm(SimulatedArm):
         self.disturbance = disturbance
         self.trials = 0
 
+    def state(self) -> tuple[dict, dict]:
+        """The simulated arm's state and the number of trials run (which picks each trial's disturbance)."""
+        scalars, arrays = super().state()
+        return dict(scalars, trials=self.trials), arrays
+
+    def restore(self, scalars: dict, arrays: dict) -> None:
+        """Continue from :meth:`state` (ValueError for a state that is not one)."""
+        scalars = dict(scalars) if isinstance(scalars, dict) else {}
+        trials = scalars.pop("trials", None)
+        if isinstance(trials, bool) or not isinstance(trials, int) or trials < 0:
+            raise ValueError(f"the disturbed plant's state must count its trials, got {trials!r}")
+        super().restore(scalars, arrays)
+        self.trials = trials
+
     def run(self, u_ff) -> Trial:
         """One trial of feedforward ``u_ff`` (K, m) with this trial's disturbance added to the input."""
         uff = np.asarray(u_ff, dtype=float)

@@ -164,6 +164,36 @@ class SimulatedArm:
             raise ValueError(f"u_ff must have {self.samples} samples (the reference's), got {uff.shape[0]}")
         return self._trial(self._c, uff)
 
+    def state(self) -> tuple[dict, dict]:
+        """What changes from trial to trial, as JSON data and arrays (a checkpoint's; :meth:`restore`).
+
+        The state of the trials' noise generator (``numpy.random.Generator.bit_generator.state``,
+        None when the trials draw no noise); no arrays.
+        """
+        return dict(noise=None if self._rng is None else copy.deepcopy(self._rng.bit_generator.state)), {}
+
+    def restore(self, scalars: dict, arrays: dict) -> None:
+        """Continue from the :meth:`state` of a plant built alike: the noise goes on where it was.
+
+        Raises
+        ------
+        ValueError
+            When ``scalars`` is not such a state (another generator, a damaged one).
+        """
+        if not isinstance(scalars, dict) or set(scalars) != {"noise"} or arrays:
+            raise ValueError("the plant's state must hold its noise generator's state only")
+        noise = scalars["noise"]
+        if (noise is None) != (self._rng is None):
+            raise ValueError("the plant's state does not match its noise (a generator where none is drawn, or none)")
+        if noise is None:
+            return
+        rng = copy.deepcopy(self._rng)
+        try:
+            rng.bit_generator.state = noise
+        except (TypeError, ValueError, KeyError, OverflowError) as exc:
+            raise ValueError(f"the plant's noise generator state cannot be restored ({exc})") from None
+        self._rng = rng
+
     def continuation(self, u, duration: float, *, q0, qd0) -> Trial:
         """``duration`` seconds more with the input ``u`` (m,) held and the feedback on, from (q0, qd0).
 
