@@ -612,8 +612,10 @@ class NormOptimalLearner:
         n = self.nominal.n
         rec = None
         if scalars["best_record"] is not None:
-            rec = _state.record_from_state(
-                f"{owner}: best record", scalars["best_record"], _state.sub(arrays, "best_record"), n=n, m=m
+            rec = as_record(
+                _state.record_from_state(
+                    f"{owner}: best record", scalars["best_record"], _state.sub(arrays, "best_record"), n=n, m=m
+                )
             )
         allowed = {"u_ff"} | ({"best.u_ff", "best.H", "best.Hobj", "best.g"} if best is not None else set())
         extra = sorted(k for k in arrays if k not in allowed and not k.startswith(("best_record.", "refiner.")))

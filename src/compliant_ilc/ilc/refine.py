@@ -19,7 +19,7 @@ import numpy as np
 
 from ..analysis.identification import identify, parameter_names
 from ..model.params import ArmParams
-from ..simulate.record import Record
+from ..simulate.record import Record, as_record
 from ..simulate.sensitivity import SampledLoop
 from . import _state
 
@@ -156,14 +156,16 @@ class ModelRefiner:
         if extra:
             raise ValueError(f"{owner}: unexpected array {extra[0]!r}")
         kept = [
-            _state.record_from_state(
-                f"{owner}: record {i}", sc, _state.sub(arrays, f"record{i}"), n=self.nominal.n, m=self.nominal.m
+            as_record(
+                _state.record_from_state(
+                    f"{owner}: record {i}", sc, _state.sub(arrays, f"record{i}"), n=self.nominal.n, m=self.nominal.m
+                )
             )
             for i, sc in enumerate(records)
         ]
         self.arm, self._std = arm, std.copy()
         self._records.clear()
-        self._records.extend(kept)  # type: ignore[arg-type]
+        self._records.extend(kept)
         self.estimates = _state.scalar_dicts(f"{owner}: estimates", scalars["estimates"])
 
 
