@@ -258,3 +258,21 @@ def test_runs_that_cannot_be_resumed_say_why(tmp_path):
     with RunDirectory(tmp_path / "plain") as rd, pytest.raises(TypeError, match=r"learner \(Plain\) has no state"):
         rd.checkpoint(run)
     assert not os.path.exists(tmp_path / "plain" / CHECKPOINT)
+
+
+def test_a_designed_run_extended_is_rebuilt_with_the_design_of_its_first_length(tmp_path):
+    """fb_gains="design" depends on the iterations (its learning check): the checkpoint rebuilds the
+    run from the spec it was started with, not from the extended config.json."""
+    kw = dict(output=[1.0, 0.5], tf=1.0, fb_gains="design", noise=0.002)
+    with RunDirectory(tmp_path / "run") as rd:
+        short = ci.swing_up(2, seed=3, iterations=2, on_trial=rd.checkpoint, **kw)
+        rd.write(short, plots=False)
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        longer = ci.resume_learning(rd.load(), iterations=3, on_trial=rd.checkpoint)
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        run = rd.load()
+    assert run.origin["run"]["iterations"] == 2 and run.config["run"]["iterations"] == 3
+    untimed = [dict(d, fb_design=dict(d["fb_design"], elapsed=0)) for d in (run.design, short.design, longer.design)]
+    assert untimed[0] == untimed[1] == untimed[2]
+    np.testing.assert_allclose(longer.rms[:2], short.rms, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.result().rms, longer.rms, rtol=0, atol=0)

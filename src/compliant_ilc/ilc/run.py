@@ -2,8 +2,10 @@
 
 :class:`LearningRun` holds everything a run of :func:`~compliant_ilc.ilc.loop.run_learning`
 carries from one trial to the next: the plant (with its noise generator), the learner (with
-its whole state), the per-iteration records and the trials kept. It is picklable for the
-simulated arm and the package's learners, so a pickle taken after a trial continues to the
+its whole state), the per-iteration records and the trials kept. Its progress is
+:meth:`LearningRun.state` (JSON data and arrays); with the learner's and the plant's state
+(:class:`~compliant_ilc.ilc.base.Resumable`) it is what a run directory's checkpoint holds, and a
+run rebuilt from its spec (:attr:`LearningRun.origin`) with that state set back continues to the
 same numbers as the run that was not stopped. Ctrl-C during :meth:`LearningRun.run` raises
 :class:`LearningInterrupted`, which carries the result of the finished iterations.
 """
