@@ -48,6 +48,7 @@ from .._files import (
 )
 from .._version import __version__
 from . import _state
+from .base import Resumable
 from .result import LearningResult
 from .run import LearningRun
 
@@ -261,8 +262,10 @@ class RunDirectory:
                 m=run.arm.m,
             )
         run.restore(doc["run"], _state.sub(arrays, "run"), trials=trials, continuation=cont)  # type: ignore[arg-type]
-        run.learner.restore(doc["learner"], _state.sub(arrays, "learner"))  # type: ignore[attr-defined]
-        run.plant.restore(doc["plant"], _state.sub(arrays, "plant"))  # type: ignore[attr-defined]
+        for what, obj in (("learner", run.learner), ("plant", run.plant)):
+            if not isinstance(obj, Resumable):
+                raise ValueError(f"the {what} of the run in {where} ({type(obj).__name__}) cannot restore its state")
+            obj.restore(doc[what], _state.sub(arrays, what))
         if isinstance(run.config.get("run"), dict):
             run.config["run"] = dict(run.config["run"], iterations=run.iterations)
         if _jsonable(run.config) != config:
