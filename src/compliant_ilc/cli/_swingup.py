@@ -476,7 +476,7 @@ def _cmd_swingup(args, out, err):
     engine_files: list[str] = []
     with rd:
         if spec is None:
-            run = rd.load()
+            run = rd.load(on_phase=progress.phase)
             planned = run.iterations
             if args.iterations is not None:
                 run.extend(args.iterations)  # refused (exit 2) before anything is written
