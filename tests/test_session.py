@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 import compliant_ilc as ci
-from compliant_ilc.analysis.identification import LogArrays
+from compliant_ilc.analysis.identification import LogArrays, write_log
 from compliant_ilc.cli import main
-from compliant_ilc.experiments.session import LabSession, write_log
+from compliant_ilc.experiments.session import LabSession
 
 
 def _spec(**kw):
@@ -174,3 +174,37 @@ def test_cli_session_init_rehearse_next_status(tmp_path):
     assert code == 2 and "not a lab session" in err
     code, out, err = _cli(["lab", "init", str(tmp_path / "x"), "--resume", d])
     assert code == 2 and "--resume" in err
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_ros2_bags_are_read_and_written(tmp_path, storage):
+    pytest.importorskip("rosbags")
+    session = LabSession.create(tmp_path / "s", _spec())
+    session.rehearse(tmp_path / "t1.bag", storage=storage)
+    other = LabSession.create(tmp_path / "o", _spec())
+    other.rehearse(tmp_path / "t1.csv")
+    bag = ci.analysis.identification.read_log_arrays(tmp_path / "t1.bag", input_kind="equilibrium")
+    csv = ci.analysis.identification.read_log(tmp_path / "t1.csv")
+    np.testing.assert_allclose(bag.t, csv.t, rtol=0, atol=1e-9)  # stamps in whole nanoseconds
+    np.testing.assert_array_equal(bag.q, csv.q)
+    np.testing.assert_array_equal(bag.u, csv.u)
+    np.testing.assert_array_equal(bag.u_fb, csv.u_fb)
+    assert session.add_trial(tmp_path / "t1.bag").status == "ok"
+    assert other.add_trial(tmp_path / "t1.csv").rms == session.trials[0].rms
+    np.testing.assert_array_equal(session.next_input(), other.next_input())
+    with pytest.raises(ValueError, match="no topic '/robot/joints'"):
+        session.add_trial(tmp_path / "t1.bag", topics={"joints": "/robot/joints"})
+    with pytest.raises(ValueError, match="exists already"):
+        session.rehearse(tmp_path / "t1.bag")
+
+
+def test_a_bags_command_is_held_between_its_stamps(tmp_path):
+    pytest.importorskip("rosbags")
+    from compliant_ilc.analysis.identification import read_log_arrays
+
+    rec = ci.Record.from_arrays(np.arange(5) * 0.1, np.zeros((5, 1)), np.arange(5.0)[:, None])
+    write_log(tmp_path / "a.bag", rec, topics={"command": "/cmd"})
+    back = read_log_arrays(tmp_path / "a.bag", topics={"command": "/cmd"})
+    np.testing.assert_array_equal(back.u, rec.u) and np.testing.assert_array_equal(back.u_fb, np.zeros((5, 1)))
+    with pytest.raises(ValueError, match="no topic '/ilc/command'"):
+        read_log_arrays(tmp_path / "a.bag")

@@ -13,8 +13,11 @@ Learn a swing-up on a robot trial by trial through files (a lab session):
       writes the session's spec and the first feedforward to DIR/next.csv (columns t,u1..um)
   (the robot plays DIR/next.csv and logs the trial)
   compliant-ilc lab next DIR LOG
-      learns from the trial's log (.csv with columns t,q1..qn,u1..um[,u_fb1..u_fbm], or .npz with
-      arrays t, q, u[, u_fb]) and rewrites DIR/next.csv; prints the trial's RMS and status
+      learns from the trial's log (.csv with columns t,q1..qn,u1..um[,u_fb1..u_fbm], .npz with
+      arrays t, q, u[, u_fb], or a ROS 2 bag directory: sensor_msgs/msg/JointState on
+      /joint_states (position: q), /ilc/command (effort for a torque input, position for a
+      motor-equilibrium input) and optionally /ilc/feedback, stamped by their headers) and
+      rewrites DIR/next.csv; prints the trial's RMS and status
   compliant-ilc lab rehearse DIR --out LOG
       plays DIR/next.csv on the simulated arm and writes the log a robot would
   compliant-ilc lab status DIR [--json FILE]
@@ -44,15 +47,31 @@ def _lab_parser(sub):
     )
     nxt = verbs.add_parser("next", help="learn from one trial's log and write the next feedforward")
     nxt.add_argument("dir", help="the session directory")
-    nxt.add_argument("log", help="the trial's log (.csv or .npz)")
+    nxt.add_argument("log", help="the trial's log (.csv, .npz, or a ROS 2 bag directory)")
+    _add_topics(nxt)
     reh = verbs.add_parser("rehearse", help="play next.csv on the simulated arm and write its log")
     reh.add_argument("dir", help="the session directory")
-    reh.add_argument("--out", required=True, help="the log to write (.csv or .npz)")
+    reh.add_argument(
+        "--out", required=True, help="the log to write: .csv, .npz, or a ROS 2 bag directory ending in .bag"
+    )
+    reh.add_argument(
+        "--storage", choices=("mcap", "sqlite3"), default="mcap", help="the storage of a bag (default mcap)"
+    )
+    _add_topics(reh)
     st = verbs.add_parser("status", help="the per-trial table")
     st.add_argument("dir", help="the session directory")
     st.add_argument("--json", default=None, help="also write the session as JSON here ('-': to stdout)")
     for q in (p, init, nxt, reh, st):
         q.set_defaults(func=_cmd_lab, _lab_parser=p)
+
+
+def _add_topics(p):
+    for what, topic in (("joints", "/joint_states"), ("command", "/ilc/command"), ("feedback", "/ilc/feedback")):
+        p.add_argument(f"--{what}-topic", default=None, metavar="TOPIC", help=f"a bag's {what} topic (default {topic})")
+
+
+def _topics(args) -> dict:
+    return {w: getattr(args, f"{w}_topic") for w in ("joints", "command", "feedback") if getattr(args, f"{w}_topic")}
 
 
 def _session(directory: str):
@@ -93,7 +112,7 @@ def _init(args, out, err):
 
 def _next(args, out, err):
     session = _session(args.dir)
-    row = session.add_trial(args.log)
+    row = session.add_trial(args.log, topics=_topics(args))
     out.write(f"trial {row.trial} of {session.spec.run.iterations}: RMS {row.rms:.3e} rad, {row.status}\n")
     if row.status != "ok":
         out.write("the learning diverged: the session stops here (no next input)\n")
@@ -107,7 +126,7 @@ def _next(args, out, err):
 
 def _rehearse(args, out, err):
     session = _session(args.dir)
-    path = session.rehearse(args.out)
+    path = session.rehearse(args.out, storage=args.storage, topics=_topics(args))
     out.write(f"{PROG}: played next.csv on the simulated arm; wrote {path}\n")
     return 0
 

@@ -22,7 +22,6 @@ same spec, bit for bit.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -32,15 +31,16 @@ from typing import Any
 import numpy as np
 
 from .._files import DirectoryLock, atomic_json, atomic_write, check_directory
-from ..analysis.identification import LogArrays, read_log_arrays
+from ..analysis.identification import BAG_SUFFIX, LogArrays, read_log_arrays, write_log
 from ..ilc import SwingUpSpec, build_controller, build_plant, design_run
 from ..ilc.phases import Controller, Design
 from ..simulate.record import Record, as_record
 
-__all__ = ["LOG_FORMATS", "LabSession", "SessionTrial", "write_log"]
+__all__ = ["LOG_FORMATS", "LabSession", "SessionTrial"]
 
-#: The log formats :meth:`LabSession.rehearse` writes and :meth:`LabSession.add_trial` reads.
-LOG_FORMATS = (".csv", ".npz")
+#: The log formats :meth:`LabSession.rehearse` writes and :meth:`LabSession.add_trial` reads: CSV,
+#: npz, and ROS 2 bag directories (:func:`~compliant_ilc.analysis.identification.write_log`).
+LOG_FORMATS = (".csv", ".npz", BAG_SUFFIX)
 #: A gap in a log's sample times longer than this many samples of the session's grid is refused.
 MAX_GAP_SAMPLES = 2.0
 _VERSION = 1
@@ -254,15 +254,19 @@ class LabSession:
         track = self.grid <= self.spec.task.tf + 1e-12
         return float(np.sqrt(np.mean(err[track] ** 2)))
 
-    def add_trial(self, log: str | os.PathLike | LogArrays) -> SessionTrial:
-        """Learn from one trial's log (a file of :data:`LOG_FORMATS` or :class:`LogArrays`) and write
-        the next feedforward; the trial's row of the table.
+    def add_trial(self, log: str | os.PathLike | LogArrays, *, topics: dict | None = None) -> SessionTrial:
+        """Learn from one trial's log (a file of :data:`LOG_FORMATS`, any ROS 2 bag, or :class:`LogArrays`)
+        and write the next feedforward; the trial's row of the table. ``topics`` renames a bag's topics
+        (:data:`~compliant_ilc.analysis.identification.TOPICS`).
 
         The directory is locked meanwhile; when the log is refused (ValueError naming it and the
         field) or the learning fails, the session is left as it was. A trial that diverges (see
         :class:`SessionTrial`) is recorded and no further input is written.
         """
-        arrays = log if isinstance(log, LogArrays) else read_log_arrays(log)
+        if isinstance(log, LogArrays):
+            arrays = log
+        else:
+            arrays = read_log_arrays(log, input_kind=self.spec.arm.input, topics=topics)
         with DirectoryLock(self.directory):
             if self.trials and self.trials[-1].status != "ok":
                 raise ValueError(f"the session stopped after trial {self.trials[-1].trial}: its learning diverged")
@@ -292,8 +296,9 @@ class LabSession:
         return row
 
     # ------------------------------------------------------------------ rehearsal
-    def rehearse(self, out: str | os.PathLike) -> str:
-        """Play ``next.csv`` on the simulated arm (the spec's arm, laboratory and noise) and write its log to ``out``.
+    def rehearse(self, out: str | os.PathLike, *, storage: str = "mcap", topics: dict | None = None) -> str:
+        """Play ``next.csv`` on the simulated arm (the spec's arm, laboratory and noise) and write its log to ``out``
+        (its suffix one of :data:`LOG_FORMATS`; a bag in ``storage`` "mcap" or "sqlite3").
 
         The noise of successive rehearsals continues one generator, as the trials of a run do.
         Returns the path written.
@@ -301,6 +306,8 @@ class LabSession:
         out = os.fspath(out)
         if not out.endswith(LOG_FORMATS):
             raise ValueError(f"{os.path.basename(out)}: a log is one of {', '.join(LOG_FORMATS)}")
+        if out.endswith(BAG_SUFFIX) and os.path.exists(out):
+            raise ValueError(f"{os.path.basename(out)}: exists already (a bag is written once)")
         design, controller = self._build()
         rng = np.random.default_rng(design.noise_seed)
         if self._rehearsal is not None:
@@ -308,7 +315,7 @@ class LabSession:
         plant = build_plant(self.spec, design, controller, rng=rng)
         rec = as_record(plant.run(self.next_input()), "the rehearsed trial")
         with DirectoryLock(self.directory):
-            write_log(out, rec)
+            write_log(out, rec, storage=storage, topics=topics)
             self._rehearsal = rng.bit_generator.state
             self._save_state()
         return out
@@ -330,25 +337,3 @@ class LabSession:
         for t in self.trials:
             lines.append(f"{t.trial:5d}  {t.rms:14.3e}  {t.status:8s}  {t.log}")
         return "\n".join(lines)
-
-
-def write_log(path: str | os.PathLike, rec: Record) -> None:
-    """Write a record as a robot's log: ``.csv`` (columns ``t``, ``q1..qn``, ``u1..um``, ``u_fb1..u_fbm``,
-    floats at full precision) or ``.npz`` (arrays ``t``, ``q``, ``u``, ``u_fb``), atomically."""
-    path = os.fspath(path)
-    if path.endswith(".npz"):
-        tmp = path + ".part.npz"
-        try:
-            np.savez(tmp, t=rec.t, q=rec.q, u=rec.u, u_fb=rec.u_fb)
-            os.replace(tmp, path)
-        finally:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-        return
-    n, m = rec.n, rec.m
-    header = (
-        ["t"] + [f"q{i + 1}" for i in range(n)] + [f"u{i + 1}" for i in range(m)] + [f"u_fb{i + 1}" for i in range(m)]
-    )
-    cols = np.column_stack([rec.t, rec.q, rec.u, rec.u_fb])
-    lines = [",".join(header)] + [",".join(repr(float(x)) for x in row) for row in cols]
-    atomic_write(path, "\n".join(lines) + "\n")

@@ -18,14 +18,28 @@ from .fit import (
     parameter_names,
     prediction_error,
 )
-from .logs import LOG_SUFFIXES, LogArrays, read_arm, read_log, read_log_arrays, read_logs
+from .logs import (
+    BAG_SUFFIX,
+    LOG_SUFFIXES,
+    TOPICS,
+    LogArrays,
+    is_bag,
+    read_arm,
+    read_log,
+    read_log_arrays,
+    read_logs,
+    write_log,
+)
 
 __all__ = [
+    "BAG_SUFFIX",
     "LOG_SUFFIXES",
+    "TOPICS",
     "PARAMETER_GROUPS",
     "IdentificationResult",
     "LogArrays",
     "as_logs",
+    "is_bag",
     "base_parameters",
     "identify",
     "model_rms",
@@ -35,4 +49,5 @@ __all__ = [
     "read_log",
     "read_log_arrays",
     "read_logs",
+    "write_log",
 ]

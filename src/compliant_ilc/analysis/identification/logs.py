@@ -1,4 +1,4 @@
-"""Reading robot logs for identification: ``.npz`` and ``.csv`` files of ``(t, q, u)``, and arms from JSON.
+"""Robot logs: reading and writing one trial's ``(t, q, u, u_fb)``, and arms from JSON.
 
 File formats (one trial per file):
 
@@ -7,24 +7,48 @@ File formats (one trial per file):
 - ``.csv``: a header line naming the columns, then one row per sample: ``t``, ``q1`` .. ``qn``,
   ``u1`` .. ``um`` and optionally ``u_fb1`` .. ``u_fbm`` (any order; other columns are ignored).
   Lines starting with ``#`` are comments.
+- a ROS 2 bag (a directory with ``metadata.yaml``, sqlite3 or MCAP storage; read and written with
+  the optional ``rosbags``): ``sensor_msgs/msg/JointState`` messages on :data:`TOPICS`' topics,
+  ``position`` the joint angles on ``/joint_states``; on ``/ilc/command`` the command in
+  ``effort`` for a torque input or ``position`` for a motor-equilibrium input; optionally its
+  feedback part on ``/ilc/feedback``. Sample times are the header stamps; the command is held
+  from its stamp to the next (the controller's zero-order hold) at the joint states' times.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import shutil
 import zipfile
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..._files import atomic_write
 from ...model.params import ArmParams
 from ...simulate.record import Record
 
-__all__ = ["LOG_SUFFIXES", "LogArrays", "read_arm", "read_log", "read_log_arrays", "read_logs"]
+__all__ = [
+    "BAG_SUFFIX",
+    "LOG_SUFFIXES",
+    "TOPICS",
+    "LogArrays",
+    "is_bag",
+    "read_arm",
+    "read_log",
+    "read_log_arrays",
+    "read_logs",
+    "write_log",
+]
 
 LOG_SUFFIXES = (".npz", ".csv")
+#: The topics of a ROS 2 bag log, by what they hold (each can be renamed: ``topics=`` of the readers).
+TOPICS = {"joints": "/joint_states", "command": "/ilc/command", "feedback": "/ilc/feedback"}
+#: The suffix of a ROS 2 bag directory that :func:`write_log` writes.
+BAG_SUFFIX = ".bag"
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,13 +92,17 @@ def read_log(path: str | os.PathLike) -> Record:
     return read_log_arrays(path).record()
 
 
-def read_log_arrays(path: str | os.PathLike) -> LogArrays:
+def read_log_arrays(path: str | os.PathLike, *, input_kind: str = "torque", topics: dict | None = None) -> LogArrays:
     """One trial's log as its arrays (:class:`LogArrays`), its times as logged.
 
-    ValueError naming the file and the field for a file that cannot be parsed or lacks a field.
+    ``input_kind`` (the arm's ``input``) and ``topics`` (over :data:`TOPICS`) are read for a ROS 2
+    bag only. ValueError naming the file and the field for a file that cannot be parsed or lacks a
+    field.
     """
     path = os.fspath(path)
-    name = os.path.basename(path)
+    name = os.path.basename(os.path.normpath(path))
+    if is_bag(path):
+        return _read_bag(path, name, input_kind, {**TOPICS, **(topics or {})})
     if path.endswith(".npz"):
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -123,6 +151,134 @@ def _read_csv(path: str, name: str) -> LogArrays:
     if fi and len(fi) != len(ui):
         raise ValueError(f"{name}: u_fb has {len(fi)} columns, u has {len(ui)}")
     return LogArrays(rows[:, col["t"]], rows[:, qi], rows[:, ui], rows[:, fi] if fi else None, name)
+
+
+def is_bag(path: str | os.PathLike) -> bool:
+    """A ROS 2 bag: a directory holding ``metadata.yaml``, or a ``.mcap`` / ``.db3`` file of one."""
+    path = os.fspath(path)
+    return os.path.isfile(os.path.join(path, "metadata.yaml")) or (
+        path.endswith((".mcap", ".db3")) and os.path.isfile(os.path.join(os.path.dirname(path), "metadata.yaml"))
+    )
+
+
+def _rosbags():
+    try:
+        from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise ValueError("ROS 2 bags are read with rosbags, which is not installed: pip install rosbags") from None
+    return Reader, Writer, StoragePlugin, get_typestore(Stores.ROS2_HUMBLE)
+
+
+def _read_bag(path: str, name: str, input_kind: str, topics: dict) -> LogArrays:
+    from pathlib import Path
+
+    Reader, _, _, typestore = _rosbags()
+    bag = Path(path if os.path.isdir(path) else os.path.dirname(path))
+    series: dict[str, tuple[list, list]] = {k: ([], []) for k in topics}
+    field = {"joints": "position", "command": "effort" if input_kind == "torque" else "position"}
+    field["feedback"] = field["command"]
+    try:
+        with Reader(bag) as reader:
+            by_topic = {c.topic: c for c in reader.connections}
+            for what in ("joints", "command"):
+                if topics[what] not in by_topic:
+                    known = ", ".join(sorted(by_topic))
+                    raise ValueError(f"{name}: no topic {topics[what]!r} ({what}; its topics: {known})")
+            wanted = [by_topic[topics[k]] for k in topics if topics[k] in by_topic]
+            which = {topics[k]: k for k in topics}
+            for conn, _, raw in reader.messages(connections=wanted):
+                if conn.msgtype != "sensor_msgs/msg/JointState":
+                    raise ValueError(f"{name}: {conn.topic} holds {conn.msgtype}, not sensor_msgs/msg/JointState")
+                msg = typestore.deserialize_cdr(raw, conn.msgtype)
+                what = which[conn.topic]
+                series[what][0].append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+                series[what][1].append(np.asarray(getattr(msg, field[what]), dtype=float))
+    except ValueError:
+        raise
+    except Exception as exc:  # the reader's own errors: a damaged or foreign bag
+        raise ValueError(f"{name}: not a readable ROS 2 bag ({type(exc).__name__}: {exc})") from None
+
+    def stacked(what: str) -> tuple[np.ndarray, np.ndarray]:
+        t, rows = series[what]
+        if not t:
+            raise ValueError(f"{name}: no messages on {topics[what]!r}")
+        widths = {r.size for r in rows}
+        if len(widths) != 1 or 0 in widths:
+            raise ValueError(
+                f"{name}: the {field[what]} fields on {topics[what]!r} must all hold the same number of values"
+            )
+        order = np.argsort(np.asarray(t), kind="stable")
+        return np.asarray(t)[order], np.stack(rows)[order]
+
+    t, q = stacked("joints")
+
+    def held(what: str) -> np.ndarray:  # the command held from its stamp to the next, at the joints' times
+        tc, uc = stacked(what)
+        k = np.clip(np.searchsorted(tc, t + 1e-12, side="right") - 1, 0, tc.size - 1)
+        return uc[k]
+
+    u_fb = held("feedback") if series["feedback"][0] else None
+    return LogArrays(t, q, held("command"), u_fb, name)
+
+
+def write_log(path: str | os.PathLike, rec: Record, *, storage: str = "mcap", topics: dict | None = None) -> None:
+    """Write a record as a robot's log: ``.csv`` (columns ``t``, ``q1..qn``, ``u1..um``,
+    ``u_fb1..u_fbm``, floats at full precision) or ``.npz`` (arrays ``t``, ``q``, ``u``, ``u_fb``),
+    atomically; or a ROS 2 bag directory (a path ending in :data:`BAG_SUFFIX`, written whole and then
+    renamed; ``storage`` "mcap" or "sqlite3"), whose command messages hold the command in both
+    ``effort`` and ``position``, so that it reads back for either input kind."""
+    path = os.fspath(path)
+    if path.endswith(".npz"):
+        tmp = path + ".part.npz"
+        try:
+            np.savez(tmp, t=rec.t, q=rec.q, u=rec.u, u_fb=rec.u_fb)
+            os.replace(tmp, path)
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        return
+    if path.endswith(".csv"):
+        n, m = rec.n, rec.m
+        header = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"u{i + 1}" for i in range(m)]
+        header += [f"u_fb{i + 1}" for i in range(m)]
+        cols = np.column_stack([rec.t, rec.q, rec.u, rec.u_fb])
+        lines = [",".join(header)] + [",".join(repr(float(x)) for x in row) for row in cols]
+        atomic_write(path, "\n".join(lines) + "\n")
+        return
+    if path.endswith(BAG_SUFFIX):
+        _write_bag(path, rec, storage, {**TOPICS, **(topics or {})})
+        return
+    raise ValueError(f"{os.path.basename(path)}: a log is .csv, .npz or a ROS 2 bag directory ending in {BAG_SUFFIX}")
+
+
+def _write_bag(path: str, rec: Record, storage: str, topics: dict) -> None:
+    _, Writer, StoragePlugin, typestore = _rosbags()
+    plugins = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+    if storage not in plugins:
+        raise ValueError(f"storage must be one of {', '.join(map(repr, plugins))}; got {storage!r}")
+    if os.path.exists(path):
+        raise ValueError(f"{os.path.basename(path)}: exists already (a bag is written once)")
+    JointState = typestore.types["sensor_msgs/msg/JointState"]
+    Header = typestore.types["std_msgs/msg/Header"]
+    Time = typestore.types["builtin_interfaces/msg/Time"]
+    none = np.zeros(0)
+    tmp = path + ".part"
+    with contextlib.suppress(FileNotFoundError):
+        shutil.rmtree(tmp)
+    with Writer(tmp, version=8, storage_plugin=plugins[storage]) as writer:
+        conns = {k: writer.add_connection(topics[k], JointState.__msgtype__, typestore=typestore) for k in topics}
+        for k in range(rec.steps):
+            ns = int(round(float(rec.t[k]) * 1e9))
+            header = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="")
+            for what, pos, eff in (
+                ("joints", rec.q[k], none),
+                ("command", rec.u[k], rec.u[k]),
+                ("feedback", rec.u_fb[k], rec.u_fb[k]),
+            ):
+                msg = JointState(header=header, name=[], position=pos, velocity=none, effort=eff)
+                writer.write(conns[what], ns, typestore.serialize_cdr(msg, JointState.__msgtype__))
+    os.replace(tmp, path)
 
 
 def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
