@@ -22,6 +22,7 @@ import json
 import os
 import re
 import shutil
+import tempfile
 import zipfile
 from dataclasses import dataclass
 
@@ -259,14 +260,22 @@ def _write_bag(path: str, rec: Record, storage: str, topics: dict) -> None:
         raise ValueError(f"storage must be one of {', '.join(map(repr, plugins))}; got {storage!r}")
     if os.path.exists(path):
         raise ValueError(f"{os.path.basename(path)}: exists already (a bag is written once)")
+    # written in a private directory beside it, then renamed whole: its files keep the bag's name
+    scratch = tempfile.mkdtemp(prefix=".part-", dir=os.path.dirname(os.path.abspath(path)))
+    tmp = os.path.join(scratch, os.path.basename(path))
+    try:
+        _write_bag_files(Writer, plugins[storage], typestore, tmp, rec, topics)
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _write_bag_files(Writer, plugin, typestore, tmp: str, rec: Record, topics: dict) -> None:
     JointState = typestore.types["sensor_msgs/msg/JointState"]
     Header = typestore.types["std_msgs/msg/Header"]
     Time = typestore.types["builtin_interfaces/msg/Time"]
     none = np.zeros(0)
-    tmp = path + ".part"
-    with contextlib.suppress(FileNotFoundError):
-        shutil.rmtree(tmp)
-    with Writer(tmp, version=8, storage_plugin=plugins[storage]) as writer:
+    with Writer(tmp, version=8, storage_plugin=plugin) as writer:
         conns = {k: writer.add_connection(topics[k], JointState.__msgtype__, typestore=typestore) for k in topics}
         for k in range(rec.steps):
             ns = int(round(float(rec.t[k]) * 1e9))
@@ -278,7 +287,6 @@ def _write_bag(path: str, rec: Record, storage: str, topics: dict) -> None:
             ):
                 msg = JointState(header=header, name=[], position=pos, velocity=none, effort=eff)
                 writer.write(conns[what], ns, typestore.serialize_cdr(msg, JointState.__msgtype__))
-    os.replace(tmp, path)
 
 
 def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
