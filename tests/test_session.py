@@ -208,3 +208,22 @@ def test_a_bags_command_is_held_between_its_stamps(tmp_path):
     np.testing.assert_array_equal(back.u, rec.u) and np.testing.assert_array_equal(back.u_fb, np.zeros((5, 1)))
     with pytest.raises(ValueError, match="no topic '/ilc/command'"):
         read_log_arrays(tmp_path / "a.bag")
+
+
+def test_identify_reads_a_run_directory_and_a_session(tmp_path):
+    from compliant_ilc.analysis.identification import read_logs
+
+    code, out, err = _cli(
+        ["swingup", "--tf", "1", "--iterations", "2", "--quiet", "--no-plots", "--out", str(tmp_path / "r")]
+    )
+    assert code in (0, 1), err
+    recs, names = read_logs(tmp_path / "r")
+    assert names == ["data.npz[1]", "data.npz[2]"] and all(r.steps == 1001 for r in recs)
+    session = LabSession.create(tmp_path / "s", _spec())
+    session.rehearse(tmp_path / "t1.npz")
+    session.add_trial(tmp_path / "t1.npz")
+    recs, names = read_logs(tmp_path / "s")
+    assert names == ["trial_0001.npz"]
+    np.testing.assert_array_equal(recs[0].q, session.record(1).q)
+    code, out, err = _cli(["identify", "--records", str(tmp_path / "r"), "--out", str(tmp_path / "fit.json")])
+    assert code == 0, err

@@ -290,18 +290,61 @@ def _write_bag_files(Writer, plugin, typestore, tmp: str, rec: Record, topics: d
 
 
 def read_logs(path: str | os.PathLike) -> tuple[list[Record], list[str]]:
-    """Every ``.npz`` and ``.csv`` log in a directory (sorted by name), or one file; returns (records, names)."""
+    """Every log in a directory (sorted by name), or one file; returns (records, names).
+
+    A directory's logs are its ``.npz`` and ``.csv`` files (a ``swingup`` run directory: its
+    ``data.npz``; a lab session: its ``trials/``) and its ROS 2 bags. A ``swingup`` run's
+    ``data.npz`` holds every kept trial, named ``data.npz[j]`` by its iteration j.
+    """
     path = os.fspath(path)
-    if os.path.isdir(path):
-        files = sorted(f for f in os.listdir(path) if f.endswith(LOG_SUFFIXES))
-        if not files:
-            raise ValueError(f"{path}: no .npz or .csv logs in this directory")
-        paths = [os.path.join(path, f) for f in files]
+    if os.path.isdir(path) and not is_bag(path):
+        if os.path.isdir(os.path.join(path, "trials")) and os.path.isfile(os.path.join(path, "session.json")):
+            path = os.path.join(path, "trials")  # a lab session's stored trials
+        elif os.path.isfile(os.path.join(path, "data.npz")) and os.path.isfile(os.path.join(path, "config.json")):
+            return read_logs(os.path.join(path, "data.npz"))  # a swingup run directory: its record
+        entries = sorted(os.listdir(path))
+        paths = [os.path.join(path, f) for f in entries if f.endswith(LOG_SUFFIXES) or is_bag(os.path.join(path, f))]
+        if not paths:
+            raise ValueError(f"{path}: no .npz or .csv logs or ROS 2 bags in this directory")
     elif os.path.exists(path):
         paths = [path]
     else:
         raise ValueError(f"{path}: no such file or directory")
-    return [read_log(p) for p in paths], [os.path.basename(p) for p in paths]
+    records: list[Record] = []
+    names: list[str] = []
+    for p in paths:
+        run = _read_run_data(p)
+        if run is not None:
+            records += run[0]
+            names += run[1]
+        else:
+            records.append(read_log(p))
+            names.append(os.path.basename(os.path.normpath(p)))
+    return records, names
+
+
+def _read_run_data(path: str) -> tuple[list[Record], list[str]] | None:
+    """The kept trials of a ``swingup`` run's ``data.npz`` (arrays ``q``, ``u``, ``u_fb`` stacked by
+    trial, with ``trial_iterations``), or None for a file of one trial."""
+    if not path.endswith(".npz"):
+        return None
+    name = os.path.basename(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if "trial_iterations" not in z.files:
+                return None
+            data = {k: np.asarray(z[k]) for k in ("t", "q", "u", "u_fb", "trial_iterations") if k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ValueError(f"{name}: not a readable .npz file ({exc})") from None
+    q, u = data.get("q"), data.get("u")
+    if q is None or u is None or "t" not in data or q.ndim != 3 or u.ndim != 3:
+        raise ValueError(f"{name}: a run's data needs arrays t (K,), q (J, K, n) and u (J, K, m)")
+    records, names = [], []
+    for i, j in enumerate(np.asarray(data["trial_iterations"]).ravel()):
+        u_fb = data["u_fb"][i] if "u_fb" in data else None
+        records.append(Record.from_arrays(data["t"], q[i], u[i], u_fb=u_fb, name=f"{name}[{int(j)}]"))
+        names.append(f"{name}[{int(j)}]")
+    return records, names
 
 
 def read_arm(path: str | os.PathLike) -> ArmParams:
