@@ -12,6 +12,7 @@ ORDER = [
     "_files",
     "_limits",
     "_progress",
+    "_toml",
     "model",
     "system",
     "plots",

@@ -360,7 +360,8 @@ def _flag_error(exc: Exception) -> UsageError:
     text = str(exc)
     m = re.match(r"(\w+)", text)
     if m and (m.group(1) in _SPEC_FLAGS or m.group(1) in _METHOD_FLAGS or m.group(1) in ("fb_gains", "nominal")):
-        text = "--" + m.group(1).replace("_", "-") + text[m.end() :]
+        rest = re.sub(r"^='([^']*)'", r" \1", text[m.end() :])  # "engine='mujoco' ..." -> "--engine mujoco ..."
+        text = "--" + m.group(1).replace("_", "-") + rest
     return UsageError(text)
 
 
@@ -476,7 +477,7 @@ def _cmd_swingup(args, out, err):
     engine_files: list[str] = []
     with rd:
         if spec is None:
-            run = rd.load(on_phase=progress.phase)
+            run = rd.load()
             planned = run.iterations
             if args.iterations is not None:
                 run.extend(args.iterations)  # refused (exit 2) before anything is written

@@ -83,7 +83,10 @@ def _mujoco_check(arm: ArmParams, dt: float, disturbance: InputDisturbance | Non
         import_mujoco()
     except ImportError:
         raise ValueError("engine='mujoco' needs MuJoCo, which is not installed: pip install -e '.[mujoco]'") from None
-    arm.to_mjcf(dt=dt)  # refuses, naming the field, an arm MuJoCo cannot express
+    try:
+        arm.to_mjcf(dt=dt)  # refuses, naming the field, an arm MuJoCo cannot express
+    except ValueError as exc:
+        raise ValueError(f"engine mujoco: {exc}") from None
     if disturbance is not None:
         raise ValueError("disturbance is applied by the library's simulator only: use engine='ours'")
 
