@@ -226,3 +226,23 @@ def test_cli_runs_a_config_json_again_to_the_same_numbers(tmp_path):
 def test_cli_spec_errors_are_one_line_naming_the_flag(argv, word):
     code, out, err = _cli(["swingup", *argv, "--print-config"])
     assert code == 2 and out == "" and err.count("\n") == 1 and word in err, err
+
+
+def test_a_run_reports_the_stiffness_change_of_the_feedback_that_ran(tmp_path):
+    res = ci.swing_up(2, tf=2.0, iterations=2)
+    sc = ci.stiffness_change(
+        res.plant,
+        res.trials[-1],
+        nominal=res.nominal,
+        output=res.C,
+        feedback=res.feedback,
+        reference=res.yd,
+        max_samples=200,
+    )
+    assert res.stiffness_change == {"mean": float(sc.mean), "max": float(sc.max)}
+    assert 0 < res.stiffness_change["mean"] <= res.stiffness_change["max"]
+    code, out, err = _cli(
+        ["swingup", "--tf", "2", "--iterations", "2", "--quiet", "--no-plots", "--out", str(tmp_path)]
+    )
+    assert json.loads((tmp_path / "summary.json").read_text())["stiffness_change"].keys() == {"mean", "max"}
+    assert ci.swing_up(2, tf=2.0, iterations=1, fb_scale=0.0).stiffness_change is None  # no feedback

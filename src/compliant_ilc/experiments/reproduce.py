@@ -21,7 +21,7 @@ from typing import Any
 from .._files import DirectoryLock, atomic_json, check_directory
 from .._progress import ProgressLine
 from .._version import __version__
-from ..analysis import ideal_tracking, stiffness_change
+from ..analysis import ideal_tracking
 from ..ilc import AssumptionWarning, swing_up
 from ..model import ArmParams
 from .identified_presets import identified_arm
@@ -130,22 +130,10 @@ def _design_digest(design):
 
 
 def _stiffness(res):
-    """Proposition 1 along the last trial: (mean, max) of |S d tau_fb / d q| [N m/rad], or None."""
-    if res.feedback is None or not res.trials or not res.trials[-1].ok:
-        return None
-    try:
-        sc = stiffness_change(
-            res.plant,
-            res.trials[-1],
-            nominal=res.nominal,
-            output=res.C,
-            feedback=res.feedback,
-            reference=res.yd[: res.trials[-1].t.size],
-            max_samples=200,
-        )
-    except (ValueError, TypeError):  # reported as missing, not fatal
-        return None
-    return [float(sc.mean), float(sc.max)]
+    """Proposition 1 along the last trial: (mean, max) of |S d tau_fb / d q| [N m/rad], or None
+    (the run's own :attr:`~compliant_ilc.ilc.result.LearningResult.stiffness_change`)."""
+    sc = res.stiffness_change
+    return None if sc is None else [sc["mean"], sc["max"]]
 
 
 class ReproductionInterrupted(KeyboardInterrupt):

@@ -9,10 +9,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import choice, finite_float, positive_int, real_array
-from ..analysis import AnalysisReport, analyze, design_output
+from ..analysis import AnalysisReport, analyze, design_output, stiffness_change
 from ..analysis.linear import closed_loop_upright_poles
 from ..model.params import ArmParams
 from ..simulate.plant import Plant, SimulatedArm
+from ..simulate.trial import Trial
 from ..system.feedback import Feedback
 from ..system.output import describe_output
 from .base import Learner
@@ -311,4 +312,30 @@ def resume_learning(
     res = run.run(progress=progress, on_trial=on_trial)
     if res.diverged and run.report is not None:
         res.diagnostics.extend(explain_stop(run.nominal, run.C, run.report))
+    res.stiffness_change = last_trial_stiffness(res)
     return res
+
+
+def last_trial_stiffness(res: LearningResult) -> dict | None:
+    """Proposition 1 along the last trial of a simulated run: the feedback's stiffness change.
+
+    ``{"mean", "max"}`` of ``|S d tau_fb / d q|`` [N m/rad] over up to 200 evenly strided samples
+    (:func:`~compliant_ilc.analysis.stiffness_change`); None without a feedback, for a robot's
+    records (no true state) or a trial that stopped early.
+    """
+    last = res.trials[-1] if res.trials else None
+    if res.feedback is None or not isinstance(last, Trial) or not last.ok:
+        return None
+    try:
+        sc = stiffness_change(
+            res.plant,
+            last,
+            nominal=res.nominal,
+            output=res.C,
+            feedback=res.feedback,
+            reference=res.yd[: last.t.size],
+            max_samples=200,
+        )
+    except (ValueError, TypeError):  # reported as missing, not fatal
+        return None
+    return {"mean": float(sc.mean), "max": float(sc.max)}

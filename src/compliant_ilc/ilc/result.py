@@ -61,6 +61,11 @@ class LearningResult:
     config : dict
         The run's configuration (JSON-ready): for :func:`~compliant_ilc.swing_up`, the dict of its
         :class:`~compliant_ilc.ilc.spec.SwingUpSpec` (``SwingUpSpec.from_dict(config)`` gives the run back).
+    stiffness_change : dict or None
+        Proposition 1 along the last trial: ``{"mean", "max"}`` of the in-trial feedback's
+        stiffness change ``|S d tau_fb / d q|`` [N m/rad]
+        (:func:`~compliant_ilc.ilc.loop.last_trial_stiffness`); None without a feedback, for a
+        robot's records, or before the run ended.
     design : dict
         What the run's design chose (JSON-ready): the output's weights, the feedback's gains
         and scale, the law's options, the in-trial feedback, the feedback design
@@ -117,6 +122,7 @@ class LearningResult:
     model_estimates: list[dict] = field(default_factory=list)
     saturation: np.ndarray | None = None
     design: dict = field(default_factory=dict)
+    stiffness_change: dict | None = None
 
     def __post_init__(self):
         if not self.trial_iterations:
@@ -259,6 +265,7 @@ class LearningResult:
             "elapsed_s": float(self.elapsed),
             "config": self.config,
             "design": self.design,
+            "stiffness_change": self.stiffness_change,
             "model_estimates": [_estimate_dict(e) for e in self.model_estimates],
         }
 
