@@ -318,7 +318,7 @@ class StiffnessCheck(Summarized):
     method : str
         How d tau_fb/dq was obtained (``"finite differences of the feedback law"``).
     within_beta : bool
-        Property: |K' - K| <= beta at every sample (eq. 5).
+        Property: ``|K' - K|`` <= beta at every sample (eq. 5).
     """
 
     t: np.ndarray
@@ -334,7 +334,7 @@ class StiffnessCheck(Summarized):
         """K' = K - S d tau_fb/dq [N m/rad], shape (S, n, n).
 
         The paper writes K + S d tau_fb/dq; with the input on the right-hand side of eq. (1) the
-        restoring stiffness is K - S d tau_fb/dq. The distance |K' - K| is the same.
+        restoring stiffness is K - S d tau_fb/dq. The distance ``|K' - K|`` is the same.
         """
         return self.open_loop_stiffness - self.selector[None] @ self.dtau_dq
 
@@ -345,27 +345,27 @@ class StiffnessCheck(Summarized):
 
     @property
     def mean(self) -> float:
-        """Average of |K' - K| over the samples [N m/rad] (the paper reports ~0.65 over its experiments)."""
+        """Average of ``|K' - K|`` over the samples [N m/rad] (the paper reports ~0.65 over its experiments)."""
         return float(np.mean(self.distance))
 
     @property
     def max(self) -> float:
-        """Largest |K' - K| [N m/rad]."""
+        """Largest ``|K' - K|`` [N m/rad]."""
         return float(np.max(self.distance))
 
     @property
     def t_max(self) -> float:
-        """Time [s] of the largest |K' - K|."""
+        """Time [s] of the largest ``|K' - K|``."""
         return float(self.t[int(np.argmax(self.distance))])
 
     @property
     def within_beta(self) -> bool:
-        """|K' - K| <= beta at every sample (eq. 5)."""
+        """``|K' - K|`` <= beta at every sample (eq. 5)."""
         return bool(self.max <= self.beta)
 
     @property
     def fraction_exceeding(self) -> float:
-        """Share of the samples with |K' - K| > beta."""
+        """Share of the samples with ``|K' - K|`` > beta."""
         return float(np.mean(self.distance > self.beta))
 
     def summary(self) -> str:
@@ -415,7 +415,7 @@ class StiffnessCheck(Summarized):
         )
 
     def plot(self, *, ax=None, **kw):
-        """Draw |K' - K| along the trials against beta.
+        """Draw ``|K' - K|`` along the trials against beta.
 
         Parameters
         ----------

@@ -616,7 +616,7 @@ class ClosedLoop(Summarized):
 
     @property
     def stiffness_norm(self) -> float:
-        """``|S d tau_fb/dq|`` (infinity norm) [N m/rad]: the stiffness change |K' - K| of eq. (5)."""
+        """``|S d tau_fb/dq|`` (infinity norm) [N m/rad]: the stiffness change ``|K' - K|`` of eq. (5)."""
         return _inf_norm(self.stiffness)
 
     @property

@@ -130,7 +130,7 @@ def _design_digest(design):
 
 
 def _stiffness(res):
-    """Proposition 1 along the last trial: (mean, max) of |S d tau_fb / d q| [N m/rad], or None."""
+    """Proposition 1 along the last trial: (mean, max) of ``|S d tau_fb / d q|`` [N m/rad], or None."""
     if res.feedback is None or not res.trials or not res.trials[-1].ok:
         return None
     try:

@@ -63,7 +63,7 @@ class PaperOptions:
     gain_rule : {"theorem2", "remark4"}
         ``"theorem2"``: Gamma_ff,j(t) = (1 - epsilon) D^{-1}(x_j(t)) / Ups_ff,2 along the trial,
         and Gamma_fb = D^{-1}(x) in the trial. ``"remark4"``: constant Gamma_ff = (1 - epsilon) /
-        (phi_2 Ups_ff,2) and Gamma_fb = 1 / phi_2, with phi_2 the largest |D| of the nominal
+        (phi_2 Ups_ff,2) and Gamma_fb = 1 / phi_2, with phi_2 the largest ``|D|`` of the nominal
         model along the reference (signed like D): needs only the sign and a bound of the decoupling.
     derivatives : {"auto", "recorded", "smoothed"}
         Use the output derivatives the record holds (``record.y``: simulation, "model" feedback

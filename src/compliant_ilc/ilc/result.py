@@ -32,7 +32,7 @@ class LearningResult:
     rms_hold : ndarray, shape (J,)
         RMS of y_d - y over the hold (t_f, t_f + hold] [rad] (NaN without a hold).
     max_u : ndarray, shape (J,)
-        max |u| of the input that acted over the trial (N m, or rad for a motor-equilibrium
+        max ``|u|`` of the input that acted over the trial (N m, or rad for a motor-equilibrium
         input): the record's ``applied`` (the servo's output with a laboratory).
     fb_share : ndarray, shape (J,)
         ||u_fb||_2 / ||u||_2 of the command over the trial: how much of it is feedback.
@@ -143,17 +143,17 @@ class LearningResult:
 
     @property
     def upright_error(self) -> float:
-        """max_i |q_i - q_bar_i| [rad] at the end of the last trial (q_bar the upright)."""
+        """max_i ``|q_i - q_bar_i|`` [rad] at the end of the last trial (q_bar the upright)."""
         return float(np.max(np.abs(self.final_q[-1] - self.plant.upright()))) if self.rms.size else math.nan
 
     @property
     def velocity_error(self) -> float:
-        """max_i |qd_i| [rad/s] at the end of the last trial."""
+        """max_i ``|qd_i|`` [rad/s] at the end of the last trial."""
         return float(np.max(np.abs(self.final_qd[-1]))) if self.rms.size else math.nan
 
     @property
     def settle_error(self) -> float:
-        """max |q - q_bar| [rad] over the last second of the continuation (NaN if none)."""
+        """max ``|q - q_bar|`` [rad] over the last second of the continuation (NaN if none)."""
         c = self.continuation
         if c is None or not c.ok:
             return math.nan

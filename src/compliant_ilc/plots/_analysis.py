@@ -247,7 +247,7 @@ def plot_alpha_interval(
     Figure
         The margin line ``"margin"`` (its y axis limited to the informative range near the
         admissible alpha) with the admissible intervals shaded (those within beta darker) and
-        the best alpha marked; the stiffness line (labelled |S d tau_fb/dq| in mathtext) with
+        the best alpha marked; the stiffness line (labelled ``|S d tau_fb/dq|`` in mathtext) with
         beta dashed.
     """
     fig: Figure | SubFigure  # the subfigure holding ``ax`` when one is given there

@@ -158,9 +158,9 @@ class TrialInputs(NamedTuple):
     input_noise: np.ndarray
     """(K, m): noise added to the applied input."""
     qmax: float
-    """The trial stops (status 2) when any |q_i| exceeds this [rad]."""
+    """The trial stops (status 2) when any ``|q_i|`` exceeds this [rad]."""
     qdmax: float
-    """... or any |qd_i| exceeds this [rad/s]."""
+    """... or any ``|qd_i|`` exceeds this [rad/s]."""
 
 
 class TrialRecords(NamedTuple):

@@ -67,7 +67,7 @@ def implicit_feedback(q, qd, uffk, E, G, law, plant, fric, N, L, Dn, reuse, ufb,
     """Solve the algebraic loop of eq. (7) for the feedback ``ufb`` (m,); True if it converged.
 
     Damped Newton on R(u_fb) = u_fb - G (E - Ups2 y''(uff + u_fb)), from u_fb = 0. A step that
-    does not decrease max |R| (or leaves the finite numbers) is halved, from the last accepted
+    does not decrease max ``|R|`` (or leaves the finite numbers) is halved, from the last accepted
     iterate ``ws.ubest``. When that iterate's residual is already at the round-off of the terms
     of R (a stiff spring far from rest), it is taken as the solution. With torque input R is
     linear: the first step lands on the root and the iterates are those of plain Newton.

@@ -130,7 +130,7 @@ class MujocoArm(SimulatedArm):
     q0, qd0 : array_like, shape (n,), optional
         Initial state of every trial (default hanging at rest).
     qmax, qdmax : float
-        A trial stops with status ``"blowup"`` when any |q_i| [rad] or |qd_i| [rad/s] exceeds these.
+        A trial stops with status ``"blowup"`` when any ``|q_i|`` [rad] or ``|qd_i|`` [rad/s] exceeds these.
     lab : Lab or {"ideal", "testbed"}, optional
         Laboratory effects of every trial (:class:`~compliant_ilc.system.lab.Lab`), as in
         :class:`SimulatedArm`: the sensing, controller and servo effects are the compiled

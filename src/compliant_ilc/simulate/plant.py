@@ -103,7 +103,7 @@ class SimulatedArm:
     q0, qd0 : array_like, shape (n,), optional
         Initial state of every trial (default hanging at rest).
     qmax, qdmax : float
-        A trial stops with status ``"blowup"`` when any |q_i| [rad] or |qd_i| [rad/s] exceeds these.
+        A trial stops with status ``"blowup"`` when any ``|q_i|`` [rad] or ``|qd_i|`` [rad/s] exceeds these.
     lab : Lab or {"ideal", "testbed"}, optional
         Laboratory effects of every trial (:class:`~compliant_ilc.system.lab.Lab`); the record's
         ``u`` is the controller's command and ``u_applied`` what the servo applied. ``None``:

@@ -226,9 +226,9 @@ class TrialSetup(NamedTuple):
     measured: bool
     """The feedback estimates the output's derivatives from the positions (measured mode)."""
     qmax: float
-    """State bound on |q_i| [rad]."""
+    """State bound on ``|q_i|`` [rad]."""
     qdmax: float
-    """State bound on |qd_i| [rad/s]."""
+    """State bound on ``|qd_i|`` [rad/s]."""
     lab: Lab | None
     """The laboratory (None: ideal)."""
     lab_params: _lab.LabParams
@@ -483,7 +483,7 @@ def simulate(
     q0, qd0 : array_like, shape (n,), optional
         Initial state (default hanging at rest).
     qmax, qdmax : float
-        A trial stops with status ``"blowup"`` when any |q_i| [rad] or |qd_i| [rad/s] exceeds these.
+        A trial stops with status ``"blowup"`` when any ``|q_i|`` [rad] or ``|qd_i|`` [rad/s] exceeds these.
     lab : Lab or {"ideal", "testbed"}, optional
         Laboratory effects (:class:`~compliant_ilc.system.lab.Lab`): servo, input range, delay,
         encoder rounding and noise, friction, controller period, input noise. ``None`` (the

@@ -91,14 +91,14 @@ def design_models(nominal: ArmParams, *, uncertainty: float = 0.1, draws: int = 
 
 
 def alpha_weights(n: int, alpha: float) -> np.ndarray:
-    """The weights ``(1, alpha, ..., alpha)`` of ``y = q_1 + alpha (q_2 + ... + q_n)``, shape (n,)."""
+    """The weights ``(1, alpha, …, alpha)`` of ``y = q_1 + alpha (q_2 + … + q_n)``, shape (n,)."""
     w = np.full(n, float(alpha))
     w[0] = 1.0
     return w
 
 
 def alpha_candidates(nominal: ArmParams) -> list:
-    """The weights alpha of ``y = q_1 + alpha (q_2 + ... + q_n)`` that ``output="auto"`` designs start from.
+    """The weights alpha of ``y = q_1 + alpha (q_2 + … + q_n)`` that ``output="auto"`` designs start from.
 
     Three quantiles (10%, 40%, 70%) of the alphas in [0, 1.5] whose upright zeros lie left of
     -0.5 1/s (Assumption A6 with margin); fewer when fewer qualify. ValueError when none does.

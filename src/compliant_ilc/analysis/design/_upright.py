@@ -48,7 +48,7 @@ def design(arm: ArmParams, output, beta: float, options) -> dict:
     output : "tip" or array_like
         Output weights.
     beta : float
-        Bound on |S d tau_fb/dq| at the equilibrium [N m/rad] (Proposition 1, eq. 6).
+        Bound on ``|S d tau_fb/dq|`` at the equilibrium [N m/rad] (Proposition 1, eq. 6).
     options : UprightOptions
         ``fb_gains`` (Theorem 2's, checked; their Ups_0 normalizes the result) and ``q_bar``.
 

@@ -176,11 +176,11 @@ class Excitation(Summarized):
     u : ndarray, shape (K, m)
         The input (the arm's input kind: N m, or rad of motor equilibrium), zero at both ends.
     amplitude : float
-        Peak |u| [input units].
+        Peak ``|u|`` [input units].
     max_angle : float
         The bound on every joint angle (relative, from hanging) it was designed for [rad].
     reached : float
-        The largest |q_i| of the nominal model's response [rad] (at most ``max_angle``).
+        The largest ``|q_i|`` of the nominal model's response [rad] (at most ``max_angle``).
     trial : Trial
         The nominal model's response (noise-free).
     information : Information
@@ -244,7 +244,7 @@ def design_excitation(
     duration, dt : float
         Length and sample time of the input [s].
     max_angle : float
-        Largest |q_i| [rad] the nominal model may reach (each joint, relative angles). Larger
+        Largest ``|q_i|`` [rad] the nominal model may reach (each joint, relative angles). Larger
         swings inform the springs and the gravity moments apart (see
         :mod:`~compliant_ilc.analysis.identification`); the arm's real response differs from the
         nominal's by the model error, so leave a margin.

@@ -90,7 +90,7 @@ class FeedbackDesign(Summarized):
         "upright": the designed closed loop at the equilibrium, and the one with Theorem 2's choice
         (scale 1, the given ``fb_gains``).
     min_stabilizing_stiffness : float
-        "upright": smallest |S d tau_fb/dq| among the stabilizing candidates searched [N m/rad]
+        "upright": smallest ``|S d tau_fb/dq|`` among the stabilizing candidates searched [N m/rad]
         (NaN if none).
     output_description : str
         "upright": the output, in words.

@@ -83,7 +83,7 @@ class AlphaInterval(Summarized):
         Maximal alpha intervals (within the searched range) where D != 0 along the reference, the
         zero dynamics at the upright are stable and Theorem 2's feedback stabilizes the upright.
     beta_intervals : tuple of (float, float)
-        The sub-intervals where that feedback also keeps |S d tau_fb/dq| <= beta at the upright.
+        The sub-intervals where that feedback also keeps ``|S d tau_fb/dq|`` <= beta at the upright.
     best_alpha : float
         The alpha with the largest margin (NaN if none is admissible).
     best_margin : float
@@ -115,7 +115,7 @@ class AlphaInterval(Summarized):
 
     @property
     def within_beta(self) -> bool:
-        """True when some admissible alpha also keeps |S d tau_fb/dq| <= beta (:attr:`beta_intervals` not empty)."""
+        """True when some admissible alpha also keeps ``|S d tau_fb/dq|`` <= beta (:attr:`beta_intervals` not empty)."""
         return bool(self.beta_intervals)
 
     def contains(self, alpha: float) -> bool:
@@ -201,7 +201,7 @@ class OutputDesign(Summarized):
     decoupling_range : (float, float)
         min and max of D along the reference with the passive joints at 0.
     stiffness : float
-        |S d tau_fb/dq| of Theorem 2's feedback at the upright [N m/rad].
+        ``|S d tau_fb/dq|`` of Theorem 2's feedback at the upright [N m/rad].
     fb_gains : tuple
     beta : float
     alpha : AlphaInterval
@@ -211,7 +211,7 @@ class OutputDesign(Summarized):
     admissible : bool
         Property: the weights have D != 0, stable zero dynamics and a stable closed loop.
     within_beta : bool
-        Property: Theorem 2's feedback for these weights keeps |S d tau_fb/dq| <= beta at the upright.
+        Property: Theorem 2's feedback for these weights keeps ``|S d tau_fb/dq|`` <= beta at the upright.
     """
 
     weights: np.ndarray
@@ -233,7 +233,7 @@ class OutputDesign(Summarized):
 
     @property
     def within_beta(self) -> bool:
-        """Theorem 2's feedback for these weights keeps |S d tau_fb/dq| <= beta at the upright (Prop. 1)."""
+        """Theorem 2's feedback for these weights keeps ``|S d tau_fb/dq|`` <= beta at the upright (Prop. 1)."""
         return bool(self.stiffness <= self.beta)
 
     @property
@@ -381,7 +381,7 @@ class _OutputProblem:
         return score, cl, zd, D, Dmin, Dmax, stiff
 
     def robust(self, Dmin, Dmax) -> np.ndarray:
-        """True where |D| along the path stays >= ``min_decoupling`` |D of y = q_1| (away from A2's edge)."""
+        """True where ``|D|`` along the path stays >= ``min_decoupling`` ``|D of y = q_1|`` (away from A2's edge)."""
         ref = abs(float(self.b[0]))
         return np.minimum(np.abs(Dmin), np.abs(Dmax)) >= self.min_decoupling * ref
 
@@ -528,7 +528,7 @@ def design_output(
     seed : int or numpy.random.Generator
         Seed of those candidates (``numpy.random.default_rng``).
     min_decoupling : float
-        The chosen output keeps |D| along the reference at least this fraction of the
+        The chosen output keeps ``|D|`` along the reference at least this fraction of the
         decoupling of y = q_1 alone. Near the edge of A2 (D -> 0) the linear margin keeps
         growing while Gamma = D^{-1} and the stiffness change blow up, and a model error or a
         measurement delay then destabilizes the loop; this keeps the pick away from it. The
