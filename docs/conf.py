@@ -40,6 +40,9 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "auto_examples/*.ipynb", "auto_examples/*.py", "examples/README.rst"]
 templates_path: list[str] = []
 
+# every cross-reference must resolve (the resolver below maps re-exported names)
+nitpicky = True
+
 # API: signatures without annotations (the numpydoc sections carry the types)
 autodoc_typehints = "none"
 autodoc_member_order = "bysource"
@@ -86,6 +89,11 @@ def _resolve_reexported(app, env, node, contnode):
     target = node["reftarget"].lstrip(".~")
     modname, clsname = node.get("py:module") or "", node.get("py:class") or ""
     scopes = []
+    # the docstring's own place: "path/to/module.py:docstring of compliant_ilc.x.y.Name"
+    where = (node.source or "").rpartition("docstring of ")[2]
+    if where.startswith("compliant_ilc."):
+        parts = where.split(".")
+        scopes += [".".join(parts[:i]) for i in range(len(parts), 0, -1)]
     if modname:
         parts = modname.split(".")
         if clsname:
@@ -100,5 +108,11 @@ def _resolve_reexported(app, env, node, contnode):
     return None
 
 
+def _public_bases(app, name, obj, options, bases):
+    """Show only public base classes (``Bases: ...``); private helpers are not documented."""
+    bases[:] = [b for b in bases if "._" not in getattr(b, "__module__", "") or b.__module__ == "builtins"]
+
+
 def setup(app):
     app.connect("missing-reference", _resolve_reexported)
+    app.connect("autodoc-process-bases", _public_bases)

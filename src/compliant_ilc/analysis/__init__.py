@@ -4,14 +4,14 @@ The layout follows the three concerns:
 
 - what analyses the system, in this package: the linearization at an equilibrium (eqs. 27-28),
   open- and closed-loop spectra under the output feedback (eq. 33) and of the sampled loop at
-  the upright, zero dynamics (eq. 30) (:mod:`.linear`); Assumption A6 and the stiffness
-  conditions of Remark 3, eq. 29 (:mod:`.assumptions`); the convergence condition (9) and the
-  stiffness bound of Proposition 1 along recorded trials (:mod:`.conditions`); the motion ideal
-  tracking leaves (:mod:`.internal`); and the report that gathers them before a run, with its
-  findings (:mod:`.findings`: :func:`analyze`, :func:`diagnose`);
-- what designs for it (:mod:`.design`): output weights (:mod:`.design.output`), the in-trial
-  feedback, one entry with three strategies (:mod:`.design.feedback`: :func:`design_feedback`,
-  :class:`FeedbackDesign`), and identification inputs (:mod:`.design.excitation`);
+  the upright, zero dynamics (eq. 30) (``linear``); Assumption A6 and the stiffness
+  conditions of Remark 3, eq. 29 (``assumptions``); the convergence condition (9) and the
+  stiffness bound of Proposition 1 along recorded trials (``conditions``); the motion ideal
+  tracking leaves (``internal``); and the report that gathers them before a run, with its
+  findings (``findings``: :func:`analyze`, :func:`diagnose`);
+- what designs for it (:mod:`.design`): output weights (``design.output``), the in-trial
+  feedback, one entry with three strategies (``design.feedback``: :func:`design_feedback`,
+  :class:`FeedbackDesign`), and identification inputs (``design.excitation``);
 - what identifies it from data (:mod:`.identification`): the model fit to recorded trials
   (:func:`identify`) and the readers of robot logs.
 

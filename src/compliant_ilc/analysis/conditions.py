@@ -490,7 +490,7 @@ def feedback_input(
 
     Notes
     -----
-    This is the closed-loop sample of the simulator (:func:`.kernels.closed_loop_sample`),
+    This is the closed-loop sample of the simulator (``kernels.closed_loop_sample``),
     evaluated at the recorded states with the measured positions equal to them: with the
     trial's own output, reference, feedback and nominal model and no measurement noise it
     gives ``trial.u_fb``, exactly but for the rounding of the feedforward ``u - u_fb``. It is
@@ -579,7 +579,7 @@ def stiffness_change(
     Notes
     -----
     ``d u_fb / dq`` is taken by central finite differences of the simulator's closed-loop
-    sample at each recorded state (:meth:`.SampledLoop.stiffness_along`), holding q', y_d and
+    sample at each recorded state (``SampledLoop.stiffness_along``), holding q', y_d and
     u_ff fixed. In "model" mode that law is the implicit one,
     ``u_fb = Gamma(q) (sum_i Ups_i (y_d^(i) - y^(i)))`` with y'' the acceleration under
     ``u_ff + u_fb`` itself (eqs. 33-34), so its q-derivative includes the gravity and spring
@@ -588,7 +588,7 @@ def stiffness_change(
     derivative estimates are held. The input's torque equivalent is ``tau = u`` for torque
     input and ``sigma_a(q_a - u) u`` (to first order) for a motor-equilibrium input. Then
     ``|K' - K| = |S d tau_fb/dq|`` (eq. 5, infinity norm) and Prop. 1 asks it to stay below
-    beta. At the equilibrium this agrees with the analytic :attr:`ClosedLoop.stiffness`.
+    beta. At the equilibrium this agrees with the analytic :attr:`ClosedLoop.stiffness_norm`.
     """
     _check_arm(plant, "plant")
     nominal = plant if nominal is None else _check_arm(nominal, "nominal")

@@ -675,7 +675,7 @@ def analyze(
     ------
     ValueError
         For an unacceptable argument, before any computation: among them an arm of more than
-        40 links (:data:`~compliant_ilc._limits.MAX_DOFS`: from about 45 links on the powers of
+        40 links (``MAX_DOFS``: from about 45 links on the powers of
         the 2n x 2n linearization overflow, and at 90 its SVD fails) or one whose dense matrices
         would not fit in the memory available.
     """

@@ -149,7 +149,7 @@ def _worker_name() -> str:
 
 
 def run_one(run: CampaignRun) -> dict:
-    """Run one (method, case, draw) and return its row (:data:`COLUMNS`); never raises for a failed run."""
+    """Run one (method, case, draw) and return its row (``COLUMNS``); never raises for a failed run."""
     t0 = time.perf_counter()
     row: dict[str, Any] = dict(method=run.method, case=run.case.name, category=run.case.category, draw=run.draw)
     try:
@@ -291,9 +291,9 @@ class CampaignResult:
     ----------
     study : Study
     rows : list of dict
-        Every run's row (:data:`COLUMNS`), those of a resumed campaign included.
+        Every run's row (``COLUMNS``), those of a resumed campaign included.
     scores : dict
-        :func:`scores` of the rows.
+        ``scores`` of the rows.
     out : str
         The output directory.
     elapsed : float
@@ -467,7 +467,7 @@ def run_campaign(
     draws : int, optional
         Draws of each stochastic case (default: the study's); a deterministic case runs once.
     jobs : int, optional
-        Local worker processes (default and at most: the usable cores; :func:`~.pool.cap_jobs`).
+        Local worker processes (default and at most: the usable cores; ``cap_jobs``).
     resume : bool
         Keep the rows already in ``out/runs.csv`` (same study) and run only the others.
     scheduler : str, optional

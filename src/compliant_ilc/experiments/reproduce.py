@@ -230,7 +230,7 @@ def reproduce(
     ------
     ValueError
         For a bad argument, an output directory that cannot be written or is in use by another
-        reproduction (:class:`~compliant_ilc._files.LockedError`), or nothing to resume.
+        reproduction (``LockedError``), or nothing to resume.
     ReproductionInterrupted
         On Ctrl-C; the finished scenario runs stay in ``outdir/runs``.
     """

@@ -168,7 +168,7 @@ class Scenario:
     nominal : str
         ``"plant"``, ``"linear-springs"`` (the paper's model of its experiments: linear springs) or
         ``"identified"`` (the arm fitted to three recordings on it under the run's laboratory,
-        :func:`~compliant_ilc.experiments.identified_presets.identified_arm`).
+        ``identified_arm``).
     kwargs : dict
         Keyword arguments of :func:`compliant_ilc.swing_up`.
     draws : int
@@ -190,7 +190,7 @@ class Scenario:
         """The :class:`~compliant_ilc.SwingUpSpec` of draw ``draw`` (its seed).
 
         ``nominal`` is the controller's model of an ``"identified"`` scenario (fitted to
-        recordings on the arm first, :func:`~compliant_ilc.experiments.identified_presets.identified_arm`);
+        recordings on the arm first, ``identified_arm``);
         the other scenarios name theirs (``"plant"``, ``"linear-springs"``).
         """
         arm = dict(self.arm)

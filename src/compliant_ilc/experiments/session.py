@@ -70,7 +70,7 @@ class SessionTrial:
 
 
 class LabSession:
-    """A session directory (see the module's description); :meth:`create` starts one.
+    """A session directory (see the module's description); :meth:`LabSession.create` starts one.
 
     Parameters
     ----------

@@ -67,7 +67,7 @@ class Case:
     category : str
         Group of the scores (``parameters``, ``noise``, ``uncertainty``, ...).
     scale : dict
-        Plant parameter -> factor (:data:`SCALED_PARAMETERS`): the simulated arm has that
+        Plant parameter -> factor (``SCALED_PARAMETERS``): the simulated arm has that
         parameter of every link multiplied, the controller keeps the unscaled nominal model.
     options : dict
         :func:`~compliant_ilc.swing_up` keywords of this case (``noise``, ``uncertainty``,
@@ -145,7 +145,7 @@ class Study:
     draws : int
         Draws of each stochastic case (``--draws`` overrides it).
     settings : dict
-        :func:`~compliant_ilc.swing_up` keywords shared by every run (over :data:`DEFAULT_SETTINGS`).
+        :func:`~compliant_ilc.swing_up` keywords shared by every run (over ``DEFAULT_SETTINGS``).
     outputs : dict
         Method -> output (``"auto"``, ``"tip"`` or weights) over each law's registered
         ``default_output`` (:class:`~compliant_ilc.ilc.base.Method`).
@@ -175,7 +175,7 @@ class Study:
             raise ValueError(f"study {self.name!r}: {', '.join(bad)} cannot be set in settings (the campaign sets it)")
 
     def run_settings(self) -> dict:
-        """The shared swing_up keywords: :data:`DEFAULT_SETTINGS` updated by the study's."""
+        """The shared swing_up keywords: ``DEFAULT_SETTINGS`` updated by the study's."""
         return {**DEFAULT_SETTINGS, **self.settings}
 
     def output_of(self, method: str):

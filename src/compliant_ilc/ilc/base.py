@@ -117,7 +117,7 @@ class Problem:
         (:meth:`~compliant_ilc.system.lab.Lab.input_range`, ``servo_rate``) bound the
         feedforward a learner gives.
     fb_model : ArmParams, optional
-        The model the in-trial feedback evaluates (:attr:`Feedback.model`; None: ``nominal``).
+        The model the in-trial feedback evaluates (``Feedback.model``; None: ``nominal``).
     """
 
     nominal: ArmParams
@@ -135,7 +135,7 @@ class Problem:
     fb_model: ArmParams | None = None
 
     def input_limits(self) -> tuple[float, float, float] | None:
-        """``(lo, hi, rate)`` of the feedforward [u, u, u/s] under :attr:`lab`; None without limits."""
+        """``(lo, hi, rate)`` of the feedforward [u, u, u/s] under ``lab``; None without limits."""
         if self.lab is None:
             return None
         lo, hi = self.lab.input_range(self.nominal.input)

@@ -283,7 +283,7 @@ class PTypeOptions:
         Learning-step lead delta [s]: the update at t uses the error at t + delta (the phase
         lead a relative-degree-two loop needs).
     q_filter : float or None
-        Corner [Hz] of the zero-phase Q filter (:func:`zero_phase_lowpass`); None: no filter.
+        Corner [Hz] of the zero-phase Q filter (``zero_phase_lowpass``); None: no filter.
     base : {"applied", "feedforward"}
         What the update adds to: the whole input of the last trial as commanded (eq. 7's ``u_j``,
         the record's ``u``; the feedback's share is learned into the feedforward) or its
@@ -439,7 +439,7 @@ class ClassicLearner:
         The in-trial feedback the trials run with (part of the lifted loop).
     input_limits : (float, float, float), optional
         ``(lo, hi, rate)``: range [u] and rate [u/s] of the input (a servo's, from the
-        laboratory); every feedforward is projected onto them (:func:`.lifted.clip_input`).
+        laboratory); every feedforward is projected onto them (``lifted.clip_input``).
 
     Attributes
     ----------
@@ -600,7 +600,7 @@ class ClassicLearner:
 
     # ------------------------------------------------------------------ checkpoint
     def state(self) -> tuple[dict, dict]:
-        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`): the feedforward and the updates' records."""
+        """The learned state (``Resumable``): the feedforward and the updates' records."""
         scalars = dict(iteration=self.iteration, clipped=list(self.clipped), history=[dict(h) for h in self.history])
         return scalars, dict(u_ff=self.u_ff)
 

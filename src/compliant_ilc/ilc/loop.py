@@ -207,7 +207,7 @@ def run_learning(
         Runs one trial from a feedforward and returns its record
         (:class:`~compliant_ilc.simulate.plant.SimulatedArm`, or a robot).
     learner : Learner
-        Gives each trial's feedforward and learns from its record (:mod:`compliant_ilc.ilc.base`).
+        Gives each trial's feedforward and learns from its record (``compliant_ilc.ilc.base``).
     C : array_like, shape (m, n)
         Output matrix of the tracked output.
     yd : ndarray, shape (K, 3, m)
@@ -241,7 +241,7 @@ def run_learning(
         (:class:`~compliant_ilc.ilc.store.RunDirectory`); :func:`resume_learning` continues it.
     keep_trials : {"all", "ends", "auto"}
         Keep every trial's arrays, only the first and the last, or every trial while
-        ``iterations`` trials fit in 256 MiB (:data:`~compliant_ilc.ilc.run.KEEP_TRIALS`).
+        ``iterations`` trials fit in 256 MiB (``KEEP_TRIALS``).
 
     Returns
     -------

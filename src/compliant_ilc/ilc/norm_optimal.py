@@ -115,15 +115,15 @@ class NormOptimalLearner:
         Weights, basis and step control.
     input_limits : (float, float, float), optional
         ``(lo, hi, rate)`` of the input [u, u, u/s]: the update keeps the feedforward inside
-        (:meth:`_bounded`, then :func:`.lifted.clip_input`); :attr:`clipped` lists, per update,
+        (``_bounded``, then ``lifted.clip_input``); :attr:`clipped` lists, per update,
         the fraction of samples the projection moved.
     lab : Lab, optional
         The laboratory of the plant's trials: the linearized model loop and the warm start's
         model trials include its servo lag, delay line, controller period and friction (not its
         encoder rounding and noises, nor the range and rate, which are ``input_limits``, nor a
-        delay longer than :data:`MODEL_DELAY_SAMPLES`); the
+        delay longer than ``MODEL_DELAY_SAMPLES``); the
         memory along a record is rebuilt from its measured angles and its command, the servo
-        run over the command exactly (:meth:`.SampledLoop.lab_history`).
+        run over the command exactly (``SampledLoop.lab_history``).
 
     Attributes
     ----------
@@ -424,7 +424,7 @@ class NormOptimalLearner:
         rows of the samples the solution still violates are added (a few passes), and the step is
         shrunk onto the trust region. Both keep the step feasible and a descent: ``theta = 0``
         (the best input, in range) is feasible and the objective is convex. The input is projected
-        onto the limits afterwards in any case (:func:`.lifted.clip_input`).
+        onto the limits afterwards in any case (``lifted.clip_input``).
         """
         assert self.limits is not None
         A, b = limit_rows(base.u_ff, self._B, self.limits, self.dt, du, 0.02)
@@ -554,7 +554,7 @@ class NormOptimalLearner:
 
     # ------------------------------------------------------------------ checkpoint
     def state(self) -> tuple[dict, dict]:
-        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`).
+        """The learned state (``Resumable``).
 
         The feedforward, the step control (trust radius, best trial and its linearized model,
         pending step), the records of the updates and of the warm start, the notes, the refined
@@ -658,7 +658,7 @@ class NormOptimalLearner:
     # ------------------------------------------------------------------ model refinement
     @property
     def model_estimates(self) -> list[dict]:
-        """The refits so far, one dict per refit (see :class:`~compliant_ilc.ilc.refine.ModelRefiner`)."""
+        """The refits so far, one dict per refit (see ``ModelRefiner``)."""
         return [] if self.refiner is None else list(self.refiner.estimates)
 
     def _refine(self, record: Record) -> bool:

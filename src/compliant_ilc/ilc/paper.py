@@ -129,7 +129,7 @@ class PaperLearner:
         (recorded derivatives, no Q filter).
     input_limits : (float, float, float), optional
         ``(lo, hi, rate)``: range [u] and rate [u/s] of the input (a servo's); every feedforward
-        is projected onto them (:func:`.lifted.clip_input`) and :attr:`clipped` lists, per
+        is projected onto them (``lifted.clip_input``) and ``clipped`` lists, per
         update, the fraction of its samples that had to be moved.
     **kw
         Fields of :class:`PaperOptions` instead of ``options`` (an unknown name raises TypeError).
@@ -275,7 +275,7 @@ class PaperLearner:
 
     # ------------------------------------------------------------------ checkpoint
     def state(self) -> tuple[dict, dict]:
-        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`): the feedforward, the updates, phi_2."""
+        """The learned state (``Resumable``): the feedforward, the updates, phi_2."""
         return dict(iteration=self.iteration, clipped=list(self.clipped), phi2=self._phi2), dict(u_ff=self.u_ff)
 
     def restore(self, scalars: dict, arrays: dict) -> None:

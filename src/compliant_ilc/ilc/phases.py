@@ -169,7 +169,7 @@ class Controller:
 def check_run_size(spec: SwingUpSpec) -> None:
     """Refuse (ValueError, with the numbers) a swing-up too large for this machine, before allocating.
 
-    The run's estimated memory (:func:`~compliant_ilc._limits.swing_up_bytes`: samples per trial,
+    The run's estimated memory (``swing_up_bytes``: samples per trial,
     links, iterations, the trials kept, the learner's working arrays, the continuation) must fit
     in 80% of the memory available now. (The number of links is the spec's own check.)
     """

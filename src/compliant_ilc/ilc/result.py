@@ -43,7 +43,7 @@ class LearningResult:
         simulated :class:`~compliant_ilc.simulate.trial.Trial` (true state) for a simulated
         plant, the measured :class:`~compliant_ilc.simulate.record.Record` otherwise. Every
         trial, unless the run kept only the first and the last (``keep_trials`` of
-        :func:`~compliant_ilc.ilc.loop.run_learning`); :attr:`trial_iterations` says which.
+        :func:`~compliant_ilc.ilc.loop.run_learning`); ``trial_iterations`` says which.
     status : str
         ``"ok"`` when the run completed its iterations, ``"diverged"`` when it was stopped
         (:data:`~compliant_ilc.simulate.record.STATUSES`).
@@ -79,11 +79,11 @@ class LearningResult:
         per-iteration records cover the finished trials only (see
         :class:`~compliant_ilc.ilc.run.LearningInterrupted`).
     trial_iterations : list of int
-        The iteration (1-based) of each entry of :attr:`trials`.
+        The iteration (1-based) of each entry of ``trials``.
     model_estimates : list of dict
         The learner's model refits (norm-optimal method with ``refine``), one dict per refit
         with ``trial``, ``names``, ``start``, ``values``, ``std``, ``accepted``,
-        ``residual_rms``, ``previous_rms`` (see :class:`~compliant_ilc.ilc.refine.ModelRefiner`);
+        ``residual_rms``, ``previous_rms`` (see ``ModelRefiner``);
         empty without refinement. :func:`compliant_ilc.plots.plot_estimates` draws them.
     saturation : ndarray, shape (J,), or None
         With a laboratory (``lab=``): the fraction of each trial's samples whose applied input

@@ -5,7 +5,7 @@ carries from one trial to the next: the plant (with its noise generator), the le
 its whole state), the per-iteration records and the trials kept. Its progress is
 :meth:`LearningRun.state` (JSON data and arrays); with the learner's and the plant's state
 (:class:`~compliant_ilc.ilc.base.Resumable`) it is what a run directory's checkpoint holds, and a
-run rebuilt from its spec (:attr:`LearningRun.origin`) with that state set back continues to the
+run rebuilt from its spec (``LearningRun.origin``) with that state set back continues to the
 same numbers as the run that was not stopped. Ctrl-C during :meth:`LearningRun.run` raises
 :class:`LearningInterrupted`, which carries the result of the finished iterations.
 """
@@ -82,7 +82,7 @@ class LearningRun:
     finished : bool
         No trial is left: all were run, or the run stopped (diverged).
     keep : {"auto", "all", "ends"}
-        What is kept of the trials' arrays (:data:`KEEP_TRIALS`).
+        What is kept of the trials' arrays (``KEEP_TRIALS``).
     elapsed : float
         Wall time spent so far [s], over every resumption.
     report : AnalysisReport or None
@@ -298,7 +298,7 @@ class LearningRun:
         """The run's progress as JSON data and arrays: its records per iteration, status and counters.
 
         Not the learner, the plant, the kept trials or the continuation (each has its own state),
-        nor what the run was built with (rebuilt from :attr:`origin`).
+        nor what the run was built with (rebuilt from ``origin``).
         """
         scalars = dict(
             iterations=self.iterations,

@@ -116,7 +116,7 @@ class FeedbackSpec:
         them (and, with ``output="auto"``, the output's weight alpha) on the sampled closed loop
         of the trials along the swing, over the nominal model, its qbMove twin and draws around
         them (:func:`~compliant_ilc.analysis.design.feedback.design_feedback`, strategy ``"swing"``); with several
-        candidates a learning check (:func:`~compliant_ilc.ilc.designed.learning_check`) chooses.
+        candidates a learning check (``learning_check``) chooses.
     scale : float
         Multiplies Gamma_fb (1 = Theorem 2; 0 switches the feedback off).
     mode : {"model", "measured"} or None
@@ -159,7 +159,7 @@ class LearningSpec:
     method : str
         The law by its registered name (:func:`compliant_ilc.ilc.base.method_names`):
         ``"paper"`` (eqs. 7-8), ``"norm-optimal"``, or the classic laws ``"p-type"``,
-        ``"pd-type"``, ``"gradient"``, ``"inversion"`` (:mod:`compliant_ilc.ilc.classic`).
+        ``"pd-type"``, ``"gradient"``, ``"inversion"`` (``compliant_ilc.ilc.classic``).
     options : dict
         Options of the law given by name: fields of its options dataclass
         (:class:`~compliant_ilc.ilc.paper.PaperOptions`,
@@ -428,7 +428,7 @@ class SwingUpSpec:
     def from_keywords(cls, arm: ArmParams | int = 2, **keywords) -> SwingUpSpec:
         """A spec from the flat keywords of :func:`~compliant_ilc.swing_up` (``tf=``, ``fb_gains=``, ...).
 
-        Every keyword that is not one of :data:`GROUP_KEYWORDS` or :data:`SPEC_KEYWORDS` is an
+        Every keyword that is not one of ``GROUP_KEYWORDS`` or ``SPEC_KEYWORDS`` is an
         option of the learning law (``ff_gains=``, ``epsilon=``, ...); TypeError names a keyword
         that is neither.
         """

@@ -81,7 +81,7 @@ class RunDirectory:
     Raises
     ------
     ValueError
-        When the path is not a writable directory; :class:`~compliant_ilc._files.LockedError`
+        When the path is not a writable directory; ``LockedError``
         (a ValueError) when another process holds it.
     """
 
@@ -131,7 +131,7 @@ class RunDirectory:
         ------
         TypeError
             When the run is built from a spec but its learner or plant cannot give its state
-            (:class:`~compliant_ilc.ilc.base.Resumable`: a law or plant of the user's without
+            (``Resumable``: a law or plant of the user's without
             ``state()`` and ``restore()``), or its trials are neither Trials nor Records.
         """
         with deferred_interrupt():
@@ -230,7 +230,7 @@ class RunDirectory:
         with) through the phases of :func:`~compliant_ilc.ilc.phases.swing_up`, which are
         deterministic: the design, the learner's set-up (a warm start runs again) and the plant.
         Then the checkpoint's state replaces what they built: the run's progress, the learner's
-        and the plant's state (:class:`~compliant_ilc.ilc.base.Resumable`) and the kept trials.
+        and the plant's state (``Resumable``) and the kept trials.
         The files are read as arrays (``allow_pickle=False``) and JSON only: loading a run
         directory, whoever wrote it, runs no code from it.
 

@@ -331,7 +331,7 @@ class ArmParams:
 
     @property
     def elastic_coefficients(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-joint ``(A, kappa)`` of the elastic law, each shape (n,); see :mod:`.elastic`."""
+        """Per-joint ``(A, kappa)`` of the elastic law, each shape (n,); see ``elastic``."""
         c, k = self._elastic_coefficients()
         return c.copy(), k.copy()
 
@@ -377,7 +377,7 @@ class ArmParams:
 
     # ------------------------------------------------------------------ dynamics (reference)
     def mass_matrix(self, q):
-        """Inertia matrix M(q) [kg m^2], shape (n, n); see :func:`.dynamics.mass_matrix`."""
+        """Inertia matrix M(q) [kg m^2], shape (n, n); see ``dynamics.mass_matrix``."""
         from . import dynamics
 
         return dynamics.mass_matrix(self, q)
@@ -465,7 +465,7 @@ class ArmParams:
         return q
 
     def to_mjcf(self, *, dt: float = 1e-3) -> str:
-        """MJCF text of this arm for MuJoCo (RK4 step ``dt`` [s]); see :func:`.mjcf.to_mjcf`."""
+        """MJCF text of this arm for MuJoCo (RK4 step ``dt`` [s]); see ``mjcf.to_mjcf``."""
         from . import mjcf
 
         return mjcf.to_mjcf(self, dt=dt)

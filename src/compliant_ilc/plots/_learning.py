@@ -235,7 +235,7 @@ def plot_learning(
     Parameters
     ----------
     result : LearningResult
-        The run, from :func:`~compliant_ilc.ilc.loop.swing_up` or
+        The run, from :func:`~compliant_ilc.ilc.phases.swing_up` or
         :func:`~compliant_ilc.ilc.loop.run_learning`.
     kind : {"summary", "rms", "tracking", "joints", "input", "guesses"}
         ``"rms"``: RMS of y_d - y [rad] per iteration on a log axis, with the hold RMS when

@@ -1,7 +1,7 @@
 """MuJoCo as the plant: the trials integrated by a second, independent engine.
 
 :class:`MujocoArm` runs the trials of an arm in MuJoCo from the MJCF the library writes for it
-(:func:`~compliant_ilc.model.mjcf.to_mjcf`), while the learner and the in-trial controller keep
+(``to_mjcf``), while the learner and the in-trial controller keep
 the library's model. Per sample t_k:
 
 1. the controller is the library's compiled closed-loop sample
@@ -105,14 +105,14 @@ class MujocoArm(SimulatedArm):
     """An arm simulated by MuJoCo as the plant, under the library's in-trial feedback.
 
     The constructor takes the arguments of :class:`~compliant_ilc.simulate.plant.SimulatedArm`
-    and ``substeps``; :meth:`run` and :meth:`continuation` return :class:`Trial` objects whose
+    and ``substeps``; ``run`` and ``continuation`` return :class:`Trial` objects whose
     states and accelerations are MuJoCo's. See the module notes for how a sample is split between
     the controller and MuJoCo.
 
     Parameters
     ----------
     arm : ArmParams
-        The simulated arm; MuJoCo's model is ``arm.to_mjcf(dt=dt / substeps)`` (:attr:`mjcf`).
+        The simulated arm; MuJoCo's model is ``arm.to_mjcf(dt=dt / substeps)`` (``mjcf``).
     reference : array_like, shape (K, 3, m)
         y_d and its first two derivatives at the samples; fixes K.
     dt : float
@@ -145,7 +145,7 @@ class MujocoArm(SimulatedArm):
         When MuJoCo is not installed (with the installation hint).
     ValueError
         For the arguments :class:`SimulatedArm` refuses, a ``substeps`` that is not a positive
-        integer, and an arm the MJCF cannot express (:func:`~compliant_ilc.model.mjcf.to_mjcf`).
+        integer, and an arm the MJCF cannot express (``to_mjcf``).
     """
 
     def __init__(
@@ -211,7 +211,7 @@ class MujocoArm(SimulatedArm):
 
     @property
     def model(self):
-        """MuJoCo's ``MjModel`` of the arm (built from :attr:`mjcf` on first use)."""
+        """MuJoCo's ``MjModel`` of the arm (built from ``mjcf`` on first use)."""
         return self._engine()[1]
 
     def _trial(self, setup: TrialSetup, uff: np.ndarray, *, rng=None) -> Trial:

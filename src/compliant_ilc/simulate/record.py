@@ -208,7 +208,7 @@ class Record:
 
     @property
     def applied(self) -> np.ndarray:
-        """The input that acted on the arm, shape (K, m): :attr:`u_applied`, or ``u`` when None."""
+        """The input that acted on the arm, shape (K, m): ``u_applied``, or ``u`` when None."""
         return self.u if self.u_applied is None else self.u_applied
 
     def output(self, C: np.ndarray) -> np.ndarray:

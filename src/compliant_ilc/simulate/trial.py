@@ -60,10 +60,10 @@ class Trial:
         open loop), False when it estimated them from positions (``"measured"`` mode).
     lab_state : ndarray, shape (K, nw) or None
         With a laboratory (``lab=``), its memory before each sample: servo positions, the delay
-        line, the held command and the tick counter (:mod:`compliant_ilc.simulate._lab`).
+        line, the held command and the tick counter (``compliant_ilc.simulate._lab``).
     u_applied : ndarray, shape (K, m) or None
         The input that acted on the arm, when it differs from ``u``: the servo's output, in
-        range, with the input noise (:mod:`compliant_ilc.system.lab`). None when it equals
+        range, with the input noise (``compliant_ilc.system.lab``). None when it equals
         ``u`` (always without a laboratory); :attr:`applied` gives either.
 
     The simulation knows the true state; what a learner may use is :attr:`record`.
@@ -121,7 +121,7 @@ class Trial:
 
     @property
     def applied(self) -> np.ndarray:
-        """The input that acted on the arm, shape (K, m): :attr:`u_applied`, or ``u`` when None."""
+        """The input that acted on the arm, shape (K, m): ``u_applied``, or ``u`` when None."""
         return self.u if self.u_applied is None else self.u_applied
 
     @property
@@ -475,7 +475,7 @@ def simulate(
     nominal : ArmParams, optional
         The controller's model for ``Gamma = D^{-1}``; defaults to the plant. Gamma_fb = D^{-1}
         at the measured state and the feedforward input ``uff[k]`` (for a motor-equilibrium
-        input D depends on the input; see :mod:`.kernels`).
+        input D depends on the input; see ``kernels``).
     noise : float
         Standard deviation [rad] of Gaussian noise on each measured joint position.
     seed : int or numpy.random.Generator

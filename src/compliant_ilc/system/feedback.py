@@ -182,7 +182,7 @@ def paper_feedback(
     bandwidth : float
         Measured-mode filter corner [rad/s].
     model : ArmParams, optional
-        The model whose D(x) Gamma inverts (:attr:`Feedback.model`; None: the nominal).
+        The model whose D(x) Gamma inverts (``Feedback.model``; None: the nominal).
     """
     choice("gain_rule", gain_rule, GAIN_RULES)
     if gain_rule == "remark4":

@@ -139,7 +139,7 @@ class Lab:
     -----
     :meth:`testbed` gives the values of the paper's testbed (qbMove Advanced arm, Sec. IV-B,
     input theta_e), each documented with its source there. Build a variant with
-    :meth:`scaled`, :meth:`without` or :func:`dataclasses.replace`.
+    :meth:`scaled`, :meth:`without` or ``dataclasses.replace``.
     """
 
     servo_bandwidth: float = _INF

@@ -1,10 +1,10 @@
 """What the analysis designs for the arm: outputs, the in-trial feedback and identification inputs.
 
-- :mod:`.output`: output weights ``y = c q`` that make the paper's law applicable at the upright
+- ``output``: output weights ``y = c q`` that make the paper's law applicable at the upright
   (Sec. III-C as a tool): :func:`design_output`;
-- :mod:`.feedback`: the feedback of the paper's form, one entry with three strategies
+- ``feedback``: the feedback of the paper's form, one entry with three strategies
   (``"upright"``, ``"stabilizing"``, ``"swing"``): :func:`design_feedback`, :class:`FeedbackDesign`;
-- :mod:`.excitation`: safe identification inputs and the information records carry:
+- ``excitation``: safe identification inputs and the information records carry:
   :func:`design_excitation`, :func:`expected_information`.
 """
 

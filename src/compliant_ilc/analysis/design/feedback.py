@@ -384,7 +384,7 @@ class SwingOptions:
         trials and linearizations run with them (servo, delay, controller period, friction);
         its encoder noise adds to ``noise``.
     gamma_model : "auto" or ArmParams or None
-        The model whose ``D(x)`` Gamma inverts (:attr:`Feedback.model`); None: the nominal.
+        The model whose ``D(x)`` Gamma inverts (``Feedback.model``); None: the nominal.
         ``"auto"``: for the linear-springs model of a qbMove arm, its qbMove twin (see
         :func:`design_models`), else the nominal. On qbMove joints the torque of a radian of
         theta_e grows with the deflection, by up to four times mid-swing; the linear springs'
@@ -439,7 +439,7 @@ def design_feedback(
         The model the design works on (the controller's nominal model; the design never sees
         the plant).
     strategy : {"upright", "stabilizing", "swing"}
-        Where the candidates are judged (see :mod:`compliant_ilc.analysis.design.feedback`):
+        Where the candidates are judged (see ``compliant_ilc.analysis.design.feedback``):
         the linearization at the equilibrium, the sampled loop at the upright over perturbed
         models (opposite sign), or the sampled loop along the first trial over design models.
     output : "tip", array_like or "auto"

@@ -110,16 +110,16 @@ class AlphaInterval(Summarized):
 
     @property
     def admissible(self) -> bool:
-        """True when some alpha in :attr:`search_range` is admissible (:attr:`intervals` is not empty)."""
+        """True when some alpha in ``search_range`` is admissible (``intervals`` is not empty)."""
         return bool(self.intervals)
 
     @property
     def within_beta(self) -> bool:
-        """True when some admissible alpha also keeps ``|S d tau_fb/dq|`` <= beta (:attr:`beta_intervals` not empty)."""
+        """True when some admissible alpha also keeps ``|S d tau_fb/dq|`` <= beta (``beta_intervals`` not empty)."""
         return bool(self.beta_intervals)
 
     def contains(self, alpha: float) -> bool:
-        """True when ``alpha`` lies in one of :attr:`intervals`."""
+        """True when ``alpha`` lies in one of ``intervals``."""
         return any(lo <= alpha <= hi for lo, hi in self.intervals)
 
     def to_dict(self) -> dict:

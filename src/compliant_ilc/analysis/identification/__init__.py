@@ -1,11 +1,11 @@
 """What identifies the arm from data: the model fit to recorded trials, and the readers of the logs.
 
-- :mod:`.fit`: :func:`identify` fits the arm's identifiable parameters (eq. 1) to records by
+- ``fit``: :func:`identify` fits the arm's identifiable parameters (eq. 1) to records by
   output error with multiple shooting; :func:`base_parameters`, :func:`prediction_error`;
-- :mod:`.logs`: robot logs (``.npz``, ``.csv``) as records, and arms from JSON files.
+- ``logs``: robot logs (``.npz``, ``.csv``) as records, and arms from JSON files.
 
-The inputs to record for it are designed in :mod:`compliant_ilc.analysis.design.excitation`;
-the emulated experiments' use of it is :mod:`compliant_ilc.experiments.identified_presets`.
+The inputs to record for it are designed in ``compliant_ilc.analysis.design.excitation``;
+the emulated experiments' use of it is ``compliant_ilc.experiments.identified_presets``.
 """
 
 from .fit import (

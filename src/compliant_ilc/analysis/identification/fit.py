@@ -4,7 +4,7 @@
 logs ``(t, q, u)`` (sample times, measured joint angles, applied input; no derivatives) by
 output error with multiple shooting on the compiled simulator: each record is cut into
 segments of ``segment`` seconds, each segment is simulated open loop from its own initial
-state under the recorded input, and :func:`scipy.optimize.least_squares` minimizes the
+state under the recorded input, and ``scipy.optimize.least_squares`` minimizes the
 simulated-minus-measured joint angles over the physical parameters and every segment's
 initial state together. Short segments keep the simulation of a closed-loop swing-up record
 bounded where an open-loop simulation of the whole trial would diverge near the unstable
@@ -454,7 +454,7 @@ class IdentificationResult(Summarized):
 
     @property
     def std(self) -> np.ndarray:
-        """Standard deviations of :attr:`values` (same units)."""
+        """Standard deviations of ``values`` (same units)."""
         return np.sqrt(np.maximum(np.diag(self.covariance), 0.0))
 
     @property
@@ -574,10 +574,10 @@ def identify(
         makes the neglected samples worth little, and the fit's linear algebra scales with them.
     max_nfev : int
         Most residual evaluations of the joint fit, the Jacobian's not counted
-        (:func:`scipy.optimize.least_squares`).
+        (``scipy.optimize.least_squares``).
     ftol : float
         The fit stops when an iteration lowers the cost by less than this fraction
-        (:func:`scipy.optimize.least_squares`): with noisy data the cost is flat long before the
+        (``scipy.optimize.least_squares``): with noisy data the cost is flat long before the
         parameters stop moving along poorly determined directions, whose spread the covariance
         states anyway.
     names : sequence of str, optional
