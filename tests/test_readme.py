@@ -1,24 +1,56 @@
-"""The README's Python examples run as written."""
+"""The Python examples of the README and of the user guide run on their own, as written.
+
+Each ```python block runs in a fresh namespace, in a temporary working directory, and prints what
+the text around it says.
+"""
 
 import pathlib
 import re
 
 import matplotlib
+import pytest
 
 matplotlib.use("Agg")
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+GUIDE = sorted((ROOT / "docs" / "guide").glob("*.md"))
 
 
-def test_readme_python_blocks_run():
-    text = README.read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert blocks, "no python examples found"
-    ns: dict = {}
-    for code in blocks:
-        exec(compile(code, str(README), "exec"), ns)
-    learner = ns.get("learner")
-    assert learner is not None and learner.iteration == 3 + 4  # by hand, then run_learning's updates
-    res = ns["res"]
-    assert res.method == "" and not res.diverged
-    assert res.rms[-1] < 0.03  # measured angles with 0.01 rad encoder noise
+def _blocks(path: pathlib.Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+
+
+BLOCKS = [
+    pytest.param(path, k, code, id=f"{path.relative_to(ROOT)}-{k}")
+    for path in (README, *GUIDE)
+    for k, code in enumerate(_blocks(path))
+]
+
+
+def _run(path: pathlib.Path, code: str) -> dict:
+    ns: dict = {"__name__": "__main__"}
+    exec(compile(code, str(path), "exec"), ns)
+    return ns
+
+
+def test_there_are_examples():
+    assert _blocks(README), "the README shows no Python example"
+    assert any(_blocks(p) for p in GUIDE), "the user guide shows no Python example"
+
+
+@pytest.mark.parametrize("path, k, code", BLOCKS)
+def test_python_block_runs_on_its_own(path, k, code, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    ns = _run(path, code)
+    out = capsys.readouterr().out
+    if path == README:
+        # the README: "it prints the learning table, then final RMS 2.2e-04 rad; swung up: yes"
+        assert "final RMS 2.2e-04 rad; swung up: yes" in out
+        assert ns["res"].swung_up()
+    if "learner" in ns:  # the guide's own-robot example
+        learner, res = ns["learner"], ns["res"]
+        assert learner.iteration == 3 + 4  # by hand, then run_learning's updates
+        assert res.method == "" and not res.diverged
+        assert res.rms[-1] < 0.03  # the measured output, with 0.01 rad of encoder noise
+        assert out.rstrip().splitlines()[-1].startswith("swung up: no")  # as the guide says, and why
