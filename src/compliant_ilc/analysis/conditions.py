@@ -318,7 +318,7 @@ class StiffnessCheck(Summarized):
     method : str
         How d tau_fb/dq was obtained (``"finite differences of the feedback law"``).
     within_beta : bool
-        Property: |K' - K| <= beta at every sample (eq. 5).
+        Property: ``|K' - K|`` <= beta at every sample (eq. 5).
     """
 
     t: np.ndarray
@@ -334,7 +334,7 @@ class StiffnessCheck(Summarized):
         """K' = K - S d tau_fb/dq [N m/rad], shape (S, n, n).
 
         The paper writes K + S d tau_fb/dq; with the input on the right-hand side of eq. (1) the
-        restoring stiffness is K - S d tau_fb/dq. The distance |K' - K| is the same.
+        restoring stiffness is K - S d tau_fb/dq. The distance ``|K' - K|`` is the same.
         """
         return self.open_loop_stiffness - self.selector[None] @ self.dtau_dq
 
@@ -345,27 +345,27 @@ class StiffnessCheck(Summarized):
 
     @property
     def mean(self) -> float:
-        """Average of |K' - K| over the samples [N m/rad] (the paper reports ~0.65 over its experiments)."""
+        """Average of ``|K' - K|`` over the samples [N m/rad] (the paper reports ~0.65 over its experiments)."""
         return float(np.mean(self.distance))
 
     @property
     def max(self) -> float:
-        """Largest |K' - K| [N m/rad]."""
+        """Largest ``|K' - K|`` [N m/rad]."""
         return float(np.max(self.distance))
 
     @property
     def t_max(self) -> float:
-        """Time [s] of the largest |K' - K|."""
+        """Time [s] of the largest ``|K' - K|``."""
         return float(self.t[int(np.argmax(self.distance))])
 
     @property
     def within_beta(self) -> bool:
-        """|K' - K| <= beta at every sample (eq. 5)."""
+        """``|K' - K|`` <= beta at every sample (eq. 5)."""
         return bool(self.max <= self.beta)
 
     @property
     def fraction_exceeding(self) -> float:
-        """Share of the samples with |K' - K| > beta."""
+        """Share of the samples with ``|K' - K|`` > beta."""
         return float(np.mean(self.distance > self.beta))
 
     def summary(self) -> str:
@@ -415,7 +415,7 @@ class StiffnessCheck(Summarized):
         )
 
     def plot(self, *, ax=None, **kw):
-        """Draw |K' - K| along the trials against beta.
+        """Draw ``|K' - K|`` along the trials against beta.
 
         Parameters
         ----------
@@ -490,7 +490,7 @@ def feedback_input(
 
     Notes
     -----
-    This is the closed-loop sample of the simulator (:func:`.kernels.closed_loop_sample`),
+    This is the closed-loop sample of the simulator (``kernels.closed_loop_sample``),
     evaluated at the recorded states with the measured positions equal to them: with the
     trial's own output, reference, feedback and nominal model and no measurement noise it
     gives ``trial.u_fb``, exactly but for the rounding of the feedforward ``u - u_fb``. It is
@@ -579,7 +579,7 @@ def stiffness_change(
     Notes
     -----
     ``d u_fb / dq`` is taken by central finite differences of the simulator's closed-loop
-    sample at each recorded state (:meth:`.SampledLoop.stiffness_along`), holding q', y_d and
+    sample at each recorded state (``SampledLoop.stiffness_along``), holding q', y_d and
     u_ff fixed. In "model" mode that law is the implicit one,
     ``u_fb = Gamma(q) (sum_i Ups_i (y_d^(i) - y^(i)))`` with y'' the acceleration under
     ``u_ff + u_fb`` itself (eqs. 33-34), so its q-derivative includes the gravity and spring
@@ -588,7 +588,7 @@ def stiffness_change(
     derivative estimates are held. The input's torque equivalent is ``tau = u`` for torque
     input and ``sigma_a(q_a - u) u`` (to first order) for a motor-equilibrium input. Then
     ``|K' - K| = |S d tau_fb/dq|`` (eq. 5, infinity norm) and Prop. 1 asks it to stay below
-    beta. At the equilibrium this agrees with the analytic :attr:`ClosedLoop.stiffness`.
+    beta. At the equilibrium this agrees with the analytic :attr:`ClosedLoop.stiffness_norm`.
     """
     _check_arm(plant, "plant")
     nominal = plant if nominal is None else _check_arm(nominal, "nominal")

@@ -130,7 +130,7 @@ def _design_digest(design):
 
 
 def _stiffness(res):
-    """Proposition 1 along the last trial: (mean, max) of |S d tau_fb / d q| [N m/rad], or None
+    """Proposition 1 along the last trial: (mean, max) of ``|S d tau_fb / d q|`` [N m/rad], or None
     (the run's own :attr:`~compliant_ilc.ilc.result.LearningResult.stiffness_change`)."""
     sc = res.stiffness_change
     return None if sc is None else [sc["mean"], sc["max"]]
@@ -218,7 +218,7 @@ def reproduce(
     ------
     ValueError
         For a bad argument, an output directory that cannot be written or is in use by another
-        reproduction (:class:`~compliant_ilc._files.LockedError`), or nothing to resume.
+        reproduction (``LockedError``), or nothing to resume.
     ReproductionInterrupted
         On Ctrl-C; the finished scenario runs stay in ``outdir/runs``.
     """

@@ -63,7 +63,7 @@ class PaperOptions:
     gain_rule : {"theorem2", "remark4"}
         ``"theorem2"``: Gamma_ff,j(t) = (1 - epsilon) D^{-1}(x_j(t)) / Ups_ff,2 along the trial,
         and Gamma_fb = D^{-1}(x) in the trial. ``"remark4"``: constant Gamma_ff = (1 - epsilon) /
-        (phi_2 Ups_ff,2) and Gamma_fb = 1 / phi_2, with phi_2 the largest |D| of the nominal
+        (phi_2 Ups_ff,2) and Gamma_fb = 1 / phi_2, with phi_2 the largest ``|D|`` of the nominal
         model along the reference (signed like D): needs only the sign and a bound of the decoupling.
     derivatives : {"auto", "recorded", "smoothed"}
         Use the output derivatives the record holds (``record.y``: simulation, "model" feedback
@@ -129,7 +129,7 @@ class PaperLearner:
         (recorded derivatives, no Q filter).
     input_limits : (float, float, float), optional
         ``(lo, hi, rate)``: range [u] and rate [u/s] of the input (a servo's); every feedforward
-        is projected onto them (:func:`.lifted.clip_input`) and :attr:`clipped` lists, per
+        is projected onto them (``lifted.clip_input``) and ``clipped`` lists, per
         update, the fraction of its samples that had to be moved.
     **kw
         Fields of :class:`PaperOptions` instead of ``options`` (an unknown name raises TypeError).
@@ -275,7 +275,7 @@ class PaperLearner:
 
     # ------------------------------------------------------------------ checkpoint
     def state(self) -> tuple[dict, dict]:
-        """The learned state (:class:`~compliant_ilc.ilc.base.Resumable`): the feedforward, the updates, phi_2."""
+        """The learned state (``Resumable``): the feedforward, the updates, phi_2."""
         return dict(iteration=self.iteration, clipped=list(self.clipped), phi2=self._phi2), dict(u_ff=self.u_ff)
 
     def restore(self, scalars: dict, arrays: dict) -> None:

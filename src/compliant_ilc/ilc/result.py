@@ -32,7 +32,7 @@ class LearningResult:
     rms_hold : ndarray, shape (J,)
         RMS of y_d - y over the hold (t_f, t_f + hold] [rad] (NaN without a hold).
     max_u : ndarray, shape (J,)
-        max |u| of the input that acted over the trial (N m, or rad for a motor-equilibrium
+        max ``|u|`` of the input that acted over the trial (N m, or rad for a motor-equilibrium
         input): the record's ``applied`` (the servo's output with a laboratory).
     fb_share : ndarray, shape (J,)
         ||u_fb||_2 / ||u||_2 of the command over the trial: how much of it is feedback.
@@ -43,7 +43,7 @@ class LearningResult:
         simulated :class:`~compliant_ilc.simulate.trial.Trial` (true state) for a simulated
         plant, the measured :class:`~compliant_ilc.simulate.record.Record` otherwise. Every
         trial, unless the run kept only the first and the last (``keep_trials`` of
-        :func:`~compliant_ilc.ilc.loop.run_learning`); :attr:`trial_iterations` says which.
+        :func:`~compliant_ilc.ilc.loop.run_learning`); ``trial_iterations`` says which.
     status : str
         ``"ok"`` when the run completed its iterations, ``"diverged"`` when it was stopped
         (:data:`~compliant_ilc.simulate.record.STATUSES`).
@@ -84,11 +84,11 @@ class LearningResult:
         per-iteration records cover the finished trials only (see
         :class:`~compliant_ilc.ilc.run.LearningInterrupted`).
     trial_iterations : list of int
-        The iteration (1-based) of each entry of :attr:`trials`.
+        The iteration (1-based) of each entry of ``trials``.
     model_estimates : list of dict
         The learner's model refits (norm-optimal method with ``refine``), one dict per refit
         with ``trial``, ``names``, ``start``, ``values``, ``std``, ``accepted``,
-        ``residual_rms``, ``previous_rms`` (see :class:`~compliant_ilc.ilc.refine.ModelRefiner`);
+        ``residual_rms``, ``previous_rms`` (see ``ModelRefiner``);
         empty without refinement. :func:`compliant_ilc.plots.plot_estimates` draws them.
     saturation : ndarray, shape (J,), or None
         With a laboratory (``lab=``): the fraction of each trial's samples whose applied input
@@ -149,17 +149,17 @@ class LearningResult:
 
     @property
     def upright_error(self) -> float:
-        """max_i |q_i - q_bar_i| [rad] at the end of the last trial (q_bar the upright)."""
+        """max_i ``|q_i - q_bar_i|`` [rad] at the end of the last trial (q_bar the upright)."""
         return float(np.max(np.abs(self.final_q[-1] - self.plant.upright()))) if self.rms.size else math.nan
 
     @property
     def velocity_error(self) -> float:
-        """max_i |qd_i| [rad/s] at the end of the last trial."""
+        """max_i ``|qd_i|`` [rad/s] at the end of the last trial."""
         return float(np.max(np.abs(self.final_qd[-1]))) if self.rms.size else math.nan
 
     @property
     def settle_error(self) -> float:
-        """max |q - q_bar| [rad] over the last second of the continuation (NaN if none)."""
+        """max ``|q - q_bar|`` [rad] over the last second of the continuation (NaN if none)."""
         c = self.continuation
         if c is None or not c.ok:
             return math.nan
