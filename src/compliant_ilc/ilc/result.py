@@ -64,7 +64,7 @@ class LearningResult:
     stiffness_change : dict or None
         Proposition 1 along the last trial: ``{"mean", "max"}`` of the in-trial feedback's
         stiffness change ``|S d tau_fb / d q|`` [N m/rad]
-        (:func:`~compliant_ilc.ilc.loop.last_trial_stiffness`); None without a feedback, for a
+        (``compliant_ilc.ilc.loop.last_trial_stiffness``); None without a feedback, for a
         robot's records, or before the run ended.
     design : dict
         What the run's design chose (JSON-ready): the output's weights, the feedback's gains
