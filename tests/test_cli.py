@@ -9,6 +9,10 @@ import sys
 import pytest
 
 from compliant_ilc.cli import main
+from compliant_ilc.cli._names import ENGINES, LAB_EFFECTS, LAB_SCALABLE, LABS, METHODS
+
+SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+ENV = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 def run(argv):
@@ -126,3 +130,58 @@ def test_nominal_from_a_json_file(tmp_path):
     (tmp_path / "bad.json").write_text('{"arm": {"masses": [1.0]}}')
     code, out, err = run(argv + ["--out", str(tmp_path / "c"), "--nominal", str(tmp_path / "bad.json")])
     assert code == 2 and "--nominal" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "argv, flag, known",
+    [
+        (["swingup", "--method", "bogus"], "--method", METHODS),
+        (["swingup", "--method", "bogus", "--kp", "1"], "--method", METHODS),
+        (["swingup", "--engine", "bogus"], "--engine", ENGINES),
+        (["swingup", "--lab", "bogus"], "--lab", LABS),
+        (["swingup", "--lab", "testbed", "--lab-without", "bogus"], "--lab-without", LAB_EFFECTS),
+        (["campaign", "--methods", "paper,bogus"], "--methods", METHODS),
+    ],
+)
+def test_an_unknown_name_is_refused_naming_the_known_ones(argv, flag, known, tmp_path):
+    """The parser takes any name; the registry or the table behind the option refuses it, in one line."""
+    extra = ["--print-config"] if argv[0] == "swingup" else []
+    code, out, err = run(argv + extra + ["--out", str(tmp_path / "out")])
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    assert err.startswith(f"compliant-ilc: error: {flag}") and "bogus" in err
+    assert all(repr(name) in err or name in err for name in known), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_names_in_the_help_are_the_tables():
+    """The names --help lists (held apart so that the parser imports no numerics) are the tables' own."""
+    from compliant_ilc.ilc import method_names
+    from compliant_ilc.simulate import engines
+    from compliant_ilc.system import lab
+
+    assert METHODS == method_names()
+    assert ENGINES == tuple(engines.ENGINES)
+    assert LABS == tuple(lab.LABS)
+    assert LAB_EFFECTS == tuple(lab.EFFECTS)
+    assert LAB_SCALABLE == tuple(lab.SCALABLE)
+
+
+def test_help_and_version_import_no_numerics():
+    """--help, --version and every command's --help build the parser without numpy, numba, scipy or matplotlib."""
+    code = """
+import contextlib, io, sys
+from compliant_ilc.cli import build_parser
+for argv in (["--help"], ["--version"], ["swingup", "--help"], ["analyze", "--help"], ["reproduce", "--help"],
+             ["campaign", "--help"], ["identify", "--help"]):
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text), contextlib.suppress(SystemExit):
+        build_parser().parse_args(argv)
+    assert text.getvalue().strip(), argv
+print(sorted({m.partition(".")[0] for m in sys.modules} & {"numpy", "numba", "scipy", "matplotlib"}))
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV)
+    assert p.returncode == 0 and p.stdout.strip() == "[]", p.stdout + p.stderr
+    p = subprocess.run(
+        [sys.executable, "-m", "compliant_ilc", "swingup", "--help"], capture_output=True, text=True, env=ENV
+    )
+    assert p.returncode == 0 and "--method {" + ",".join(METHODS) + "}" in p.stdout and "exit status" in p.stdout

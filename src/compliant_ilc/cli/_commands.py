@@ -19,7 +19,6 @@ from ._common import (
     _output,
     _write_json_out,
 )
-from ._swingup import _method_names
 
 
 def _analyze_parser(sub):
@@ -146,11 +145,12 @@ def _campaign_parser(sub):
 def _cmd_campaign(args, out, err):
     from .._files import check_directory
     from ..experiments.campaign import CampaignInterrupted, run_campaign
+    from ..ilc import method_names
 
     methods = None
     if args.methods is not None:
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-        known = _method_names()
+        known = method_names()
         bad = [m for m in methods if m not in known]
         if bad or not methods:
             raise UsageError(

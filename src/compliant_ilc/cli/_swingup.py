@@ -22,6 +22,7 @@ from ._common import (
     _Progress,
     _write_json_out,
 )
+from ._names import ENGINES, LAB_EFFECTS, LAB_SCALABLE, LABS, METHODS, braces
 
 
 def _swingup_parser(sub):
@@ -55,7 +56,7 @@ def _swingup_parser(sub):
         help="auto (designed minimum-phase output; the default), tip (q1+...+qn, eq. 37) or comma-separated weights",
     )
     p.add_argument(
-        "--method", choices=_method_names(), default=None, help="learning law (registered name; default paper)"
+        "--method", metavar=braces(METHODS), default=None, help="learning law (registered name; default paper)"
     )
     p.add_argument(
         "--iterations",
@@ -137,7 +138,7 @@ def _swingup_parser(sub):
     )
     p.add_argument(
         "--lab",
-        choices=_lab_names(),
+        metavar=braces(LABS),
         default=None,
         help="laboratory effects of the trials: testbed (the paper's qbMove testbed: servo lag, rate and range "
         "of theta_e, 2 ms delay, encoder ticks and noise, Coulomb friction, 2 ms controller period) or ideal",
@@ -148,15 +149,14 @@ def _swingup_parser(sub):
         default=None,
         metavar="EFFECT=FACTOR",
         help="multiply a field of the --lab by a factor, e.g. delay=2, servo_bandwidth=0.5, input_noise=3 "
-        "(repeatable; fields: " + ", ".join(_lab_tables()[1]) + ")",
+        "(repeatable; fields: " + ", ".join(LAB_SCALABLE) + ")",
     )
     p.add_argument(
         "--lab-without",
         action="append",
         default=None,
-        choices=_lab_tables()[0],
         metavar="EFFECT",
-        help="switch an effect of the --lab off (repeatable): " + ", ".join(_lab_tables()[0]),
+        help="switch an effect of the --lab off (repeatable): " + ", ".join(LAB_EFFECTS),
     )
     p.add_argument(
         "--lab-input-noise",
@@ -195,7 +195,7 @@ def _swingup_parser(sub):
     )
     p.add_argument(
         "--engine",
-        choices=_engine_names(),
+        metavar=braces(ENGINES),
         default=None,
         help="what integrates the trials: ours (the library's compiled simulator; the default), or mujoco "
         "(MuJoCo from the arm's MJCF, written to the output directory as arm.xml; needs the mujoco extra)",
@@ -221,31 +221,6 @@ def _swingup_parser(sub):
     p.set_defaults(func=_cmd_swingup, _parser=p)
 
 
-def _lab_tables() -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """The effects :meth:`Lab.without` switches off and the fields :meth:`Lab.scaled` multiplies."""
-    from ..system.lab import EFFECTS, SCALABLE
-
-    return tuple(EFFECTS), tuple(SCALABLE)
-
-
-def _lab_names() -> tuple[str, ...]:
-    from ..system.lab import LABS
-
-    return tuple(LABS)
-
-
-def _engine_names() -> tuple[str, ...]:
-    from ..simulate.engines import ENGINES
-
-    return tuple(ENGINES)
-
-
-def _method_names():
-    from ..ilc import method_names
-
-    return method_names()
-
-
 def _lab(args, dt: float | None):
     """The Lab of --lab, --lab-scale, --lab-without and --lab-input-noise (None without --lab)."""
     import dataclasses
@@ -257,8 +232,11 @@ def _lab(args, dt: float | None):
         if extra:
             raise UsageError("--lab-scale, --lab-without and --lab-input-noise need --lab (ideal or testbed)")
         return None
-    lab = as_lab(args.lab)
-    assert lab is not None  # a name of LABS (argparse's choices)
+    try:
+        lab = as_lab(args.lab)  # the laboratories' table refuses an unknown name
+    except ValueError as exc:
+        raise UsageError(f"--lab: {exc}") from None
+    assert lab is not None  # args.lab is a string
     try:
         if args.lab_input_noise is not None:
             lab = dataclasses.replace(lab, input_noise=args.lab_input_noise)
@@ -272,7 +250,10 @@ def _lab(args, dt: float | None):
                 raise UsageError(f"--lab-scale must be EFFECT=FACTOR with a number, got {item!r}")
             lab = lab.scaled(**{name.strip(): factor})
         if args.lab_without:
-            lab = lab.without(*args.lab_without)
+            try:
+                lab = lab.without(*args.lab_without)  # refuses an unknown effect
+            except ValueError as exc:
+                raise UsageError(f"--lab-without: {exc}") from None
         if dt is not None:
             lab.samples("delay", dt)
             lab.samples("controller_period", dt)
@@ -368,6 +349,7 @@ def _spec(args):
     """The run's :class:`~compliant_ilc.ilc.spec.SwingUpSpec`: --config's (or the defaults), changed by the flags."""
     import dataclasses
 
+    from ..ilc import get_method
     from ..ilc.spec import SwingUpSpec
 
     given = {k: getattr(args, k) for k in _SPEC_FLAGS if getattr(args, k) is not None}
@@ -378,6 +360,10 @@ def _spec(args):
         except ValueError as exc:
             raise UsageError(f"--config: {exc}") from None
     method = given.get("method", base.learning.method if base is not None else "paper")
+    try:
+        get_method(method)  # the registry refuses an unknown law, before its flags are read
+    except ValueError as exc:
+        raise _flag_error(exc) from None
     options = _method_options(args, method)
     dt = given.get("dt", base.task.dt if base is not None else None)
     lab = _lab(args, dt)
