@@ -93,6 +93,7 @@ def test_parameter_names():
 # ------------------------------------------------------------------------- the fit
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 3])
 def test_identified_model_predicts_held_out_input(seed):
     """Three 6 s noisy recordings, +-25% nominal: the held-out prediction error drops below 5% of the nominal's."""
@@ -235,6 +236,7 @@ def test_refine_option_is_checked():
     assert NormOptimalOptions().refine == "auto"
 
 
+@pytest.mark.slow
 def test_refined_learning_logs_estimates_and_finds_the_plant():
     res = ci.swing_up(
         2, output="tip", method="norm-optimal", iterations=4, uncertainty=0.25, seed=0, hold=2.0, refine=True

@@ -49,6 +49,7 @@ def test_the_ideal_input_tracks_on_the_compiled_simulator(arm, w, tf):
     assert np.max(np.abs(tr.u_fb)) < 0.01 * np.max(np.abs(r.u))
 
 
+@pytest.mark.slow
 def test_a_fully_actuated_arm_ends_at_rest_and_a_fast_swing_leaves_the_passive_joint_moving():
     """One link: the output is the arm, so perfect tracking ends where the reference ends, at rest.
     Two links on a 2 s swing: the passive joint keeps moving whatever the output weight."""

@@ -161,6 +161,7 @@ def test_tip_output_stops_cleanly_with_diagnostics():
     assert d["diverged"] is True and d["swung_up"] is False
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers_with_noise_and_uncertainty():
     kw = dict(output=[1, 0.5], iterations=3, noise=0.03, uncertainty=0.25, initial_guess="computed-torque")
     a = swing_up(2, seed=4, **kw)

@@ -274,6 +274,7 @@ def test_pickled_plant_continues_with_the_same_numbers():
 
 
 # ------------------------------------------------------------------------------------ swing-up
+@pytest.mark.slow
 def test_default_swing_up_on_mujoco(tmp_path):
     """compliant-ilc swingup --engine mujoco: the default run converges and records the engine."""
     out = tmp_path / "run"

@@ -140,6 +140,7 @@ def test_hold_rate_term_is_exact_in_the_quadratic_model(arm2, tip_design):
     assert lr._effort(early) == pytest.approx(lr._effort(u0), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_tip_swing_up_under_the_testbed_ends_at_the_equilibrium_input():
     """Under a servo lag the last samples of the input barely reach the joints within the trial; the
     hold's rate term brings the learned input to rest at the equilibrium, so the arm stays up."""
@@ -215,6 +216,7 @@ def test_tip_swing_up_2dof_reaches_1e3_in_8_iterations():
     assert fb.gains[0] == 200.0 and fb.gamma_matrix(1)[0, 0] > 0  # s < 0 and D(x_up) < 0
 
 
+@pytest.mark.slow
 def test_tip_swing_up_2dof_learns_from_zero_on_the_plant():
     """Without the warm start on the model, the plant's own trials learn the swing-up from u = 0."""
     res = swing_up(2, output="tip", method="norm-optimal", hold=2.0, iterations=8, warm_start=0)
@@ -222,6 +224,7 @@ def test_tip_swing_up_2dof_learns_from_zero_on_the_plant():
     assert res.rms[0] > 1.0  # trial 1 applies feedback only
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_tip_swing_up_with_25_percent_model_error(seed):
     res = swing_up(2, output="tip", method="norm-optimal", hold=2.0, iterations=6, uncertainty=0.25, seed=seed)
@@ -258,6 +261,7 @@ def test_rejected_step_shrinks_the_trust_region_and_returns_to_the_best(arm2, ti
     assert not lr.history[-1]["accepted"] and any("converged" in note for note in lr.notes)
 
 
+@pytest.mark.slow
 def test_bad_nominal_model_does_not_blow_up(arm2):
     """A nominal model far outside +-25%: learning either progresses or stops cleanly with a reason."""
     bad = arm2.replace(masses=(0.88, 0.88), stiffness=(1.5, 1.5))
@@ -277,6 +281,7 @@ def test_bad_nominal_model_does_not_blow_up(arm2):
 
 
 # ----------------------------------------------------------------------------- determinism and options
+@pytest.mark.slow
 def test_same_seed_same_numbers():
     kw = dict(output="tip", method="norm-optimal", hold=1.0, tf=3.0, iterations=3, uncertainty=0.25, warm_start=2)
     a = swing_up(2, seed=4, **kw)

@@ -4,12 +4,14 @@ import pathlib
 import re
 
 import matplotlib
+import pytest
 
 matplotlib.use("Agg")
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 
+@pytest.mark.slow
 def test_readme_python_blocks_run():
     text = README.read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)

@@ -38,6 +38,7 @@ def test_paper_configuration_diverges_and_ours_converges():
     assert ours["stiffness"] is not None and ours["stiffness"][0] > 0
 
 
+@pytest.mark.slow
 def test_reduced_reproduce_writes_report(tmp_path):
     path = reproduce(str(tmp_path), only="fig3/zero/", quick=True, jobs=1, stream=open(tmp_path / "log", "w"))
     text = open(path).read()
@@ -58,6 +59,7 @@ def test_reproduce_rejects_unknown_selection(tmp_path):
         reproduce(str(tmp_path), only="no-such-scenario", quick=True, jobs=1)
 
 
+@pytest.mark.slow
 def test_tip_experiment_learns_on_the_identified_arm_and_the_report_says_so(tmp_path):
     """Ours with the tip output identifies the arm under the testbed first, then swings it up."""
     from compliant_ilc.experiments.identified_presets import identification_section

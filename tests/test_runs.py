@@ -277,6 +277,7 @@ def test_a_second_writer_is_refused_and_told_who_holds_the_directory(tmp_path):
         assert lock.held
 
 
+@pytest.mark.slow
 def test_two_concurrent_runs_on_one_out(tmp_path):
     out = tmp_path / "shared"
     cmd = [
@@ -443,6 +444,7 @@ def test_workers_end_with_their_parent(tmp_path, how):
 
 
 # ----------------------------------------------------------------------------- reproduce keeps and resumes
+@pytest.mark.slow
 def test_reproduce_interrupted_keeps_finished_runs_and_resumes(tmp_path, monkeypatch):
     import compliant_ilc.experiments.reproduce  # noqa: F401
 

@@ -103,6 +103,7 @@ def test_refuses_bad_arguments():
         ci.swing_up(arm, fb_gains="designed")
 
 
+@pytest.mark.slow
 def test_experiment_row_swings_up_with_designed_gains():
     # the 16 deg, 5 s row without the testbed's servo, delay and friction (with them it tracks to
     # 7.3e-3 rad but drifts 0.19 rad in the settle)
@@ -237,6 +238,7 @@ def test_design_inverts_the_twin_for_a_linear_springs_qbmove_nominal():
         design_feedback(lin, strategy="swing", yd=yd, u0=u0, gamma_model="twin", **kw)
 
 
+@pytest.mark.slow
 def test_designed_output_is_chosen_by_a_learning_check():
     """output="auto" with fb_gains="design": each candidate alpha gets its own design, the run's
     learner runs on the model, and the output whose swing-up came out best is kept."""
