@@ -39,6 +39,7 @@ def test_there_are_examples():
     assert any(_blocks(p) for p in GUIDE), "the user guide shows no Python example"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path, k, code", BLOCKS)
 def test_python_block_runs_on_its_own(path, k, code, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
