@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 
 import numpy as np
@@ -90,3 +91,19 @@ def random_arm():
 def random_state():
     """Factory ``random_state(rng, arm) -> (q, qd, u)``."""
     return make_random_state
+
+
+def run_cli(argv):
+    """``compliant-ilc argv`` in this process: (exit status, stdout, stderr)."""
+    from compliant_ilc.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    code = main(argv, out=out, err=err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def one_error_line(err):
+    """The single ``compliant-ilc: error:`` line that refused input leaves on stderr (asserted)."""
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("compliant-ilc: error:"), err
+    return lines[0]

@@ -2,7 +2,6 @@
 
 import collections
 import copy
-import io
 import json
 import math
 import os
@@ -11,25 +10,13 @@ import pickle
 import numpy as np
 import pytest
 import scipy.sparse
+from conftest import one_error_line, run_cli
 
 import compliant_ilc as ci
-from compliant_ilc import cli
 from compliant_ilc._files import atomic_savez
 from compliant_ilc.ilc.store import CHECKPOINT, TRIALS, RunDirectory
 
 NORM_OPTIMAL = dict(method="norm-optimal", output="tip", tf=2.0, hold=0.5, iterations=4, warm_start=2)
-
-
-def run_cli(argv):
-    out, err = io.StringIO(), io.StringIO()
-    code = cli.main(argv, out=out, err=err)
-    return code, out.getvalue(), err.getvalue()
-
-
-def one_error_line(err):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("compliant-ilc: error:"), err
-    return lines[0]
 
 
 def assert_same(a, b, path="learner"):

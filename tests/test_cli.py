@@ -1,29 +1,22 @@
 """The command line: a thin layer over the API; bad input exits 2 with one line on stderr."""
 
-import io
 import json
 import os
 import subprocess
 import sys
 
 import pytest
+from conftest import run_cli
 
-from compliant_ilc.cli import main
 from compliant_ilc.cli._names import ENGINES, LAB_EFFECTS, LAB_SCALABLE, LABS, METHODS
 
 SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
 ENV = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
-def run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    code = main(argv, out=out, err=err)
-    return code, out.getvalue(), err.getvalue()
-
-
 def test_swingup_writes_outputs_and_json(tmp_path):
     js = tmp_path / "s.json"
-    code, out, err = run(
+    code, out, err = run_cli(
         [
             "swingup",
             "--iterations",
@@ -51,7 +44,7 @@ def test_swingup_writes_outputs_and_json(tmp_path):
 
 
 def test_tip_output_reports_divergence(tmp_path):
-    code, out, err = run(
+    code, out, err = run_cli(
         [
             "swingup",
             "--output",
@@ -98,7 +91,7 @@ def test_tip_output_reports_divergence(tmp_path):
     ],
 )
 def test_bad_input_exits_2_with_one_line(argv):
-    code, out, err = run(argv)
+    code, out, err = run_cli(argv)
     assert code == 2
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("compliant-ilc: error:"), err
@@ -121,14 +114,14 @@ def test_nominal_from_a_json_file(tmp_path):
     (tmp_path / "fit.json").write_text(json.dumps({"arm": heavier.to_dict(), "residual_rms": 0.0}))
     js = tmp_path / "s.json"
     argv = ["swingup", "--iterations", "2", "--tf", "3", "--quiet", "--no-plots", "--json", str(js)]
-    code, out, err = run(argv + ["--out", str(tmp_path / "a"), "--nominal", str(tmp_path / "fit.json")])
+    code, out, err = run_cli(argv + ["--out", str(tmp_path / "a"), "--nominal", str(tmp_path / "fit.json")])
     assert code in (0, 1), err
     d = json.loads(js.read_text())
     assert d["config"]["nominal"]["masses"] == [0.6, 0.6]
-    code, out, err = run(argv + ["--out", str(tmp_path / "b"), "--nominal", str(tmp_path / "missing.json")])
+    code, out, err = run_cli(argv + ["--out", str(tmp_path / "b"), "--nominal", str(tmp_path / "missing.json")])
     assert code == 2 and "--nominal" in err and err.count("\n") == 1
     (tmp_path / "bad.json").write_text('{"arm": {"masses": [1.0]}}')
-    code, out, err = run(argv + ["--out", str(tmp_path / "c"), "--nominal", str(tmp_path / "bad.json")])
+    code, out, err = run_cli(argv + ["--out", str(tmp_path / "c"), "--nominal", str(tmp_path / "bad.json")])
     assert code == 2 and "--nominal" in err and err.count("\n") == 1
 
 
@@ -146,7 +139,7 @@ def test_nominal_from_a_json_file(tmp_path):
 def test_an_unknown_name_is_refused_naming_the_known_ones(argv, flag, known, tmp_path):
     """The parser takes any name; the registry or the table behind the option refuses it, in one line."""
     extra = ["--print-config"] if argv[0] == "swingup" else []
-    code, out, err = run(argv + extra + ["--out", str(tmp_path / "out")])
+    code, out, err = run_cli(argv + extra + ["--out", str(tmp_path / "out")])
     assert code == 2 and out == "" and err.count("\n") == 1, err
     assert err.startswith(f"compliant-ilc: error: {flag}") and "bogus" in err
     assert all(repr(name) in err or name in err for name in known), err

@@ -1,14 +1,13 @@
 """Learning on an emulated testbed: input limits respected, saturation reported, the nominal as a choice."""
 
-import io
 import json
 import math
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from compliant_ilc import ArmParams, Lab, swing_up
-from compliant_ilc.cli import main
 from compliant_ilc.experiments.scenarios import TABLE_I
 from compliant_ilc.ilc.lifted import clip_input
 from compliant_ilc.model.elastic import QBMOVE_IOTA, QBMOVE_KAPPA
@@ -107,15 +106,10 @@ def test_linear_springs_nominal_is_the_zero_deflection_stiffness():
         swing_up(_experiment_arm(), nominal="springs")
 
 
-def _cli(argv):
-    out, err = io.StringIO(), io.StringIO()
-    return main(argv, out=out, err=err), out.getvalue(), err.getvalue()
-
-
 def test_cli_lab_flags(tmp_path):
     base = ["swingup", "--plant", "qbmove", "--theta-s", "20", "--tf", "3", "--quiet", "--no-plots"]
     js = tmp_path / "s.json"
-    code, out, err = _cli(
+    code, out, err = run_cli(
         base
         + ["--iterations", "2", "--lab", "testbed", "--lab-scale", "delay=2", "--lab-without", "friction"]
         + ["--nominal", "linear-springs", "--fb-gains", "20,5,0.1", "--ff-gains", "5,1,0.1"]
@@ -132,7 +126,7 @@ def test_cli_lab_flags(tmp_path):
         (["--lab", "testbed", "--lab-scale", "delay"], "EFFECT=FACTOR"),
         (["--lab", "testbed", "--lab-input-noise", "-1"], "input_noise"),
     ]:
-        code, out, err = _cli(base + bad + ["--out", str(tmp_path / "bad")])
+        code, out, err = run_cli(base + bad + ["--out", str(tmp_path / "bad")])
         assert code == 2 and word in err and err.count("\n") == 1, (bad, err)
 
 

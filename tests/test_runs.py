@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import one_error_line, run_cli
 
 import compliant_ilc as ci
 from compliant_ilc import cli
@@ -20,18 +21,6 @@ from compliant_ilc.ilc.store import CHECKPOINT, RunDirectory
 
 SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
 ENV = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
-
-
-def run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    code = cli.main(argv, out=out, err=err)
-    return code, out.getvalue(), err.getvalue()
-
-
-def one_error_line(err):
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("compliant-ilc: error:"), err
-    return lines[0]
 
 
 def interrupt_at(j):
@@ -185,7 +174,7 @@ def test_lean_runs_keep_the_first_and_the_last_trial(tmp_path):
 # ----------------------------------------------------------------------------- interrupt and resume (CLI)
 def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeypatch):
     argv = ["swingup", "--tf", "3", "--iterations", "5", "--noise", "0.002", "--no-plots", "--quiet"]
-    code, _, err = run(argv + ["--out", str(tmp_path / "ref")])
+    code, _, err = run_cli(argv + ["--out", str(tmp_path / "ref")])
     assert code == 0, err
     original = cli._Progress.trial
 
@@ -195,7 +184,7 @@ def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeyp
             raise KeyboardInterrupt
 
     monkeypatch.setattr(cli._Progress, "trial", trial)
-    code, out, err = run(argv + ["--out", str(tmp_path / "run")])
+    code, out, err = run_cli(argv + ["--out", str(tmp_path / "run")])
     assert code == 130
     lines = err.splitlines()
     assert len(lines) == 1 and "interrupted after 3 of 5 iterations" in lines[0] and "--resume" in lines[0]
@@ -203,7 +192,7 @@ def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeyp
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["interrupted"] is True and len(s["rms"]) == 3
     monkeypatch.setattr(cli._Progress, "trial", original)
-    code, out, err = run(["swingup", "--resume", str(tmp_path / "run"), "--quiet", "--no-plots"])
+    code, out, err = run_cli(["swingup", "--resume", str(tmp_path / "run"), "--quiet", "--no-plots"])
     assert code == 0, err
     assert "Resuming the run" in out and "extended" not in out
     a = json.loads((tmp_path / "ref" / "summary.json").read_text())
@@ -211,7 +200,9 @@ def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeyp
     np.testing.assert_allclose(b["rms"], a["rms"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(b["final_q"], a["final_q"], rtol=0, atol=1e-9)
     assert b["interrupted"] is False and b["swung_up"] is True
-    code, out, err = run(["swingup", "--resume", str(tmp_path / "run"), "--iterations", "7", "--quiet", "--no-plots"])
+    code, out, err = run_cli(
+        ["swingup", "--resume", str(tmp_path / "run"), "--iterations", "7", "--quiet", "--no-plots"]
+    )
     assert code == 0, err
     assert "after trial 5 of 5, extended to 7 iterations" in out
     c = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -221,29 +212,29 @@ def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeyp
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
-    code, _, err = run(["swingup", "--resume", str(empty)])
+    code, _, err = run_cli(["swingup", "--resume", str(empty)])
     assert code == 2 and "no checkpoint" in one_error_line(err)
     d = tmp_path / "run"
-    code, _, err = run(["swingup", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"])
+    code, _, err = run_cli(["swingup", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"])
     assert code in (0, 1), err
-    code, _, err = run(["swingup", "--resume", str(d), "--tf", "3"])
+    code, _, err = run_cli(["swingup", "--resume", str(d), "--tf", "3"])
     assert code == 2 and "--tf" in one_error_line(err)
-    code, _, err = run(["swingup", "--resume", str(d), "--iterations", "1"])  # fewer than were run
+    code, _, err = run_cli(["swingup", "--resume", str(d), "--iterations", "1"])  # fewer than were run
     assert code == 2 and "at least the 2 trials" in one_error_line(err)
     cfg = json.loads((d / "config.json").read_text())
     (d / "config.json").write_text(json.dumps(dict(cfg, run=dict(cfg["run"], iterations=9))))
-    code, _, err = run(["swingup", "--resume", str(d)])
+    code, _, err = run_cli(["swingup", "--resume", str(d)])
     assert code == 2 and "does not match" in one_error_line(err)
     (d / "config.json").write_text(json.dumps(cfg))
     blob = (d / CHECKPOINT).read_bytes()
     (d / CHECKPOINT).write_bytes(blob[: len(blob) // 2])
-    code, _, err = run(["swingup", "--resume", str(d)])
+    code, _, err = run_cli(["swingup", "--resume", str(d)])
     assert code == 2 and "damaged" in one_error_line(err)
     (d / CHECKPOINT).write_bytes(pickle.dumps({"format": 2}))
-    code, _, err = run(["swingup", "--resume", str(d)])
+    code, _, err = run_cli(["swingup", "--resume", str(d)])
     assert code == 2 and "not a checkpoint" in one_error_line(err) and "pickled" in one_error_line(err)
     atomic_savez(d / CHECKPOINT, state=np.array(json.dumps({"format": 2})))
-    code, _, err = run(["swingup", "--resume", str(d)])
+    code, _, err = run_cli(["swingup", "--resume", str(d)])
     assert code == 2 and "not a checkpoint" in one_error_line(err)
 
 
@@ -270,7 +261,7 @@ def test_a_second_writer_is_refused_and_told_who_holds_the_directory(tmp_path):
         with pytest.raises(LockedError, match=f"pid {holder.pid}"):
             DirectoryLock(tmp_path).acquire()
         t0 = time.perf_counter()
-        code, out, err = run(["swingup", "--out", str(tmp_path), "--quiet"])
+        code, out, err = run_cli(["swingup", "--out", str(tmp_path), "--quiet"])
         assert code == 2 and f"in use by pid {holder.pid}" in one_error_line(err)
         assert out == "" and time.perf_counter() - t0 < 10.0  # refused before any work
     finally:
@@ -327,7 +318,7 @@ def test_output_paths_are_checked_before_any_work(tmp_path, extra, words):
     extra = [a.format(file=f, dir=tmp_path) for a in extra]
     argv = ["swingup", "--out", str(tmp_path / "out"), "--quiet"] + extra
     t0 = time.perf_counter()
-    code, out, err = run(argv)
+    code, out, err = run_cli(argv)
     assert code == 2 and words in one_error_line(err)
     assert out == "" and time.perf_counter() - t0 < 10.0
 
@@ -341,13 +332,13 @@ def test_check_directory_names_the_problem(tmp_path):
 
 
 def test_json_dash_writes_only_the_json_to_stdout(tmp_path):
-    code, out, err = run(
+    code, out, err = run_cli(
         ["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--json", "-", "--no-plots", "--quiet"]
     )
     assert code in (0, 1), err
     d = json.loads(out)
     assert d["iterations"] == 2 and "iter" in err and not (tmp_path / "-").exists()
-    code, out, err = run(["analyze", "--json", "-"])
+    code, out, err = run_cli(["analyze", "--json", "-"])
     assert code == 0 and json.loads(out)["n"] == 2 and err.strip()
 
 
@@ -366,7 +357,7 @@ def test_json_dash_writes_only_the_json_to_stdout(tmp_path):
 )
 def test_absurd_sizes_are_refused_fast_with_the_number(tmp_path, argv):
     t0 = time.perf_counter()
-    code, out, err = run(argv + (["--out", str(tmp_path / "o"), "--quiet"] if argv[0] == "swingup" else []))
+    code, out, err = run_cli(argv + (["--out", str(tmp_path / "o"), "--quiet"] if argv[0] == "swingup" else []))
     line = one_error_line(err)
     assert code == 2 and out == "" and time.perf_counter() - t0 < 10.0
     assert any(w in line for w in ("GiB", "limited to", "45] degrees")), line
@@ -481,7 +472,9 @@ def test_reproduce_interrupted_keeps_finished_runs_and_resumes(tmp_path, monkeyp
 
 def test_reproduce_refuses_a_directory_in_use(tmp_path):
     with DirectoryLock(tmp_path):
-        code, _, err = run(["reproduce", "--out", str(tmp_path), "--quick", "--only", "fig3/zero/paper", "--jobs", "1"])
+        code, _, err = run_cli(
+            ["reproduce", "--out", str(tmp_path), "--quick", "--only", "fig3/zero/paper", "--jobs", "1"]
+        )
     assert code == 2 and "in use by pid" in one_error_line(err)
 
 
@@ -595,7 +588,7 @@ def test_progress_line_in_place_on_a_terminal_plain_lines_when_piped():
 
 
 def test_progress_of_every_phase_on_stderr_and_quiet_silences_it(tmp_path):
-    code, out, err = run(["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots"])
+    code, out, err = run_cli(["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots"])
     assert code in (0, 1)
     for words in (
         "designing a minimum-phase output",
@@ -604,7 +597,9 @@ def test_progress_of_every_phase_on_stderr_and_quiet_silences_it(tmp_path):
         "iteration 2/2",
     ):
         assert words in err
-    code, out, err = run(["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots", "--quiet"])
+    code, out, err = run_cli(
+        ["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots", "--quiet"]
+    )
     assert code in (0, 1) and err == ""
 
 

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import warnings
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import compliant_ilc as ci
 from compliant_ilc.analysis.identification import LogArrays, write_log
-from compliant_ilc.cli import main
 from compliant_ilc.experiments.session import LabSession
 
 
@@ -138,11 +137,6 @@ def test_write_log_writes_full_precision(tmp_path):
     assert (tmp_path / "a.csv").read_text().splitlines()[0] == "t,q1,q2,u1,u_fb1"
 
 
-def _cli(argv):
-    out, err = io.StringIO(), io.StringIO()
-    return main(argv, out=out, err=err), out.getvalue(), err.getvalue()
-
-
 def test_cli_session_init_rehearse_next_status(tmp_path):
     d = str(tmp_path / "s")
     init = ["lab", "init", d, "--plant", "qbmove", "--theta-s", "20", "--lab", "testbed", "--tf", "2"]
@@ -156,23 +150,23 @@ def test_cli_session_init_rehearse_next_status(tmp_path):
         "--initial-guess",
         "reference",
     ]
-    code, out, err = _cli(init)
+    code, out, err = run_cli(init)
     assert code == 0 and "next.csv" in out, err
-    code, out, err = _cli(["lab", "init", d, "--tf", "2"])
+    code, out, err = run_cli(["lab", "init", d, "--tf", "2"])
     assert code == 2 and "already holds" in err and err.count("\n") == 1
     log = str(tmp_path / "t1.csv")
-    code, out, err = _cli(["lab", "rehearse", d, "--out", log])
+    code, out, err = run_cli(["lab", "rehearse", d, "--out", log])
     assert code == 0, err
-    code, out, err = _cli(["lab", "next", d, log])
+    code, out, err = run_cli(["lab", "next", d, log])
     assert code == 0 and "trial 1 of 2: RMS" in out and "ok" in out, err
     (tmp_path / "short.csv").write_text("t,q1,q2,u1\n0,0,0,0\n0.001,0,0,0\n")
-    code, out, err = _cli(["lab", "next", d, str(tmp_path / "short.csv")])
+    code, out, err = run_cli(["lab", "next", d, str(tmp_path / "short.csv")])
     assert code == 2 and "short.csv: t lasts" in err and err.count("\n") == 1
-    code, out, err = _cli(["lab", "status", d, "--json", "-"])
+    code, out, err = run_cli(["lab", "status", d, "--json", "-"])
     assert code == 0 and json.loads(out)["trials"][0]["trial"] == 1 and "l" in err
-    code, out, err = _cli(["lab", "status", str(tmp_path / "nothing")])
+    code, out, err = run_cli(["lab", "status", str(tmp_path / "nothing")])
     assert code == 2 and "not a lab session" in err
-    code, out, err = _cli(["lab", "init", str(tmp_path / "x"), "--resume", d])
+    code, out, err = run_cli(["lab", "init", str(tmp_path / "x"), "--resume", d])
     assert code == 2 and "--resume" in err
 
 
@@ -213,7 +207,7 @@ def test_a_bags_command_is_held_between_its_stamps(tmp_path):
 def test_identify_reads_a_run_directory_and_a_session(tmp_path):
     from compliant_ilc.analysis.identification import read_logs
 
-    code, out, err = _cli(
+    code, out, err = run_cli(
         ["swingup", "--tf", "1", "--iterations", "2", "--quiet", "--no-plots", "--out", str(tmp_path / "r")]
     )
     assert code in (0, 1), err
@@ -225,5 +219,5 @@ def test_identify_reads_a_run_directory_and_a_session(tmp_path):
     recs, names = read_logs(tmp_path / "s")
     assert names == ["trial_0001.npz"]
     np.testing.assert_array_equal(recs[0].q, session.record(1).q)
-    code, out, err = _cli(["identify", "--records", str(tmp_path / "r"), "--out", str(tmp_path / "fit.json")])
+    code, out, err = run_cli(["identify", "--records", str(tmp_path / "r"), "--out", str(tmp_path / "fit.json")])
     assert code == 0, err

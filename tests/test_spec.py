@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import tomllib
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 import compliant_ilc as ci
-from compliant_ilc.cli import main
 from compliant_ilc.ilc.spec import GROUP_KEYWORDS, SPEC_KEYWORDS
 
 
@@ -176,23 +175,18 @@ def test_the_phases_one_by_one_give_the_run_of_swing_up():
     assert design.C.shape == (1, 2) and design.yd.shape == (2001, 3, 1) and controller.setup.feedback is not None
 
 
-def _cli(argv):
-    out, err = io.StringIO(), io.StringIO()
-    return main(argv, out=out, err=err), out.getvalue(), err.getvalue()
-
-
 def test_cli_print_config_and_config_round_trip(tmp_path):
-    code, out, err = _cli(["swingup", "--tf", "2", "--iterations", "2", "--output", "tip", "--print-config"])
+    code, out, err = run_cli(["swingup", "--tf", "2", "--iterations", "2", "--output", "tip", "--print-config"])
     assert code == 0 and err == ""
     spec = ci.SwingUpSpec.from_dict(tomllib.loads(out))
     assert spec == ci.SwingUpSpec.from_keywords(2, tf=2.0, iterations=2, output="tip")
     (tmp_path / "run.toml").write_text(out)
     # flags given besides --config change it, the rest is the file's
-    code, out2, err = _cli(["swingup", "--config", str(tmp_path / "run.toml"), "--seed", "3", "--print-config"])
+    code, out2, err = run_cli(["swingup", "--config", str(tmp_path / "run.toml"), "--seed", "3", "--print-config"])
     assert code == 0 and ci.SwingUpSpec.from_dict(tomllib.loads(out2)) == spec.replace(seed=3)
-    code, out3, err = _cli(["swingup", "--config", str(tmp_path / "run.toml"), "--dofs", "3", "--print-config"])
+    code, out3, err = run_cli(["swingup", "--config", str(tmp_path / "run.toml"), "--dofs", "3", "--print-config"])
     assert code == 0 and ci.SwingUpSpec.from_dict(tomllib.loads(out3)).arm.n == 3
-    code, out4, err = _cli(
+    code, out4, err = run_cli(
         ["swingup", "--config", str(tmp_path / "run.toml"), "--method", "p-type", "--kp", "5", "--print-config"]
     )
     assert code == 0 and tomllib.loads(out4)["learning"] == {
@@ -204,10 +198,10 @@ def test_cli_print_config_and_config_round_trip(tmp_path):
 
 def test_cli_runs_a_config_json_again_to_the_same_numbers(tmp_path):
     argv = ["swingup", "--tf", "2", "--iterations", "2", "--quiet", "--no-plots"]
-    code, out, err = _cli(argv + ["--out", str(tmp_path / "a")])
+    code, out, err = run_cli(argv + ["--out", str(tmp_path / "a")])
     assert code in (0, 1), err
     cfg = tmp_path / "a" / "config.json"
-    code, out, err = _cli(["swingup", "--config", str(cfg), "--quiet", "--no-plots", "--out", str(tmp_path / "b")])
+    code, out, err = run_cli(["swingup", "--config", str(cfg), "--quiet", "--no-plots", "--out", str(tmp_path / "b")])
     assert code in (0, 1), err
     a = json.loads((tmp_path / "a" / "summary.json").read_text())
     b = json.loads((tmp_path / "b" / "summary.json").read_text())
@@ -224,7 +218,7 @@ def test_cli_runs_a_config_json_again_to_the_same_numbers(tmp_path):
     ],
 )
 def test_cli_spec_errors_are_one_line_naming_the_flag(argv, word):
-    code, out, err = _cli(["swingup", *argv, "--print-config"])
+    code, out, err = run_cli(["swingup", *argv, "--print-config"])
     assert code == 2 and out == "" and err.count("\n") == 1 and word in err, err
 
 
@@ -241,7 +235,7 @@ def test_a_run_reports_the_stiffness_change_of_the_feedback_that_ran(tmp_path):
     )
     assert res.stiffness_change == {"mean": float(sc.mean), "max": float(sc.max)}
     assert 0 < res.stiffness_change["mean"] <= res.stiffness_change["max"]
-    code, out, err = _cli(
+    code, out, err = run_cli(
         ["swingup", "--tf", "2", "--iterations", "2", "--quiet", "--no-plots", "--out", str(tmp_path)]
     )
     assert json.loads((tmp_path / "summary.json").read_text())["stiffness_change"].keys() == {"mean", "max"}
