@@ -628,3 +628,34 @@ def test_lazy_package_names():
     assert "swing_up" in dir(ci) and ci.ilc.pre_run_analysis is not None
     with pytest.raises(AttributeError):
         ci.no_such_name  # noqa: B018
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX signals")
+def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path):
+    """SIGTERM: the finished trials are kept with "interrupted": true, one line on stderr, status 130."""
+    import signal
+
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "compliant_ilc", "swingup", "--tf", "2", "--iterations", "5000", "--no-plots"]
+    proc = subprocess.Popen(argv + ["--out", str(out), "--quiet"], stderr=subprocess.PIPE, text=True, env=ENV)
+    try:
+        deadline = time.time() + 300  # the first run in a fresh tree compiles the kernels
+        while not (out / "checkpoint.npz").exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        time.sleep(0.5)  # a few trials
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("compliant-ilc: interrupted after"), err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and 0 < summary["iterations"] < 5000
+
+
+def test_resume_of_a_directory_that_does_not_exist_creates_nothing(tmp_path):
+    code, _, err = run_cli(["swingup", "--resume", str(tmp_path / "does" / "not" / "exist")])
+    assert code == 2 and "no such directory" in one_error_line(err)
+    assert not (tmp_path / "does").exists()

@@ -10,7 +10,9 @@ heavy is imported before :func:`main` runs, so that Ctrl-C during the imports is
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from ._commands import _analyze_parser, _campaign_parser, _identify_parser, _reproduce_parser
 from ._common import EPILOG, PROG, UsageError, _Parser
@@ -44,10 +46,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _terminated(signum, frame):
+    """SIGTERM ends a command as Ctrl-C does: what finished is kept, one line, status 130."""
+    raise KeyboardInterrupt
+
+
 def main(argv=None, *, out=None, err=None) -> int:
-    """Entry point: parse ``argv``, run the command, return the exit status (:data:`EXIT_CODES`)."""
+    """Entry point: parse ``argv``, run the command, return the exit status (:data:`EXIT_CODES`).
+
+    In the main thread, SIGTERM is handled as Ctrl-C while the command runs.
+    """
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return _main(argv, out, err)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv, out, err) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

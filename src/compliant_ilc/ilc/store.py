@@ -86,6 +86,8 @@ class RunDirectory:
     """
 
     def __init__(self, path: str | os.PathLike, *, resume: bool = False, name: str = "out"):
+        if resume and not os.path.isdir(path):
+            raise ValueError(f"{name} {os.fspath(path)!r}: no such directory, so there is no run to resume there")
         self.path = check_directory(path, name)
         self.name = name
         self.resume = bool(resume)
