@@ -659,3 +659,11 @@ def test_resume_of_a_directory_that_does_not_exist_creates_nothing(tmp_path):
     code, _, err = run_cli(["swingup", "--resume", str(tmp_path / "does" / "not" / "exist")])
     assert code == 2 and "no such directory" in one_error_line(err)
     assert not (tmp_path / "does").exists()
+
+
+def test_a_json_name_too_long_for_its_temporary_file_is_refused_before_the_run(tmp_path):
+    name = "s" * 250 + ".json"  # fits the usual 255-byte limit; its temporary file does not
+    code, out, err = run_cli(
+        ["swingup", "--tf", "1", "--iterations", "1", "--out", str(tmp_path / "o"), "--json", str(tmp_path / name)]
+    )
+    assert code == 2 and "--json" in one_error_line(err) and not (tmp_path / "o").exists()

@@ -151,7 +151,14 @@ def check_file(path: str | os.PathLike, name: str) -> str:
         raise ValueError(f"{name} {path!r} is a directory, not a file")
     if os.path.exists(path) and not os.access(path, os.W_OK):
         raise ValueError(f"{name} {path!r} is not writable")
-    check_directory(os.path.dirname(os.path.abspath(path)), f"the directory of {name}")
+    directory = check_directory(os.path.dirname(os.path.abspath(path)), f"the directory of {name}")
+    # the temporary file atomic_write goes through: its longer name must fit the file system too
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise ValueError(f"{name} {path!r} cannot be written there: {exc.strerror or exc}") from None
     return path
 
 
