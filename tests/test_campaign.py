@@ -265,3 +265,22 @@ def test_laboratory_and_perturbation_cases_map_onto_swing_up():
     assert spec("paper", "perturbation-0.1", 2).disturbance == d  # the same pulses for every method
     s = spec("paper", "damping-0.75x", 0)
     assert s.arm.damping == tuple(0.75 * f for f in s.nominal.damping)
+
+
+def test_runs_csv_damage_and_a_missing_campaign_json_are_refused_on_resume(tmp_path):
+    path = tmp_path / "runs.csv"
+    row = ["paper", "ok", "parameters", "0", "0.001", "3", "true", "", "1.0", "0.5", "local:1", ""]
+    header = ",".join(cp.COLUMNS)
+    path.write_text(header + "\n" + ",".join(row) + "\n" + ",".join(row) + "\n")
+    assert len(cp.read_rows(str(path))) == 1  # a run written twice counts once
+    path.write_text(header + "\n" + ",".join(row[:5]) + "\n" + ",".join(row) + "\n")
+    with pytest.raises(ValueError, match="line 2 is damaged"):
+        cp.read_rows(str(path))
+    with pytest.raises(ValueError, match="no campaign.json"):
+        ci.run_campaign(_study(), out=str(tmp_path), jobs=1, quiet=True, resume=True, plots=False)
+
+
+def test_repeated_case_names_are_named():
+    cases = tuple(Case(f"c{i}") for i in range(5))
+    with pytest.raises(ValueError, match="repeated: c1, c3$"):
+        Study("dup", (*cases, Case("c3"), Case("c1")), methods=("paper",))

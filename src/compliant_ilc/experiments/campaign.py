@@ -228,7 +228,16 @@ def read_rows(path: str) -> list[dict]:
         return []
     if tuple(reader.fieldnames) != COLUMNS:
         raise ValueError(f"{path!r} is not a campaign's runs.csv (columns {reader.fieldnames})")
-    return [_parse(r) for r in reader]
+    rows: dict[tuple, dict] = {}  # a run written twice counts once (the later row)
+    for line, r in enumerate(reader, start=2):
+        try:
+            if None in r or any(v is None for v in r.values()):
+                raise ValueError("it does not have one value per column")
+            row = _parse(r)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path!r}: line {line} is damaged ({exc}); remove it to resume") from None
+        rows[(row["method"], row["case"], row["draw"])] = row
+    return list(rows.values())
 
 
 class _RowWriter:
@@ -499,9 +508,17 @@ def run_campaign(
         with DirectoryLock(out):
             done_rows: list[dict] = []
             if resume:
+                if os.path.exists(csv_path) and not os.path.exists(meta_path):
+                    raise ValueError(
+                        f"{out!r} holds a runs.csv but no campaign.json: which study it is cannot be told, "
+                        "so it is not resumed"
+                    )
                 if os.path.exists(meta_path):
-                    with open(meta_path) as f:
-                        prev = json.load(f).get("study", {}).get("name")
+                    try:
+                        with open(meta_path) as f:
+                            prev = json.load(f).get("study", {}).get("name")
+                    except (OSError, ValueError, AttributeError):
+                        raise ValueError(f"{meta_path!r} is not a readable campaign.json") from None
                     if prev != study.name:
                         raise ValueError(
                             f"out holds a campaign of study {prev!r}, not {study.name!r}: cannot resume it"

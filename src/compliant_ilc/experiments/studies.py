@@ -36,6 +36,7 @@ User studies come from a TOML file (:func:`load_study`), e.g.::
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import tomllib
 from dataclasses import dataclass, field
@@ -164,8 +165,8 @@ class Study:
         object.__setattr__(self, "cases", tuple(self.cases))
         if not self.cases or not all(isinstance(c, Case) for c in self.cases):
             raise ValueError(f"study {self.name!r} must have at least one case (Case objects)")
-        names = [c.name for c in self.cases]
-        dup = sorted({n for n in names if names.count(n) > 1})
+        counts = collections.Counter(c.name for c in self.cases)
+        dup = sorted(n for n, k in counts.items() if k > 1)
         if dup:
             raise ValueError(f"study {self.name!r}: case names must be unique, repeated: {', '.join(dup)}")
         object.__setattr__(self, "methods", tuple(self.methods))
