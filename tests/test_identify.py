@@ -146,7 +146,7 @@ def test_records_as_tuples_dicts_and_records_agree():
 )
 def test_bad_records_are_refused_naming_record_and_field(bad, match):
     plant = ci.ArmParams.paper(2)
-    r = ci.simulate(plant, np.zeros((1001, 1))).record
+    r = ci.simulate(plant, 0.1 * np.sin(np.linspace(0.0, 6.0, 1001))[:, None]).record
     with pytest.raises(ValueError, match=match):
         identify(plant, [r, bad(r)], names=["run 0", "run 1"])
 
@@ -215,7 +215,7 @@ def test_cli_identify_reads_npz_and_csv(tmp_path):
 
 
 def test_cli_identify_bad_log_exits_2_naming_the_file(tmp_path):
-    (tmp_path / "short.csv").write_text("t,q1,q2,u1\n0,0,0,0\n0.001,0,0,0\n0.002,0,0,0\n")
+    (tmp_path / "short.csv").write_text("t,q1,q2,u1\n0,0,0,0\n0.001,0.01,0,0\n0.002,0.02,0,0\n")
     code, out, err = _run(["identify", "--records", str(tmp_path), "--out", str(tmp_path / "x.json")])
     assert code == 2
     assert err.count("\n") == 1 and "short.csv" in err and "t spans 3 samples" in err
@@ -303,3 +303,16 @@ def test_equilibrium_input_fits_the_preset_and_flags_the_free_scale():
 def test_cli_refine_flag_belongs_to_norm_optimal(tmp_path):
     code, out, err = _run(["swingup", "--refine", "on", "--method", "paper", "--out", str(tmp_path / "o")])
     assert code == 2 and "--refine is an option of --method norm-optimal" in err
+
+
+def test_logs_that_carry_nothing_or_are_not_arrays_are_refused(tmp_path):
+    t = np.arange(201) * 1e-3
+    nominal = ci.ArmParams.paper(2)
+    with pytest.raises(ValueError, match="zero: q and u are constant"):
+        identify(nominal, [(t, np.zeros((201, 2)), np.zeros((201, 1)))], names=["zero"])
+    with pytest.raises(ValueError, match="big: q reaches 1e\\+200 rad"):
+        identify(nominal, [(t, np.full((201, 2), 1e200), np.zeros((201, 1)))], names=["big"])
+    (tmp_path / "garbage.npz").write_bytes(b"not a zip archive" * 8)
+    with pytest.raises(ValueError, match="garbage.npz: not a readable .npz archive of arrays") as exc:
+        ci.analysis.identification.read_log(tmp_path / "garbage.npz")
+    assert "allow_pickle" not in str(exc.value)

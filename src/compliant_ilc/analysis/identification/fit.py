@@ -65,6 +65,9 @@ __all__ = [
     "prediction_error",
 ]
 
+#: The largest joint angle [rad] a log may hold: the bound at which a simulated trial stops as blown up.
+MAX_ANGLE = 100.0
+
 #: The parameter groups :func:`identify` can fit; ``"stiffness"`` is theta_s for a qbMove arm.
 PARAMETER_GROUPS = ("com", "inertias", "lengths", "damping", "stiffness")
 _UNITS = dict(com="m", inertias="kg m^2", lengths="m", damping="N m s/rad", stiffness="N m/rad", theta_s="rad")
@@ -131,6 +134,14 @@ def as_logs(records, nominal: ArmParams, *, names: Sequence[str] | None = None) 
             raise ValueError(f"{name}: q has {r.n} columns, the model has {nominal.n} joints")
         if r.m != nominal.m:
             raise ValueError(f"{name}: u has {r.m} columns, the model has {nominal.m} inputs")
+        big = float(np.max(np.abs(r.q)))
+        if big > MAX_ANGLE:
+            raise ValueError(
+                f"{name}: q reaches {big:.3g} rad, beyond the {MAX_ANGLE:g} rad of any trial the model runs "
+                "(a log in other units, or one that blew up)"
+            )
+        if np.ptp(r.q, axis=0).max() == 0.0 and np.ptp(r.applied, axis=0).max() == 0.0:
+            raise ValueError(f"{name}: q and u are constant: the log carries no information about the arm")
         out.append(r)
     return out
 

@@ -109,7 +109,7 @@ def read_log_arrays(path: str | os.PathLike, *, input_kind: str = "torque", topi
             with np.load(path, allow_pickle=False) as z:
                 data = {k: np.asarray(z[k]) for k in z.files}
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise ValueError(f"{name}: not a readable .npz file ({exc})") from None
+            raise ValueError(f"{name}: not a readable .npz archive of arrays ({_npz_reason(exc)})") from None
         for k in ("t", "q", "u"):
             if k not in data:
                 raise ValueError(f"{name}: missing field {k!r} (a log needs arrays 't', 'q' and 'u')")
@@ -117,6 +117,12 @@ def read_log_arrays(path: str | os.PathLike, *, input_kind: str = "torque", topi
     if path.endswith(".csv"):
         return _read_csv(path, name)
     raise ValueError(f"{name}: unknown log format (expected one of {', '.join(LOG_SUFFIXES)})")
+
+
+def _npz_reason(exc: Exception) -> str:
+    """Why an .npz did not load, without numpy's advice to load pickled data (never done here)."""
+    text = str(exc)
+    return "not a zip archive of .npy arrays" if "pickle" in text else (text or type(exc).__name__)
 
 
 def _read_csv(path: str, name: str) -> LogArrays:
@@ -335,7 +341,7 @@ def _read_run_data(path: str) -> tuple[list[Record], list[str]] | None:
                 return None
             data = {k: np.asarray(z[k]) for k in ("t", "q", "u", "u_fb", "trial_iterations") if k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ValueError(f"{name}: not a readable .npz file ({exc})") from None
+        raise ValueError(f"{name}: not a readable .npz archive of arrays ({_npz_reason(exc)})") from None
     q, u = data.get("q"), data.get("u")
     if q is None or u is None or "t" not in data or q.ndim != 3 or u.ndim != 3:
         raise ValueError(f"{name}: a run's data needs arrays t (K,), q (J, K, n) and u (J, K, m)")
