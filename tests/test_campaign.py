@@ -284,3 +284,9 @@ def test_repeated_case_names_are_named():
     cases = tuple(Case(f"c{i}") for i in range(5))
     with pytest.raises(ValueError, match="repeated: c1, c3$"):
         Study("dup", (*cases, Case("c3"), Case("c1")), methods=("paper",))
+
+
+def test_a_campaign_too_large_to_plan_is_refused_at_once():
+    st = get_study("robustness")
+    with pytest.raises(ValueError, match="would make .* runs"):
+        cp.plan(st, draws=10_000_000)

@@ -240,3 +240,10 @@ def test_a_run_reports_the_stiffness_change_of_the_feedback_that_ran(tmp_path):
     )
     assert json.loads((tmp_path / "summary.json").read_text())["stiffness_change"].keys() == {"mean", "max"}
     assert ci.swing_up(2, tf=2.0, iterations=1, fb_scale=0.0).stiffness_change is None  # no feedback
+
+
+def test_a_laboratory_delay_longer_than_the_trial_is_refused():
+    with pytest.raises(ValueError, match="delay = 1e\\+09 s is longer than the trial"):
+        ci.SwingUpSpec.from_keywords(2, lab=ci.Lab(delay=1e9), tf=2.0)
+    code, out, err = run_cli(["swingup", "--lab", "testbed", "--lab-scale", "delay=1e12", "--print-config"])
+    assert code == 2 and err.count("\n") == 1 and "longer than the trial" in err

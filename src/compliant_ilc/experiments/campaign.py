@@ -59,6 +59,9 @@ COLUMNS = (
 #: Tolerance of a swing-up in the scores [rad] (final RMS over [0, t_f]).
 SCORE_RMS = 1e-2
 
+#: The most runs one campaign plans (its list of runs is built before the first one starts).
+MAX_RUNS = 1_000_000
+
 #: Times a Dask task is retried after its worker was lost.
 RETRIES = 2
 
@@ -407,6 +410,12 @@ def plan(study: Study, methods=None, draws: int | None = None) -> tuple[list[Cam
     if not cases:
         raise ValueError(f"study {study.name!r} has no case this simulator can run")
     settings = study.run_settings()
+    total = len(methods) * sum(draws if c.stochastic else 1 for c in cases)
+    if total > MAX_RUNS:
+        raise ValueError(
+            f"the campaign would make {total} runs ({len(methods)} methods, {len(cases)} cases, {draws} draws of "
+            f"the stochastic ones); at most {MAX_RUNS}: fewer draws or cases"
+        )
     runs = [
         CampaignRun(m, study.output_of(m), c, d, settings)
         for m in methods

@@ -390,8 +390,13 @@ class SwingUpSpec:
         lab, arm, dt = self.lab, self.arm, self.task.dt
         if lab is None:
             return
-        lab.samples("delay", dt)  # whole samples of dt, else ValueError naming the field
-        lab.samples("controller_period", dt)
+        duration = self.task.tf + self.task.hold
+        for name in ("delay", "controller_period"):
+            lab.samples(name, dt)  # whole samples of dt, else ValueError naming the field
+            if getattr(lab, name) > duration:
+                raise ValueError(
+                    f"lab {name} = {getattr(lab, name):g} s is longer than the trial (tf + hold = {duration:g} s)"
+                )
         lab.friction(arm.n)
         lab.check_input("input that holds the plant upright", arm.equilibrium_input(arm.upright()), arm.input)
 
