@@ -48,6 +48,20 @@ def float_tuple(
     return tuple(out)
 
 
+def options_from(cls: type, owner: str, options: dict):
+    """``cls(**options)`` for the frozen options dataclass of ``owner``; TypeError naming unknown keywords."""
+    import dataclasses
+
+    known = [f.name for f in dataclasses.fields(cls)]
+    bad = sorted(set(options) - set(known))
+    if bad:
+        raise TypeError(
+            f"{', '.join(map(repr, bad))} {'is not an option' if len(bad) == 1 else 'are not options'} "
+            f"of {owner}; its options: {', '.join(known)}"
+        )
+    return cls(**options)
+
+
 def positive_int(name: str, value, *, minimum: int = 1) -> int:
     """Return ``value`` as an int no smaller than ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

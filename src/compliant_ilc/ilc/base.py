@@ -20,6 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .._checks import options_from
 from ..model.params import ArmParams
 from ..simulate.record import Record
 from ..system.feedback import Feedback
@@ -269,18 +270,6 @@ def method_options(name: str, **options) -> Any:
         For an option value that is not acceptable.
     """
     return options_from(get_method(name).options, f"method {name!r}", options)
-
-
-def options_from(cls: type, owner: str, options: dict) -> Any:
-    """``cls(**options)`` for the frozen options dataclass of ``owner``; TypeError naming unknown keywords."""
-    known = [f.name for f in dataclasses.fields(cls)]
-    bad = sorted(set(options) - set(known))
-    if bad:
-        raise TypeError(
-            f"{', '.join(map(repr, bad))} {'is not an option' if len(bad) == 1 else 'are not options'} "
-            f"of {owner}; its options: {', '.join(known)}"
-        )
-    return cls(**options)
 
 
 def feedback_dict(fb: Feedback | None) -> dict | None:

@@ -414,17 +414,9 @@ class SwingUpSpec:
 
     def replace(self, **keywords) -> SwingUpSpec:
         """A copy with some fields changed, by the flat keywords of :meth:`from_keywords` (checked again)."""
-        groups: dict[str, dict] = {}
-        top: dict[str, Any] = {}
-        for k, v in keywords.items():
-            if k in GROUP_KEYWORDS:
-                g, f = GROUP_KEYWORDS[k]
-                groups.setdefault(g, {})[f] = v
-            elif k in SPEC_KEYWORDS or k in ("arm",) or k in _GROUPS:
-                top[k] = v
-            else:
-                known = ", ".join(("arm", *SPEC_KEYWORDS, *GROUP_KEYWORDS))
-                raise TypeError(f"{k!r} is not a keyword of a swing-up spec; its keywords: {known}")
+        top, groups, rest = _split_keywords(keywords, extra=("arm", *_GROUPS))
+        if rest:
+            raise TypeError(f"{next(iter(rest))!r} is not a keyword of a swing-up spec; its keywords: {_KNOWN}")
         for g, changes in groups.items():
             top[g] = dataclasses.replace(top.get(g, getattr(self, g)), **changes)
         return dataclasses.replace(self, **top)
@@ -437,25 +429,13 @@ class SwingUpSpec:
         option of the learning law (``ff_gains=``, ``epsilon=``, ...); TypeError names a keyword
         that is neither.
         """
-        groups: dict[str, dict] = {g: {} for g in _GROUPS}
-        top: dict[str, Any] = {}
-        options: dict[str, Any] = {}
-        for k, v in keywords.items():
-            if k in GROUP_KEYWORDS:
-                g, f = GROUP_KEYWORDS[k]
-                groups[g][f] = v
-            elif k in SPEC_KEYWORDS:
-                top[k] = v
-            else:
-                options[k] = v
+        top, groups, options = _split_keywords(keywords)
         if "nominal" in top and top["nominal"] is None:
             top["nominal"] = "plant"
-        groups["learning"]["options"] = options
         try:
-            learning = LearningSpec(**groups.pop("learning"))
+            learning = LearningSpec(**groups.pop("learning", {}), options=options)
         except TypeError as exc:
-            known = ", ".join(("arm", *SPEC_KEYWORDS, *GROUP_KEYWORDS))
-            raise TypeError(f"swing_up: {exc} (the keywords of swing_up itself: {known})") from None
+            raise TypeError(f"swing_up: {exc} (the keywords of swing_up itself: {_KNOWN})") from None
         built = {g: _GROUPS[g](**kw) for g, kw in groups.items()}
         return cls(_as_arm(arm), learning=learning, **built, **top)
 
@@ -561,6 +541,26 @@ class SwingUpSpec:
                 f"{name}: not a readable {'JSON' if path.endswith('.json') else 'TOML'} file ({exc})"
             ) from None
         return cls.from_dict(d, name)
+
+
+#: Every flat keyword of a spec, for the errors that name them.
+_KNOWN = ", ".join(("arm", *SPEC_KEYWORDS, *GROUP_KEYWORDS))
+
+
+def _split_keywords(keywords: dict, extra: tuple = ()) -> tuple[dict, dict, dict]:
+    """Flat keywords as (the spec's own fields, group -> field changes, the rest); ``extra`` counts as own."""
+    top: dict[str, Any] = {}
+    groups: dict[str, dict] = {}
+    rest: dict[str, Any] = {}
+    for k, v in keywords.items():
+        if k in GROUP_KEYWORDS:
+            g, f = GROUP_KEYWORDS[k]
+            groups.setdefault(g, {})[f] = v
+        elif k in SPEC_KEYWORDS or k in extra:
+            top[k] = v
+        else:
+            rest[k] = v
+    return top, groups, rest
 
 
 def _as_arm(arm) -> ArmParams:

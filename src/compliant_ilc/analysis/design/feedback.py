@@ -18,14 +18,13 @@ models) are re-exported here.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..._checks import choice
+from ..._checks import choice, options_from
 from ...model.params import ArmParams
 from ...system.feedback import Feedback
 from .._results import Summarized, _num
@@ -417,15 +416,7 @@ STRATEGIES: dict[str, type] = {"upright": UprightOptions, "stabilizing": Stabili
 
 
 def _options(strategy: str, options: dict):
-    cls = STRATEGIES[strategy]
-    known = [f.name for f in dataclasses.fields(cls)]
-    bad = sorted(set(options) - set(known))
-    if bad:
-        raise TypeError(
-            f"{', '.join(map(repr, bad))} {'is not an option' if len(bad) == 1 else 'are not options'} "
-            f"of the {strategy!r} feedback design; its options: {', '.join(known)}"
-        )
-    return cls(**options)
+    return options_from(STRATEGIES[strategy], f"the {strategy!r} feedback design", options)
 
 
 def design_feedback(
