@@ -44,9 +44,12 @@ def test_swingup_writes_outputs_and_json(tmp_path):
 
 
 def test_tip_output_reports_divergence(tmp_path):
+    """The paper's law on the tip (non-minimum phase, A6 fails) diverges, and says so."""
     code, out, err = run_cli(
         [
             "swingup",
+            "--method",
+            "paper",
             "--output",
             "tip",
             "--iterations",
@@ -177,4 +180,5 @@ print(sorted({m.partition(".")[0] for m in sys.modules} & {"numpy", "numba", "sc
     p = subprocess.run(
         [sys.executable, "-m", "compliant_ilc", "swingup", "--help"], capture_output=True, text=True, env=ENV
     )
-    assert p.returncode == 0 and "--method {" + ",".join(METHODS) + "}" in p.stdout and "exit status" in p.stdout
+    names = "--method {" + ",".join(("auto", *METHODS)) + "}"
+    assert p.returncode == 0 and names in p.stdout and "exit status" in p.stdout

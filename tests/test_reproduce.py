@@ -67,7 +67,7 @@ def test_tip_experiment_learns_on_the_identified_arm_and_the_report_says_so(tmp_
 
     scs = {s.name: s for s in scenarios(quick=True)}
     sc = scs["fig5/exp-0.25kg-20deg/ours-tip"]
-    assert sc.nominal == "identified" and sc.kwargs["lab"] == "testbed"
+    assert sc.nominal == "linear-springs" and sc.kwargs["lab"] == "testbed" and sc.spec().resolved().identify == 3
     assert scs["fig5/exp-0.25kg-20deg/ours-output"].nominal == "linear-springs"
     r = run_scenario(sc)
     fit = r["identified"]

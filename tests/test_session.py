@@ -57,7 +57,7 @@ def test_rehearsed_trials_learn_the_inputs_of_swing_up_bit_for_bit(tmp_path):
     assert [t.rms for t in session.trials] == pytest.approx(measured, rel=1e-12)
     # a session object made afresh from the directory reads the same table
     again = LabSession(tmp_path / "s")
-    assert again.trials == session.trials and again.spec == spec
+    assert again.trials == session.trials and again.spec == spec.replace(identify="off").resolved()
     with pytest.raises(ValueError, match="has run its 3 trials"):
         again.add_trial(tmp_path / "trial1.csv")
 

@@ -107,7 +107,7 @@ def test_bad_values_are_refused_when_the_spec_is_built(keywords, word):
 
 
 def test_unknown_keywords_and_options_are_type_errors():
-    with pytest.raises(TypeError, match="'gain' is not an option of method 'paper'.*keywords of swing_up itself"):
+    with pytest.raises(TypeError, match="'gain' is not an option of any learning method.*keywords of swing_up itself"):
         ci.SwingUpSpec.from_keywords(2, gain=2.0)
     with pytest.raises(TypeError, match="kp"):
         ci.SwingUpSpec.from_keywords(2, method="paper", kp=1.0)
@@ -156,7 +156,7 @@ def test_a_run_is_reproducible_from_its_config_json_alone(tmp_path):
     kw = dict(tf=2.0, iterations=3, noise=0.01, uncertainty=0.2, seed=5, initial_guess="computed-torque")
     a = ci.swing_up(2, **kw)
     spec = ci.SwingUpSpec.from_dict(json.loads(json.dumps(a.config)))
-    assert spec == ci.SwingUpSpec.from_keywords(2, **kw)
+    assert spec == ci.SwingUpSpec.from_keywords(2, **kw).resolved()
     b = ci.swing_up(spec)
     np.testing.assert_array_equal(a.rms, b.rms)
     np.testing.assert_array_equal(a.trials[-1].u, b.trials[-1].u)
@@ -171,7 +171,7 @@ def test_the_phases_one_by_one_give_the_run_of_swing_up():
     res = ci.ilc.run_phase(spec, design, controller, plant)
     ref = ci.swing_up(spec)
     np.testing.assert_array_equal(res.rms, ref.rms)
-    assert res.diagnostics == ref.diagnostics and res.config == spec.to_dict()
+    assert res.diagnostics == ref.diagnostics and res.config == spec.resolved().to_dict()
     assert design.C.shape == (1, 2) and design.yd.shape == (2001, 3, 1) and controller.setup.feedback is not None
 
 

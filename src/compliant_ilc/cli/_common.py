@@ -74,7 +74,7 @@ def _gains_or_design(name):
     numbers = _floats(name, 3)
 
     def parse(s):
-        return "design" if s.strip() == "design" else numbers(s)
+        return s.strip() if s.strip() in ("design", "auto") else numbers(s)
 
     return parse
 

@@ -103,7 +103,7 @@ def _init(args, out, err):
     session = LabSession.create(args.dir, spec)
     K, m = session.next_input().shape
     out.write(
-        f"lab session {args.dir}: {spec.arm.n}-DoF arm, method {spec.learning.method}, "
+        f"lab session {args.dir}: {spec.arm.n}-DoF arm, method {spec.law.name}, "
         f"{spec.run.iterations} trials of {K} samples (dt = {spec.task.dt:g} s)\n"
         f"wrote the first feedforward ({m} input{'s' if m != 1 else ''}) to {args.dir}/next.csv\n"
     )

@@ -56,7 +56,11 @@ def _swingup_parser(sub):
         help="auto (designed minimum-phase output; the default), tip (q1+...+qn, eq. 37) or comma-separated weights",
     )
     p.add_argument(
-        "--method", metavar=braces(METHODS), default=None, help="learning law (registered name; default paper)"
+        "--method",
+        metavar=braces(("auto", *METHODS)),
+        default=None,
+        help="learning law: a registered name, or auto (the default): the paper's law for a minimum-phase "
+        "output, norm-optimal for a non-minimum-phase one such as the tip; the report says which and why",
     )
     p.add_argument(
         "--iterations",
@@ -71,10 +75,11 @@ def _swingup_parser(sub):
         "--fb-gains",
         type=_gains_or_design("--fb-gains"),
         default=None,
-        help="feedback Ups_0,Ups_1,Ups_2 (Table I; default 200,40,1), or 'design': chosen on the sampled closed "
-        "loop along "
+        help="feedback Ups_0,Ups_1,Ups_2 (Table I), 'design': chosen on the sampled closed loop along "
         "the swing (with --output auto, one design per output weight and a learning check on the model "
-        "chooses among them), printed before learning",
+        "chooses among them), printed before learning; or auto (the default): 200,40,1 on the plant in an "
+        "ideal laboratory, else design (and, for the paper's law without --ff-gains, the learning check "
+        "among the feedforward gains 50,5,1 100,10,1 200,20,1)",
     )
     p.add_argument(
         "--ff-gains",
@@ -194,6 +199,15 @@ def _swingup_parser(sub):
         "them fit in 256 MiB, else the first and the last), all, or ends (the first and the last)",
     )
     p.add_argument(
+        "--identify",
+        type=_identify,
+        default=None,
+        metavar="auto|off|N",
+        help="identification phase: N excitation trials on the arm and the nominal model fitted to them "
+        "before learning; auto (the default): 3 for the model-based norm-optimal method when --nominal is "
+        "not the plant, else off",
+    )
+    p.add_argument(
         "--engine",
         metavar=braces(ENGINES),
         default=None,
@@ -291,15 +305,26 @@ _METHOD_FLAGS = {
 }
 
 
+def _identify(s: str):
+    s = s.strip()
+    if s in ("auto", "off"):
+        return s
+    try:
+        return int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--identify must be auto, off or a number of trials, got {s!r}") from None
+
+
 def _method_options(args, method: str) -> dict:
-    """The options of ``method`` given on the command line; a flag of another law is refused."""
+    """The options of ``method`` given on the command line; a flag of another law is refused
+    (with ``--method auto`` the spec refuses one that the law it chooses does not have)."""
     opts = {}
     for attr, (owner, name) in _METHOD_FLAGS.items():
         v = getattr(args, attr)
         if v is None:
             continue
         owners = owner if isinstance(owner, tuple) else (owner,)
-        if method not in owners:
+        if method != "auto" and method not in owners:
             raise UsageError(
                 f"--{attr.replace('_', '-')} is an option of --method {' or '.join(owners)}, not of {method}"
             )
@@ -331,6 +356,7 @@ _SPEC_FLAGS = (
     "seed",
     "settle",
     "keep_trials",
+    "identify",
     "engine",
 )
 _ARM_FLAGS = ("dofs", "plant", "theta_s", "payload")
@@ -360,9 +386,10 @@ def _spec(args):
             base = SwingUpSpec.from_file(args.config)
         except ValueError as exc:
             raise UsageError(f"--config: {exc}") from None
-    method = given.get("method", base.learning.method if base is not None else "paper")
+    method = given.get("method", base.learning.method if base is not None else "auto")
     try:
-        get_method(method)  # the registry refuses an unknown law, before its flags are read
+        if method != "auto":
+            get_method(method)  # the registry refuses an unknown law, before its flags are read
     except ValueError as exc:
         raise _flag_error(exc) from None
     options = _method_options(args, method)
@@ -480,7 +507,7 @@ def _cmd_swingup(args, out, err):
             )
             seen.extend(run.diagnostics)
         else:
-            text.write(_header(spec.arm, spec.learning.method, spec.task.tf, spec.task.hold, spec.engine))
+            text.write(_header(spec.arm, spec.law.name, spec.task.tf, spec.task.hold, spec.engine))
             engine_files = _write_engine_files(rd, spec)
         text.flush()
 

@@ -16,13 +16,11 @@ from __future__ import annotations
 import math
 import time
 
-from ..analysis.design.excitation import design_excitation
-from ..analysis.identification import identify
+from ..analysis.identification.excited import identify_by_excitation
 from ..model.params import ArmParams
-from ..simulate.trial import simulate
 from .scenarios import ENCODER_NOISE, TABLE_I
 
-__all__ = ["identification_section", "identified_arm", "preset_fits"]
+__all__ = ["identification_section", "identified_arm", "preset_digest", "preset_fits"]
 
 
 def identified_arm(
@@ -59,28 +57,39 @@ def identified_arm(
     -------
     (ArmParams, dict)
         The identified arm, and a digest: ``theta_s_deg`` (true), ``fitted_deg`` and ``std_deg``
-        (per joint), ``residual_rms`` [rad], ``seconds`` (the fit's), ``recordings``,
+        (per joint), ``residual_rms`` [rad], ``seconds`` (the recordings' and the fit's), ``recordings``,
         ``duration`` [s].
     """
-    model = plant.linearized_springs()
-    recs = []
-    for s in range(recordings):
-        u = design_excitation(model, duration=duration, max_angle=max_angle, seed=s).u
-        recs.append(simulate(plant, u, noise=ENCODER_NOISE, seed=100 + s, lab=lab).record)
-    start = model.replace(elastic="qbmove", stiffness=None, theta_s=(math.radians(guess_deg),) * plant.n)
     t0 = time.perf_counter()
-    res = identify(start, recs)
-    est = res.estimates()
-    digest = dict(
-        theta_s_deg=[math.degrees(v) for v in plant.theta_s] if plant.theta_s is not None else None,
-        fitted_deg=[math.degrees(est[f"theta_s[{i}]"][0]) for i in range(plant.n)],
-        std_deg=[math.degrees(est[f"theta_s[{i}]"][1]) for i in range(plant.n)],
-        residual_rms=res.residual_rms,
-        seconds=time.perf_counter() - t0,
+    found = identify_by_excitation(
+        plant,
+        plant.linearized_springs(),
         recordings=recordings,
+        lab=lab,
+        noise=ENCODER_NOISE,
         duration=duration,
+        max_angle=max_angle,
+        guess_deg=guess_deg,
     )
-    return res.arm, digest
+    digest = preset_digest(plant, dict(found.to_dict(), seconds=time.perf_counter() - t0))
+    return found.arm, digest
+
+
+def preset_digest(plant: ArmParams, identification: dict, **extra) -> dict:
+    """The report's digest of an identification of a qbMove arm (:meth:`ExcitedFit.to_dict`, a run's
+    ``design["identification"]``): ``theta_s_deg`` (true), ``fitted_deg`` and ``std_deg`` per joint,
+    ``residual_rms`` [rad], ``seconds``, ``recordings``, ``duration`` [s], and ``extra``."""
+    par = identification["parameters"]
+    return dict(
+        theta_s_deg=[math.degrees(v) for v in plant.theta_s] if plant.theta_s is not None else None,
+        fitted_deg=[math.degrees(par[f"theta_s[{i}]"]["value"]) for i in range(plant.n)],
+        std_deg=[math.degrees(par[f"theta_s[{i}]"]["std"]) for i in range(plant.n)],
+        residual_rms=identification["residual_rms"],
+        seconds=identification.get("seconds", 0.0),
+        recordings=identification["recordings"],
+        duration=identification["duration"],
+        **extra,
+    )
 
 
 def preset_fits(*, guess_deg: float = 18.0, lab="testbed", **kw) -> list[dict]:

@@ -24,7 +24,7 @@ from .._version import __version__
 from ..analysis import ideal_tracking
 from ..ilc import AssumptionWarning, swing_up
 from ..model import ArmParams
-from .identified_presets import identified_arm
+from .identified_presets import preset_digest
 from .pool import cap_jobs, run_pool
 from .report import write_report
 from .scenarios import Scenario, scenarios
@@ -47,13 +47,9 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     """Run one draw of a scenario and return a compact, picklable summary (arrays as lists)."""
     arm = _arm(sc.arm)
     t0 = time.perf_counter()
-    identified = None
-    nominal: ArmParams | None = None
-    if sc.nominal == "identified":
-        nominal, identified = identified_arm(arm, lab=sc.kwargs.get("lab"))
     err = None
     try:
-        spec = sc.spec(draw, nominal)
+        spec = sc.spec(draw)
         with warnings.catch_warnings():
             # the paper's configuration fails its assumptions on purpose; the report says so
             warnings.simplefilter("ignore", AssumptionWarning)
@@ -64,8 +60,8 @@ def run_scenario(sc: Scenario, draw: int = 0) -> dict:
     out = dict(
         name=sc.name, figure=sc.figure, case=sc.case, config=sc.config, draw=draw, elapsed=time.perf_counter() - t0
     )
-    if identified is not None:
-        out["identified"] = dict(identified, payload=sc.arm.get("payload"))
+    if res is not None and res.design.get("identification") is not None:
+        out["identified"] = preset_digest(arm, res.design["identification"], payload=sc.arm.get("payload"))
     if res is None:
         out.update(rms=[], diverged=True, stop_reason=err, diagnostics=[err], swung_up=False)
         return out

@@ -10,11 +10,11 @@ input (the header's "theta_e" cells).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
-from ..ilc import SwingUpSpec, get_method
+from ..ilc import SwingUpSpec
+from ..ilc.defaults import ff_choices
 from ..model import ArmParams
 
 
@@ -166,9 +166,9 @@ class Scenario:
     arm : dict
         Keyword arguments of :meth:`ArmParams.paper`.
     nominal : str
-        ``"plant"``, ``"linear-springs"`` (the paper's model of its experiments: linear springs) or
-        ``"identified"`` (the arm fitted to three recordings on it under the run's laboratory,
-        ``identified_arm``).
+        ``"plant"`` or ``"linear-springs"`` (the paper's model of its experiments: linear
+        springs; ours with the tip identifies the arm from three excitation trials on it first,
+        ``identify="auto"``).
     kwargs : dict
         Keyword arguments of :func:`compliant_ilc.swing_up`.
     draws : int
@@ -186,54 +186,35 @@ class Scenario:
     row: int | None = None
     extra: dict = field(default_factory=dict)
 
-    def spec(self, draw: int = 0, nominal: ArmParams | None = None) -> SwingUpSpec:
-        """The :class:`~compliant_ilc.SwingUpSpec` of draw ``draw`` (its seed).
-
-        ``nominal`` is the controller's model of an ``"identified"`` scenario (fitted to
-        recordings on the arm first, ``identified_arm``);
-        the other scenarios name theirs (``"plant"``, ``"linear-springs"``).
-        """
+    def spec(self, draw: int = 0) -> SwingUpSpec:
+        """The :class:`~compliant_ilc.SwingUpSpec` of draw ``draw`` (its seed)."""
         arm = dict(self.arm)
         plant = ArmParams.paper(arm.pop("dofs"), **arm)
-        model: ArmParams | str | None = nominal
-        if self.nominal == "identified":
-            if nominal is None:
-                raise ValueError(f"scenario {self.name!r} learns on an identified model: give it as nominal")
-        elif nominal is None:
-            model = self.nominal
-        return SwingUpSpec.from_keywords(plant, nominal=model, seed=draw, **self.kwargs)
+        return SwingUpSpec.from_keywords(plant, nominal=self.nominal, seed=draw, **self.kwargs)
 
 
 CONFIGS = ("paper", "ours-output", "ours-tip")
 
+#: What each configuration gives ``swing_up``, and whether Table I's feedforward gains apply (the
+#: paper's law has them). Ours leave the law, the feedback (where the row does not set it) and the
+#: identification to ``"auto"`` (:mod:`compliant_ilc.ilc.defaults`): the paper's law for the
+#: designed output, the norm-optimal method for the tip.
+_CONFIGS = {
+    "paper": (dict(output="tip", method="paper"), True),
+    "ours-output": (dict(output="auto"), True),
+    "ours-tip": (dict(output="tip", hold=2.0), False),
+}
+
 
 def _config_kwargs(config: str) -> dict:
-    if config == "paper":
-        return dict(output="tip", method="paper")
-    if config == "ours-output":
-        return dict(output="auto", method="paper")
-    return dict(output="tip", method="norm-optimal", hold=2.0)
-
-
-#: Multipliers of Ups_ff,0 and Ups_ff,1 in the candidates of the designed output's learning check.
-FF_WEIGHTS = (1.0, 2.0, 4.0)
-
-
-def ff_choices(gains) -> tuple:
-    """The feedforward gains the designed output's learning check chooses from: ``gains`` (Table I's)
-    and the same with the position and velocity weights ``Ups_ff,0``, ``Ups_ff,1`` scaled by
-    :data:`FF_WEIGHTS` (faster learning of the slow error components; ``Ups_ff,2`` and epsilon,
-    which set the Theorem 2 rate, unchanged)."""
-    g0, g1, g2 = (float(x) for x in gains)
-    return tuple((k * g0, k * g1, g2) for k in FF_WEIGHTS)
+    return dict(_CONFIGS[config][0], config=config)
 
 
 def _kwargs(ck: dict, **kw) -> dict:
     """``swing_up`` keywords of a run: the configuration's plus ``kw``, with the feedforward gains of Table I
-    only for a law that has them (the paper's; the norm-optimal law has no such option)."""
+    only for a configuration whose law has them (the paper's; the norm-optimal law has no such option)."""
     out = dict(ck, **kw)
-    options = {f.name for f in dataclasses.fields(get_method(out["method"]).options)}
-    if "ff_gains" not in options:
+    if not _CONFIGS[out.pop("config")][1]:
         out.pop("ff_gains", None)
     return out
 
@@ -355,20 +336,20 @@ def _experiment(name, fig, case, config, ck, its, payload, deg, tf, row, index) 
         case,
         config,
         arm,
-        # the norm-optimal update is model-based: its model is identified from three
-        # recordings on the arm under the testbed; the paper's law keeps the paper's
-        "identified" if config == "ours-tip" else "linear-springs",
+        # the paper's model of its experiments; ours with the tip (the model-based norm-optimal
+        # update) first identifies the arm from three excitation trials on it ("auto")
+        "linear-springs",
         _kwargs(
             ck,
             iterations=its,
             tf=tf,
-            # ours: the feedback designed for the loop that runs; the paper: Table I's
-            fb_gains=row.fb_gains if config == "paper" else "design",
-            ff_gains=ff_choices(row.ff_gains) if config == "ours-output" else row.ff_gains,
             initial_guess="reference",
             noise=ENCODER_NOISE,
-            mode="measured",
             lab="testbed",
+            # the paper: Table I's feedback; ours: "auto", the feedback designed for the loop that
+            # runs, and for the paper's law a learning check among the row's feedforward gains
+            **(dict(fb_gains=row.fb_gains, ff_gains=row.ff_gains) if config == "paper" else {}),
+            **(dict(ff_gains=ff_choices(row.ff_gains)) if config == "ours-output" else {}),
         ),
         row=index,
     )

@@ -117,6 +117,14 @@ class LabSession:
         spec, an empty table and the first feedforward (the initial guess) to ``next.csv``."""
         if not isinstance(spec, SwingUpSpec):
             raise ValueError(f"spec must be a SwingUpSpec, got {type(spec).__name__}")
+        if spec.identify == "auto":  # the robot's own recordings identify it: compliant-ilc identify
+            spec = spec.replace(identify="off")
+        if spec.identify != "off":
+            raise ValueError(
+                f"identify = {spec.identify!r}: a lab session does not record excitation trials itself; fit "
+                "the model to the robot's logs (compliant-ilc identify) and give it as the nominal model"
+            )
+        spec = spec.resolved()
         directory = check_directory(directory, "session directory")
         if os.path.exists(os.path.join(directory, "session.json")):
             raise ValueError(f"{directory!r} already holds a lab session: continue it, or start one elsewhere")

@@ -184,6 +184,10 @@ class Method:
         normal matrices: counted in a run's memory estimate.
     setup_text : str
         What its set-up does beyond building the learner, for the progress line (e.g. a warm start).
+    model_based : bool
+        The update is computed from the nominal model (the norm-optimal method's linearization
+        along a trial): with a nominal model that is not the plant, ``identify="auto"`` fits the
+        model to excitation trials on the arm first (:mod:`~compliant_ilc.ilc.defaults`).
     feedback_option : str or None
         The option that holds the law's in-trial feedback, when the law takes it as an option
         (the norm-optimal method's ``feedback``) rather than building it from the problem's gains
@@ -201,6 +205,7 @@ class Method:
     linearizes_trial: bool = False
     setup_text: str = ""
     feedback_option: str | None = None
+    model_based: bool = False
 
 
 _REGISTRY: dict[str, Method] = {}
@@ -217,6 +222,7 @@ def register(
     linearizes_trial: bool = False,
     setup_text: str = "",
     feedback_option: str | None = None,
+    model_based: bool = False,
 ):
     """Decorator registering ``build(problem, options) -> Setup`` as the learning law ``name``.
 
@@ -241,6 +247,7 @@ def register(
             linearizes_trial=linearizes_trial,
             setup_text=setup_text,
             feedback_option=feedback_option,
+            model_based=model_based,
         )
         return build
 

@@ -846,6 +846,7 @@ def _choose_feedback(
     linearizes_trial=True,
     setup_text="feedback design and warm start on the nominal model",
     feedback_option="feedback",
+    model_based=True,
     summary="trust-region norm-optimal ILC on the nominal closed loop linearized along the best trial "
     "(non-causal: works for non-minimum-phase outputs)",
 )

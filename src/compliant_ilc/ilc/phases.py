@@ -25,6 +25,7 @@ import numpy as np
 from .._limits import TRIAL_BUDGET, format_bytes, require_memory, swing_up_bytes, trial_bytes
 from ..analysis import AnalysisReport
 from ..analysis.design.feedback import FeedbackDesign
+from ..analysis.identification.excited import ExcitedFit, identify_by_excitation
 from ..model.params import ArmParams
 from ..simulate.engines import get_engine
 from ..simulate.plant import Plant
@@ -115,6 +116,9 @@ class Design:
         The output as the spec names it (``"auto"`` stays ``"auto"``).
     fb_design : FeedbackDesign or None
         The feedback design of ``fb_gains="design"`` (its ``"swing"`` strategy).
+    identification : ExcitedFit or None
+        The identification phase's fit (``identify``), whose model is ``nominal`` (before
+        the uncertainty's draw).
     diagnostics : tuple of str
         The sentences of the design: the output, the engine, the laboratory, the design's summary.
     noise_seed : numpy.random.SeedSequence
@@ -132,6 +136,7 @@ class Design:
     fb_design: FeedbackDesign | None
     diagnostics: tuple[str, ...]
     noise_seed: np.random.SeedSequence = field(repr=False)
+    identification: ExcitedFit | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """What the design chose, JSON-ready (a run's ``design`` in ``summary.json``)."""
@@ -144,6 +149,8 @@ class Design:
         )
         if self.fb_design is not None:
             out["fb_design"] = self.fb_design.to_dict()
+        if self.identification is not None:
+            out["identification"] = self.identification.to_dict()
         return out
 
 
@@ -173,6 +180,7 @@ def check_run_size(spec: SwingUpSpec) -> None:
     links, iterations, the trials kept, the learner's working arrays, the continuation) must fit
     in 80% of the memory available now. (The number of links is the spec's own check.)
     """
+    spec = spec.resolved()
     arm, task, run = spec.arm, spec.task, spec.run
     K = task.samples
     Kc = int(round(task.settle / task.dt)) + 1 if task.settle > 0 else 0
@@ -206,11 +214,20 @@ def check_run_size(spec: SwingUpSpec) -> None:
 
 
 def design_run(spec: SwingUpSpec, callbacks: Callbacks | None = None) -> Design:
-    """Phase 1: the nominal model, the feedback design, the output, the reference and u_0."""
+    """Phase 1: the nominal model (identified first with ``identify``), the feedback design, the output,
+    the reference and u_0."""
     cb = callbacks if callbacks is not None else Callbacks()
+    spec = spec.resolved()
     arm, task, fb = spec.arm, spec.task, spec.feedback
     s_model, s_noise = np.random.SeedSequence(spec.run.seed).spawn(2)
     base = spec.nominal_model()
+    fit: ExcitedFit | None = None
+    if spec.identify != "off":
+        cb.phase(f"identifying the nominal model: {spec.identify} excitation trials on the arm, then the fit")
+        fit = identify_by_excitation(
+            arm, base, recordings=int(spec.identify), lab=spec.lab, noise=spec.noise, dt=task.dt
+        )
+        base = fit.arm
     nom = base.perturbed(np.random.default_rng(s_model), spec.uncertainty) if spec.uncertainty > 0 else base
     fb_gains = (200.0, 40.0, 1.0) if fb.designed else fb.gains  # until the design replaces them
     _load_simulator(arm, nom, fb_gains, spec, cb)
@@ -260,8 +277,9 @@ def design_run(spec: SwingUpSpec, callbacks: Callbacks | None = None) -> Design:
         options=options,
         output_label=label,
         fb_design=fb_design,
-        diagnostics=tuple(_design_sentences(spec, C, fb_design)),
+        diagnostics=tuple(_design_sentences(spec, C, fb_design, fit)),
         noise_seed=s_noise,
+        identification=fit,
     )
 
 
@@ -282,8 +300,10 @@ def _load_simulator(arm, nom, fb_gains, spec: SwingUpSpec, cb: Callbacks) -> Non
         cb.phase(f"compiled the simulator in {time.perf_counter() - t_load:.0f} s (cached for the next runs)")
 
 
-def _design_sentences(spec: SwingUpSpec, C, fb_design) -> list[str]:
-    out = [f"Output: {describe_output(C)}."]
+def _design_sentences(spec: SwingUpSpec, C, fb_design, fit: ExcitedFit | None) -> list[str]:
+    out = [*spec.notes, f"Output: {describe_output(C)}."]
+    if fit is not None:
+        out.append(fit.sentence())
     engine_note = get_engine(spec.engine).describe(spec.task.dt)
     if engine_note:
         out.append(engine_note)
@@ -306,6 +326,7 @@ def build_controller(spec: SwingUpSpec, design: Design, callbacks: Callbacks | N
     loop at the upright is unstable at ``dt``.
     """
     cb = callbacks if callbacks is not None else Callbacks()
+    spec = spec.resolved()
     law, fb, task = spec.law, spec.feedback, spec.task
     assert fb.mode is not None  # chosen when the spec was built
     cb.phase(f"setting up the {law.name} learner" + (f" ({law.setup_text})" if law.setup_text else ""))
@@ -349,6 +370,7 @@ def build_plant(
     ``noise_seed``, as a run starts with); a caller that runs trials one process at a time passes
     the generator it continues.
     """
+    spec = spec.resolved()
     return get_engine(spec.engine).plant(
         spec.arm,
         reference=design.yd,
@@ -382,8 +404,10 @@ def run_phase(
 def learning_run(spec: SwingUpSpec, design: Design, controller: Controller, plant: Plant) -> LearningRun:
     """The :class:`~compliant_ilc.ilc.run.LearningRun` of the phases before any trial (what :func:`run_phase` runs).
 
-    Its ``origin`` is the spec's dict, from which a run directory's checkpoint rebuilds it.
+    Its ``origin`` is the spec's dict (resolved: no ``"auto"`` but the output's), from which a run
+    directory's checkpoint rebuilds it.
     """
+    spec = spec.resolved()
     config = spec.to_dict()
     setup = controller.setup
     run = LearningRun(
@@ -464,6 +488,7 @@ def swing_up(
             raise TypeError(f"swing_up: with a SwingUpSpec, give no keywords (got {', '.join(sorted(keywords))})")
     else:
         spec = SwingUpSpec.from_keywords(spec, **keywords)
+    spec = spec.resolved()
     check_run_size(spec)
     design = design_run(spec, callbacks)
     controller = build_controller(spec, design, callbacks)

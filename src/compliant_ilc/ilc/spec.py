@@ -33,7 +33,8 @@ from ..simulate.engines import get_engine
 from ..system.feedback import FEEDBACK_MODES, Feedback
 from ..system.lab import Lab, as_lab
 from ..system.output import output_matrix
-from .base import Method, _jsonable, get_method, method_options
+from .base import Method, _jsonable, get_method, method_names, method_options
+from .defaults import Resolution, resolve
 from .guesses import INITIAL_GUESSES
 from .run import KEEP_TRIALS
 
@@ -49,7 +50,7 @@ __all__ = [
 ]
 
 #: The version of the dict form (``config.json``); :meth:`SwingUpSpec.from_dict` reads this one.
-SPEC_VERSION = 1
+SPEC_VERSION = 2
 #: The references a task can follow: the minimum-jerk transition of eq. 39.
 REFERENCES = ("minimum-jerk",)
 #: The controller's model by name: the plant itself, or the paper's experimental model.
@@ -57,6 +58,8 @@ NOMINALS = ("plant", "linear-springs")
 #: The most samples a trial may have (tf + hold over dt): far beyond any run this machine can hold,
 #: and it keeps sample counts finite integers before any estimate uses them.
 MAX_SAMPLES = 10**12
+#: The most excitation trials the identification phase records.
+MAX_IDENTIFY = 100
 
 
 @dataclass(frozen=True)
@@ -111,8 +114,10 @@ class FeedbackSpec:
 
     Parameters
     ----------
-    gains : sequence of 3 floats, or "design"
-        Ups_fb: weights of the position, velocity and acceleration errors. ``"design"`` chooses
+    gains : sequence of 3 floats, "design" or "auto"
+        Ups_fb: weights of the position, velocity and acceleration errors. ``"auto"``: Table I's
+        simulation gains (200, 40, 1) on the plant in an ideal laboratory, else ``"design"``
+        (:mod:`~compliant_ilc.ilc.defaults`). ``"design"`` chooses
         them (and, with ``output="auto"``, the output's weight alpha) on the sampled closed loop
         of the trials along the swing, over the nominal model, its qbMove twin and draws around
         them (:func:`~compliant_ilc.analysis.design.feedback.design_feedback`, strategy ``"swing"``); with several
@@ -128,7 +133,7 @@ class FeedbackSpec:
         Measured-mode derivative filter corner [rad/s].
     """
 
-    gains: tuple | str = (200.0, 40.0, 1.0)
+    gains: tuple | str = "auto"
     scale: float = 1.0
     mode: str | None = None
     bandwidth: float = 40.0
@@ -136,7 +141,7 @@ class FeedbackSpec:
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         if isinstance(self.gains, str):
-            choice("fb_gains", self.gains, ("design",))
+            choice("fb_gains", self.gains, ("design", "auto"))
         else:
             set_("gains", float_tuple("fb_gains", self.gains, length=3, nonnegative=True))
         set_("scale", finite_float("fb_scale", self.scale))
@@ -146,8 +151,8 @@ class FeedbackSpec:
 
     @property
     def designed(self) -> bool:
-        """The gains are chosen by the design (``gains="design"``)."""
-        return isinstance(self.gains, str)
+        """The gains are chosen by the design (``gains="design"``; ``"auto"`` is resolved by the spec)."""
+        return isinstance(self.gains, str) and self.gains == "design"
 
 
 @dataclass(frozen=True)
@@ -157,8 +162,11 @@ class LearningSpec:
     Parameters
     ----------
     method : str
-        The law by its registered name (:func:`compliant_ilc.ilc.base.method_names`):
-        ``"paper"`` (eqs. 7-8), ``"norm-optimal"``, or the classic laws ``"p-type"``,
+        The law by its registered name (:func:`compliant_ilc.ilc.base.method_names`), or
+        ``"auto"``: the paper's law for an output that is minimum phase at the upright, the
+        norm-optimal method for one that is not (:mod:`~compliant_ilc.ilc.defaults`; the
+        :class:`SwingUpSpec` resolves it). The laws: ``"paper"`` (eqs. 7-8), ``"norm-optimal"``,
+        or the classic laws ``"p-type"``,
         ``"pd-type"``, ``"gradient"``, ``"inversion"`` (``compliant_ilc.ilc.classic``).
     options : dict
         Options of the law given by name: fields of its options dataclass
@@ -171,12 +179,12 @@ class LearningSpec:
         u_0 (Sec. IV-A, eq. 40), computed from the nominal model.
     """
 
-    method: str = "paper"
+    method: str = "auto"
     options: dict = field(default_factory=dict)
     initial_guess: str = "zero"
 
     def __post_init__(self):
-        law = get_method(self.method)
+        law = None if self.method == "auto" else get_method(self.method)
         if not isinstance(self.options, dict):
             raise ValueError(f"options must be a dict of the options of method {self.method!r}, got {self.options!r}")
         options = {k: _tuples(v) for k, v in self.options.items()}
@@ -185,6 +193,15 @@ class LearningSpec:
             options["ff_gains"] = g[0]  # one triple in a list is just the gains
         object.__setattr__(self, "options", options)
         candidates = self.ff_candidates
+        if law is None:  # the spec checks the options against the law "auto" chooses
+            known = {f.name for m in method_names() for f in dataclasses.fields(get_method(m).options)}
+            for k in options:
+                if k not in known:
+                    raise TypeError(f"{k!r} is not an option of any learning method (method 'auto')")
+            if candidates:
+                object.__setattr__(self, "options", dict(options, ff_gains=candidates))
+            choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
+            return
         first = dict(self.options, ff_gains=candidates[0]) if candidates else self.options
         built = method_options(law.name, **first)  # TypeError for an unknown option, ValueError for a bad value
         # the given options as the law's options object holds them (numbers as floats, lists as tuples)
@@ -194,7 +211,9 @@ class LearningSpec:
 
     @property
     def law(self) -> Method:
-        """The registered law."""
+        """The registered law (ValueError for ``"auto"``, which :meth:`SwingUpSpec.resolved` resolves)."""
+        if self.method == "auto":
+            raise ValueError("method 'auto' is chosen by the spec: use SwingUpSpec.law or SwingUpSpec.resolved()")
         return get_method(self.method)
 
     @property
@@ -263,7 +282,7 @@ GROUP_KEYWORDS: dict[str, tuple[str, str]] = {
     "keep_trials": ("run", "keep_trials"),
 }
 #: Flat keywords that are fields of the spec itself.
-SPEC_KEYWORDS = ("output", "nominal", "uncertainty", "lab", "noise", "disturbance", "engine")
+SPEC_KEYWORDS = ("output", "nominal", "uncertainty", "lab", "noise", "disturbance", "identify", "engine")
 _GROUPS = {"task": TaskSpec, "learning": LearningSpec, "feedback": FeedbackSpec, "run": RunSettings}
 
 
@@ -301,6 +320,12 @@ class SwingUpSpec:
         An unmeasured input disturbance in every trial
         (:class:`~compliant_ilc.simulate.disturbance.InputDisturbance`); the continuation runs
         without it.
+    identify : "auto", "off" or int
+        The identification phase: this many excitation trials on the arm, and the nominal model
+        fitted to them before learning
+        (:func:`~compliant_ilc.analysis.identification.excited.identify_by_excitation`);
+        ``"auto"``: 3 for a model-based law (the norm-optimal method) whose nominal model is
+        not the plant, else off.
     engine : str
         What integrates the trials, by name (:data:`~compliant_ilc.simulate.engines.ENGINES`):
         ``"ours"`` (the library's compiled RK4 simulator) or ``"mujoco"`` (MuJoCo from the
@@ -328,8 +353,11 @@ class SwingUpSpec:
     lab: Lab | None = None
     noise: float = 0.0
     disturbance: InputDisturbance | None = None
+    identify: str | int = "auto"
     engine: str = "ours"
     run: RunSettings = field(default_factory=RunSettings)
+    #: What the "auto" fields stand for (set when the spec is built; not a field of its dict).
+    _resolution: Resolution = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -357,11 +385,24 @@ class SwingUpSpec:
         if self.disturbance is not None and not isinstance(self.disturbance, InputDisturbance):
             raise ValueError(f"disturbance must be an InputDisturbance or None, got {self.disturbance!r}")
         get_engine(self.engine).check(arm, self.task.dt, self.disturbance)
-        if self.learning.ff_candidates is not None and not self.feedback.designed:
+        self._check_identify()
+        resolution = resolve(self)  # what "auto" stands for (TypeError for an option the chosen law lacks)
+        object.__setattr__(self, "_resolution", resolution)
+        if self.learning.ff_candidates is not None and resolution.fb_gains != "design":
             raise ValueError(
                 f"ff_gains: several triples (candidates of the learning check) need fb_gains='design', "
                 f"got fb_gains={self.feedback.gains!r}"
             )
+
+    def _check_identify(self) -> None:
+        v = self.identify
+        if isinstance(v, str):
+            choice("identify", v, ("auto", "off"))
+            return
+        n = positive_int("identify", v)
+        if n > MAX_IDENTIFY:
+            raise ValueError(f"identify must be 'auto', 'off' or 1 to {MAX_IDENTIFY} excitation trials, got {v!r}")
+        object.__setattr__(self, "identify", n)
 
     def _check_nominal(self) -> None:
         nominal, arm = self.nominal, self.arm
@@ -409,8 +450,40 @@ class SwingUpSpec:
 
     @property
     def law(self) -> Method:
-        """The registered learning law."""
-        return self.learning.law
+        """The registered learning law (the one ``method="auto"`` chose)."""
+        return get_method(self._resolution.method)
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """One sentence per choice that an ``"auto"`` field made, and why (:mod:`~compliant_ilc.ilc.defaults`)."""
+        return self._resolution.notes
+
+    @property
+    def is_resolved(self) -> bool:
+        """No field says ``"auto"`` (the output's ``"auto"`` is designed by the run, and stays)."""
+        return (
+            self.learning.method != "auto"
+            and not (isinstance(self.feedback.gains, str) and self.feedback.gains == "auto")
+            and self.identify != "auto"
+        )
+
+    def resolved(self) -> SwingUpSpec:
+        """The spec with its ``"auto"`` law, feedback and identification resolved (:func:`~.defaults.resolve`).
+
+        What a run records as its ``config.json``: running it again gives the same run. Its
+        :attr:`notes` are those of this spec.
+        """
+        if self.is_resolved:
+            return self
+        r = self._resolution
+        out = dataclasses.replace(
+            self,
+            learning=LearningSpec(method=r.method, options=r.options, initial_guess=self.learning.initial_guess),
+            feedback=dataclasses.replace(self.feedback, gains=r.fb_gains),
+            identify=r.identify if r.identify else "off",
+        )
+        object.__setattr__(out, "_resolution", dataclasses.replace(out._resolution, notes=r.notes))
+        return out
 
     def replace(self, **keywords) -> SwingUpSpec:
         """A copy with some fields changed, by the flat keywords of :meth:`from_keywords` (checked again)."""
@@ -462,6 +535,7 @@ class SwingUpSpec:
             "lab": None if self.lab is None else self.lab.to_dict(),
             "noise": self.noise,
             "disturbance": None if self.disturbance is None else dataclasses.asdict(self.disturbance),
+            "identify": self.identify,
             "engine": self.engine,
             "run": dataclasses.asdict(self.run),
         }
@@ -477,9 +551,13 @@ class SwingUpSpec:
             raise ValueError(f"{name}: expected a table of the spec's fields, got {type(d).__name__}")
         d = dict(d)
         version = d.pop("version", SPEC_VERSION)
-        if version != SPEC_VERSION:
-            raise ValueError(f"{name}: version {version!r} of the spec; this library reads version {SPEC_VERSION}")
-        known = [f.name for f in dataclasses.fields(cls)]
+        if version not in (1, SPEC_VERSION):
+            raise ValueError(
+                f"{name}: version {version!r} of the spec; this library reads versions 1 and {SPEC_VERSION}"
+            )
+        if version == 1:  # written before "auto" and the identification phase: every field was explicit
+            d.setdefault("identify", "off")
+        known = [f.name for f in dataclasses.fields(cls) if f.init]
         bad = sorted(set(d) - set(known))
         if bad:
             raise ValueError(f"{name}: unknown key {bad[0]!r} (keys: version, {', '.join(known)})")

@@ -1,0 +1,193 @@
+"""What ``"auto"`` in a swing-up spec resolves to: the configuration that works for the arm given.
+
+A :class:`~compliant_ilc.ilc.spec.SwingUpSpec` left at its defaults says ``"auto"`` for the
+learning law, the in-trial feedback and the identification; :func:`resolve` turns them into the
+configuration of the emulated experiments, from the spec alone and before any trial:
+
+- the law (``method="auto"``): the paper's (eqs. 7-8) for an output that is minimum phase at the
+  upright of the nominal model, as Assumption A6 asks (the designed output, ``output="auto"``,
+  always is); the norm-optimal method for a non-minimum-phase one (the tip angle of eq. 37),
+  where the paper's causal update diverges;
+- the in-trial feedback (``fb_gains="auto"``): Table I's simulation gains when the model is the
+  plant and the laboratory is ideal (the paper's simulations); otherwise the feedback designed on
+  the sampled closed loop (``"design"``), and for the paper's law a learning check among Table I's
+  feedforward gains and the same with their position and velocity weights doubled and
+  quadrupled (:func:`ff_choices`, unless ``ff_gains`` is given);
+- the identification (``identify="auto"``): for a model-based law (the norm-optimal method's
+  update is the model's linearization) whose nominal model is not the plant, three excitation
+  trials on the arm and a fit of the model to them before learning
+  (:func:`~compliant_ilc.analysis.identification.excited.identify_by_excitation`); otherwise off.
+
+Each choice that ``"auto"`` made is one sentence of the run's report (:attr:`Resolution.notes`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from .base import get_method, method_options
+
+if TYPE_CHECKING:
+    from .spec import SwingUpSpec
+
+__all__ = [
+    "AUTO",
+    "FF_WEIGHTS",
+    "IDENTIFY_RECORDINGS",
+    "TABLE_FB_GAINS",
+    "Resolution",
+    "ff_choices",
+    "is_auto",
+    "resolve",
+]
+
+AUTO = "auto"
+#: Ups_fb of Table I's simulations (Sec. IV-A): the feedback's gains on the plant in an ideal laboratory.
+TABLE_FB_GAINS = (200.0, 40.0, 1.0)
+#: Multipliers of Ups_ff,0 and Ups_ff,1 in the candidates of the learning check (:func:`ff_choices`).
+FF_WEIGHTS = (1.0, 2.0, 4.0)
+#: Excitation trials of ``identify="auto"``.
+IDENTIFY_RECORDINGS = 3
+
+
+def ff_choices(gains) -> tuple:
+    """The feedforward gains a learning check chooses from: ``gains`` and the same with the position
+    and velocity weights ``Ups_ff,0``, ``Ups_ff,1`` scaled by :data:`FF_WEIGHTS` (faster learning
+    of the slow error components; ``Ups_ff,2`` and epsilon, which set the Theorem 2 rate, unchanged)."""
+    g0, g1, g2 = (float(x) for x in gains)
+    return tuple((k * g0, k * g1, g2) for k in FF_WEIGHTS)
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """A spec's ``"auto"`` fields resolved (:func:`resolve`).
+
+    Attributes
+    ----------
+    method : str
+        The learning law.
+    fb_gains : tuple of 3 floats or "design"
+        The in-trial feedback's gains.
+    options : dict
+        The law's options as given, with the learning check's ``ff_gains`` candidates where
+        ``"auto"`` chose them.
+    identify : int
+        Excitation trials of the identification phase (0: none).
+    notes : tuple of str
+        One sentence per choice ``"auto"`` made, and why.
+    """
+
+    method: str
+    fb_gains: tuple | str
+    options: dict
+    identify: int
+    notes: tuple[str, ...] = ()
+
+
+def _differs(spec: SwingUpSpec) -> str:
+    """Why the plant's trials differ from the nominal model's ideal ones ("" when they do not)."""
+    why = []
+    if spec.nominal != "plant" and not (not isinstance(spec.nominal, str) and spec.nominal == spec.arm):
+        why.append("the nominal model is not the plant")
+    if spec.lab is not None and not spec.lab.ideal:
+        why.append("the laboratory has effects")
+    return " and ".join(why)
+
+
+def _method(spec: SwingUpSpec, notes: list[str]) -> str:
+    if spec.learning.method != AUTO:
+        return spec.learning.method
+    if isinstance(spec.output, str) and spec.output == AUTO:
+        notes.append(
+            "Method paper (method auto): the designed output is minimum phase at the upright, as the paper's "
+            "law needs (A6)."
+        )
+        return "paper"
+    from ..analysis.linear import upright_zeros
+    from ..system.output import describe_output, output_matrix
+
+    C = output_matrix(spec.arm, spec.output)
+    z = upright_zeros(spec.nominal_model(), C)
+    rhp = z[z.real > 1e-9]
+    if rhp.size:
+        notes.append(
+            f"Method norm-optimal (method auto): the output {describe_output(C)} has a zero at "
+            f"{_fmt_zero(rhp[0])} 1/s, in the right half plane, at the upright of the nominal model (non-minimum "
+            "phase, A6 fails), where the paper's causal update diverges; the norm-optimal update is non-causal."
+        )
+        return "norm-optimal"
+    notes.append(
+        f"Method paper (method auto): the output {describe_output(C)} is minimum phase at the upright of the "
+        "nominal model, as the paper's law needs (A6)."
+    )
+    return "paper"
+
+
+def _fmt_zero(z: complex) -> str:
+    return f"{z.real:+.3g}" if abs(z.imag) < 1e-9 else f"{z.real:+.3g} {'+' if z.imag > 0 else '-'} {abs(z.imag):.3g}i"
+
+
+def resolve(spec: SwingUpSpec) -> Resolution:
+    """The law, the feedback's gains, the options and the identification that ``spec``'s ``"auto"`` fields stand for.
+
+    A field that is not ``"auto"`` is kept as it is. TypeError names an option that the chosen
+    law does not have (ValueError a bad value), saying which law ``"auto"`` chose.
+    """
+    notes: list[str] = []
+    learning, fb = spec.learning, spec.feedback
+    method = _method(spec, notes)
+    law = get_method(method)
+    options = dict(learning.options)
+    differs = _differs(spec)
+    gains: tuple | str = fb.gains
+    if isinstance(gains, str) and gains == AUTO:
+        if differs:
+            gains = "design"
+            text = f"Feedback designed on the sampled closed loop (fb_gains auto), since {differs}"
+            if "ff_gains" in {f.name for f in _fields(law.options)} and "ff_gains" not in options:
+                default = law.options().ff_gains
+                options["ff_gains"] = ff_choices(default)
+                text += "; a learning check chooses the feedforward gains among " + ", ".join(
+                    "(" + ", ".join(f"{x:g}" for x in g) + ")" for g in options["ff_gains"]
+                )
+            notes.append(text + ".")
+        else:
+            gains = TABLE_FB_GAINS
+    if learning.method == AUTO:
+        _check_options(method, options)
+    identify = spec.identify
+    if identify == AUTO:
+        identify = IDENTIFY_RECORDINGS if law.model_based and spec.nominal != "plant" else 0
+        if identify:
+            notes.append(
+                f"Nominal model identified from {identify} excitation trials on the arm before learning "
+                f"(identify auto): the {method} update is model-based and the nominal model is not the plant."
+            )
+    elif identify == "off":
+        identify = 0
+    return Resolution(method=method, fb_gains=gains, options=options, identify=int(identify), notes=tuple(notes))
+
+
+def _fields(cls) -> tuple:
+    return dataclasses.fields(cls)
+
+
+def _check_options(method: str, options: dict[str, Any]) -> None:
+    """The options given with ``method="auto"`` against the law it chose (the first of several ff_gains)."""
+    known = {f.name for f in _fields(get_method(method).options)}
+    for k in options:
+        if k not in known:
+            raise TypeError(
+                f"{k} is not an option of method {method!r}, which method='auto' chose for this output "
+                f"(its options: {', '.join(sorted(known))}); give the method that has it"
+            )
+    g = options.get("ff_gains")
+    first = dict(options, ff_gains=g[0]) if isinstance(g, tuple) and g and isinstance(g[0], tuple) else options
+    method_options(method, **first)
+
+
+def is_auto(value) -> bool:
+    """``value`` is the word ``"auto"`` (not an array or a sequence of weights)."""
+    return isinstance(value, str) and value == AUTO
