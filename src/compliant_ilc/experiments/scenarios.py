@@ -199,7 +199,7 @@ CONFIGS = ("paper", "ours-output", "ours-tip")
 #: paper's law has them). Ours leave the law, the feedback (where the row does not set it) and the
 #: identification to ``"auto"`` (:mod:`compliant_ilc.ilc.defaults`): the paper's law for the
 #: designed output, the norm-optimal method for the tip.
-_CONFIGS = {
+_CONFIGS: dict[str, tuple[dict, bool]] = {
     "paper": (dict(output="tip", method="paper"), True),
     "ours-output": (dict(output="auto"), True),
     "ours-tip": (dict(output="tip", hold=2.0), False),
