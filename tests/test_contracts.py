@@ -194,7 +194,7 @@ def test_assumption_warning_comes_from_the_structured_check():
     assert {f.code for f in rep.problems()} >= {"A6", "closed-loop-unstable"}
     assert sentences == list(rep.diagnostics)
     with pytest.warns(ci.AssumptionWarning, match="non-minimum phase"):
-        ci.swing_up(arm, output="tip", iterations=1, tf=1.0, settle=0.0)
+        ci.swing_up(arm, output="tip", method="paper", iterations=1, tf=1.0, settle=0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ci.AssumptionWarning)  # the norm-optimal law does not need A6
         ci.swing_up(arm, output="tip", method="norm-optimal", iterations=1, tf=1.0, settle=0.0, warm_start=0)

@@ -147,7 +147,7 @@ def test_three_dof_minimum_phase_output_converges():
 
 def test_tip_output_stops_cleanly_with_diagnostics():
     with pytest.warns(AssumptionWarning, match="non-minimum phase"):
-        res = swing_up(2, output="tip", iterations=5)
+        res = swing_up(2, output="tip", method="paper", iterations=5)
     assert res.diverged
     assert "trial 1" in res.stop_reason
     text = " ".join(res.diagnostics).lower()

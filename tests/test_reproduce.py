@@ -26,7 +26,7 @@ def test_table_i_rows_and_scenarios():
     unc = [s for s in scs if s.case == "ct-uncertain" and s.config == "ours-output"][0]
     assert unc.draws == 50 and unc.kwargs["uncertainty"] == 0.25
     exp = [s for s in scs if s.figure == "fig4" and s.case.startswith("exp")][0]
-    assert exp.nominal == "linear-springs" and exp.kwargs["mode"] == "measured"
+    assert exp.nominal == "linear-springs" and exp.spec().feedback.mode == "measured"
 
 
 def test_paper_configuration_diverges_and_ours_converges():

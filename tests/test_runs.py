@@ -145,7 +145,7 @@ def test_extending_refuses_a_diverged_run_and_fewer_iterations():
     with pytest.raises(ValueError, match="iterations"):
         run_.extend(0)
     bad = []
-    res = ci.swing_up(2, output="tip", tf=2.0, iterations=6, on_trial=bad.append)  # the paper's law diverges
+    res = ci.swing_up(2, output="tip", method="paper", tf=2.0, iterations=6, on_trial=bad.append)  # diverges
     assert res.diverged
     with pytest.raises(ValueError, match="cannot be extended"):
         bad[-1].extend(10)
