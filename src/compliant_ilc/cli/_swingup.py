@@ -69,7 +69,12 @@ def _swingup_parser(sub):
         help="number of trials (default 15); with --resume, a new total, e.g. more trials for a finished run",
     )
     p.add_argument("--tf", type=_float("--tf"), default=None, help="transition time [s] (default 5)")
-    p.add_argument("--hold", type=_float("--hold"), default=None, help="hold at the upright after tf [s] (default 0)")
+    p.add_argument(
+        "--hold",
+        type=_float("--hold"),
+        default=None,
+        help="hold at the upright after tf [s]; default: 2 for the norm-optimal method, 0 for the others",
+    )
     p.add_argument("--dt", type=_float("--dt"), default=None, help="sample time [s] (default 0.001)")
     p.add_argument(
         "--fb-gains",
@@ -115,9 +120,10 @@ def _swingup_parser(sub):
     )
     p.add_argument(
         "--initial-guess",
-        choices=("zero", "reference", "computed-torque"),
+        choices=("auto", "zero", "reference", "computed-torque"),
         default=None,
-        help="the first trial's input (default zero)",
+        help="the first trial's input; auto (the default): zero on the plant in an ideal laboratory, the "
+        "reference otherwise",
     )
     p.add_argument("--noise", type=_float("--noise"), default=None, help="position noise std [rad] (default 0)")
     p.add_argument(
@@ -507,7 +513,8 @@ def _cmd_swingup(args, out, err):
             )
             seen.extend(run.diagnostics)
         else:
-            text.write(_header(spec.arm, spec.law.name, spec.task.tf, spec.task.hold, spec.engine))
+            shown = spec.resolved()
+            text.write(_header(shown.arm, shown.law.name, shown.task.tf, shown.task.hold_seconds, shown.engine))
             engine_files = _write_engine_files(rd, spec)
         text.flush()
 

@@ -196,12 +196,12 @@ class Scenario:
 CONFIGS = ("paper", "ours-output", "ours-tip")
 
 #: What each configuration gives ``swing_up``, and whether Table I's feedforward gains apply (the
-#: paper's law has them). Ours leave the law, the feedback (where the row does not set it) and the
-#: identification to ``"auto"`` (:mod:`compliant_ilc.ilc.defaults`): the paper's law for the
-#: designed output, the norm-optimal method for the tip.
+#: paper's law has them). Ours leave the feedback (where the row does not set it) and the
+#: identification to ``"auto"``, and ours with the tip the law too (:mod:`compliant_ilc.ilc.defaults`:
+#: the norm-optimal method for the non-minimum-phase tip).
 _CONFIGS: dict[str, tuple[dict, bool]] = {
     "paper": (dict(output="tip", method="paper"), True),
-    "ours-output": (dict(output="auto"), True),
+    "ours-output": (dict(output="auto", method="paper"), True),
     "ours-tip": (dict(output="tip", hold=2.0), False),
 }
 

@@ -184,6 +184,9 @@ class Method:
         normal matrices: counted in a run's memory estimate.
     setup_text : str
         What its set-up does beyond building the learner, for the progress line (e.g. a warm start).
+    default_hold : float
+        The hold at the upright [s] of a trial whose spec leaves it ``"auto"`` (the norm-optimal
+        method learns to stop there: 2 s).
     model_based : bool
         The update is computed from the nominal model (the norm-optimal method's linearization
         along a trial): with a nominal model that is not the plant, ``identify="auto"`` fits the
@@ -206,6 +209,7 @@ class Method:
     setup_text: str = ""
     feedback_option: str | None = None
     model_based: bool = False
+    default_hold: float = 0.0
 
 
 _REGISTRY: dict[str, Method] = {}
@@ -223,6 +227,7 @@ def register(
     setup_text: str = "",
     feedback_option: str | None = None,
     model_based: bool = False,
+    default_hold: float = 0.0,
 ):
     """Decorator registering ``build(problem, options) -> Setup`` as the learning law ``name``.
 
@@ -248,6 +253,7 @@ def register(
             setup_text=setup_text,
             feedback_option=feedback_option,
             model_based=model_based,
+            default_hold=default_hold,
         )
         return build
 

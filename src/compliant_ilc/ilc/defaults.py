@@ -4,10 +4,19 @@ A :class:`~compliant_ilc.ilc.spec.SwingUpSpec` left at its defaults says ``"auto
 learning law, the in-trial feedback and the identification; :func:`resolve` turns them into the
 configuration of the emulated experiments, from the spec alone and before any trial:
 
-- the law (``method="auto"``): the paper's (eqs. 7-8) for an output that is minimum phase at the
-  upright of the nominal model, as Assumption A6 asks (the designed output, ``output="auto"``,
-  always is); the norm-optimal method for a non-minimum-phase one (the tip angle of eq. 37),
-  where the paper's causal update diverges;
+- the law and the output (``method="auto"``): the paper's law (eqs. 7-8) for an output that is
+  minimum phase at the upright of the nominal model, as Assumption A6 asks, the norm-optimal
+  method for a non-minimum-phase one (the tip angle of eq. 37), where the paper's causal update
+  diverges. With ``output="auto"`` too: the designed minimum-phase output and the paper's law
+  when the trials are the nominal model's (the plant is the model, the laboratory ideal: the
+  paper's simulations); otherwise the tip with the norm-optimal method, the configuration that
+  passes the emulated experiments of Sec. IV-B and the rows beyond Table I, where the designed
+  output with the paper's law passes Table I's rows and few of the others (the reproduction's
+  report, ``docs/reproduction``);
+- the hold (``hold="auto"``): the law's (:attr:`~compliant_ilc.ilc.base.Method.default_hold`:
+  2 s for the norm-optimal method, which learns to stop there, else 0);
+- the first input (``initial_guess="auto"``): zero in the paper's simulations, the reference
+  in its experiments (a laboratory or a nominal model that is not the plant);
 - the in-trial feedback (``fb_gains="auto"``): Table I's simulation gains when the model is the
   plant and the laboratory is ideal (the paper's simulations); otherwise the feedback designed on
   the sampled closed loop (``"design"``), and for the paper's law a learning check among Table I's
@@ -68,6 +77,12 @@ class Resolution:
     ----------
     method : str
         The learning law.
+    output : "auto", "tip" or tuple
+        The output (``"auto"``: designed by the run).
+    hold : float
+        The hold at the upright [s].
+    initial_guess : str
+        The first input.
     fb_gains : tuple of 3 floats or "design"
         The in-trial feedback's gains.
     options : dict
@@ -80,6 +95,9 @@ class Resolution:
     """
 
     method: str
+    output: str | tuple
+    hold: float
+    initial_guess: str
     fb_gains: tuple | str
     options: dict
     identify: int
@@ -96,15 +114,24 @@ def _differs(spec: SwingUpSpec) -> str:
     return " and ".join(why)
 
 
-def _method(spec: SwingUpSpec, notes: list[str]) -> str:
+def _method(spec: SwingUpSpec, notes: list[str]) -> tuple[str, str | tuple]:
+    """The law and the output."""
     if spec.learning.method != AUTO:
-        return spec.learning.method
-    if isinstance(spec.output, str) and spec.output == AUTO:
+        return spec.learning.method, spec.output
+    if is_auto(spec.output):
+        differs = _differs(spec)
+        if differs:
+            notes.append(
+                f"Output tip, method norm-optimal (method and output auto), since {differs}: the tip learned by "
+                "the model-based, non-causal update is the configuration that passes the emulated experiments "
+                "(give method paper for the designed output with the paper's law)."
+            )
+            return "norm-optimal", "tip"
         notes.append(
             "Method paper (method auto): the designed output is minimum phase at the upright, as the paper's "
             "law needs (A6)."
         )
-        return "paper"
+        return "paper", spec.output
     from ..analysis.linear import upright_zeros
     from ..system.output import describe_output, output_matrix
 
@@ -117,12 +144,12 @@ def _method(spec: SwingUpSpec, notes: list[str]) -> str:
             f"{_fmt_zero(rhp[0])} 1/s, in the right half plane, at the upright of the nominal model (non-minimum "
             "phase, A6 fails), where the paper's causal update diverges; the norm-optimal update is non-causal."
         )
-        return "norm-optimal"
+        return "norm-optimal", spec.output
     notes.append(
         f"Method paper (method auto): the output {describe_output(C)} is minimum phase at the upright of the "
         "nominal model, as the paper's law needs (A6)."
     )
-    return "paper"
+    return "paper", spec.output
 
 
 def _fmt_zero(z: complex) -> str:
@@ -137,10 +164,22 @@ def resolve(spec: SwingUpSpec) -> Resolution:
     """
     notes: list[str] = []
     learning, fb = spec.learning, spec.feedback
-    method = _method(spec, notes)
+    method, output = _method(spec, notes)
     law = get_method(method)
     options = dict(learning.options)
     differs = _differs(spec)
+    hold = spec.task.hold
+    if is_auto(hold):
+        hold = law.default_hold
+        if hold:
+            notes.append(
+                f"Hold {hold:g} s at the upright in every trial (hold auto: the {method} update learns to stop)."
+            )
+    guess = learning.initial_guess
+    if is_auto(guess):
+        guess = "reference" if differs else "zero"
+        if differs:
+            notes.append("First input: the reference (initial_guess auto), as in the paper's experiments.")
     gains: tuple | str = fb.gains
     if isinstance(gains, str) and gains == AUTO:
         if differs:
@@ -167,7 +206,16 @@ def resolve(spec: SwingUpSpec) -> Resolution:
             )
     elif identify == "off":
         identify = 0
-    return Resolution(method=method, fb_gains=gains, options=options, identify=int(identify), notes=tuple(notes))
+    return Resolution(
+        method=method,
+        output=output,
+        hold=float(hold),
+        initial_guess=str(guess),
+        fb_gains=gains,
+        options=options,
+        identify=int(identify),
+        notes=tuple(notes),
+    )
 
 
 def _fields(cls) -> tuple:

@@ -847,6 +847,7 @@ def _choose_feedback(
     setup_text="feedback design and warm start on the nominal model",
     feedback_option="feedback",
     model_based=True,
+    default_hold=2.0,
     summary="trust-region norm-optimal ILC on the nominal closed loop linearized along the best trial "
     "(non-causal: works for non-minimum-phase outputs)",
 )

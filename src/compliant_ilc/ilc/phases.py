@@ -186,7 +186,7 @@ def check_run_size(spec: SwingUpSpec) -> None:
     Kc = int(round(task.settle / task.dt)) + 1 if task.settle > 0 else 0
     options = spec.learning.law_options()
     knot = getattr(options, "knot_spacing", 0.0) or 0.0
-    nbasis = int(round((task.tf + task.hold) / knot)) + 3 if knot > 0 else 0
+    nbasis = int(round(task.duration / knot)) + 3 if knot > 0 else 0
     noise = spec.noise > 0
     keep = run.keep_trials
     if keep == "auto":
@@ -240,7 +240,7 @@ def design_run(spec: SwingUpSpec, callbacks: Callbacks | None = None) -> Design:
             arm,
             output,
             tf=task.tf,
-            hold=task.hold,
+            hold=task.hold_seconds,
             dt=task.dt,
             mode=fb.mode,
             bandwidth=fb.bandwidth,
@@ -265,8 +265,10 @@ def design_run(spec: SwingUpSpec, callbacks: Callbacks | None = None) -> Design:
     else:
         C = output_matrix(arm, output)
     label = output if isinstance(output, str) else [float(x) for x in np.ravel(output)]
-    reference = MinimumJerk(y_i=tuple(C @ np.zeros(arm.n)), y_f=tuple(C @ arm.upright()), tf=task.tf, hold=task.hold)
-    yd = reference(time_grid(task.tf + task.hold, task.dt), 2)
+    reference = MinimumJerk(
+        y_i=tuple(C @ np.zeros(arm.n)), y_f=tuple(C @ arm.upright()), tf=task.tf, hold=task.hold_seconds
+    )
+    yd = reference(time_grid(task.duration, task.dt), 2)
     return Design(
         nominal=nom,
         C=C,

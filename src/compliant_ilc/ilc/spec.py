@@ -70,8 +70,10 @@ class TaskSpec:
     ----------
     tf : float
         Duration of the transition from hanging to the upright [s].
-    hold : float
-        Hold at the upright after ``tf`` [s] (part of every trial).
+    hold : float or "auto"
+        Hold at the upright after ``tf`` [s] (part of every trial). ``"auto"``: the learning
+        law's (2 s for the norm-optimal method, which learns to stop there; 0 for the others),
+        resolved by the :class:`SwingUpSpec`.
     dt : float
         Sample time and RK4 step [s].
     settle : float
@@ -82,7 +84,7 @@ class TaskSpec:
     """
 
     tf: float = 5.0
-    hold: float = 0.0
+    hold: float | str = "auto"
     dt: float = 1e-3
     settle: float = 2.0
     reference: str = "minimum-jerk"
@@ -90,11 +92,14 @@ class TaskSpec:
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
         set_("tf", finite_float("tf", self.tf, positive=True))
-        set_("hold", finite_float("hold", self.hold, nonnegative=True))
+        if isinstance(self.hold, str):
+            choice("hold", self.hold, ("auto",))
+        else:
+            set_("hold", finite_float("hold", self.hold, nonnegative=True))
         set_("dt", finite_float("dt", self.dt, positive=True))
         set_("settle", finite_float("settle", self.settle, nonnegative=True))
         choice("reference", self.reference, REFERENCES)
-        for what, seconds in (("tf + hold", self.tf + self.hold), ("settle", self.settle)):
+        for what, seconds in (("tf + hold", self.tf + self.hold_or(0.0)), ("settle", self.settle)):
             samples = seconds / self.dt
             if not samples <= MAX_SAMPLES:
                 raise ValueError(
@@ -102,10 +107,26 @@ class TaskSpec:
                     f"{MAX_SAMPLES:.0e}: shorten it or use a larger dt"
                 )
 
+    def hold_or(self, default: float) -> float:
+        """The hold [s], or ``default`` while it is ``"auto"``."""
+        return default if isinstance(self.hold, str) else float(self.hold)
+
+    @property
+    def hold_seconds(self) -> float:
+        """The hold [s] (ValueError while it is ``"auto"``: the resolved spec's task has it)."""
+        if isinstance(self.hold, str):
+            raise ValueError("hold 'auto' is chosen by the spec: use SwingUpSpec.resolved().task")
+        return float(self.hold)
+
+    @property
+    def duration(self) -> float:
+        """A trial's length tf + hold [s] (the hold resolved)."""
+        return self.tf + self.hold_seconds
+
     @property
     def samples(self) -> int:
-        """Samples K of a trial (the transition and the hold, both ends included)."""
-        return int(round((self.tf + self.hold) / self.dt)) + 1
+        """Samples K of a trial (the transition and the hold, both ends included; the hold resolved)."""
+        return int(round(self.duration / self.dt)) + 1
 
 
 @dataclass(frozen=True)
@@ -175,13 +196,15 @@ class LearningSpec:
         :class:`~compliant_ilc.ilc.classic.PTypeOptions` and the like); the others keep their
         defaults. With ``FeedbackSpec(gains="design")``, ``ff_gains`` may be several triples:
         the candidates among which the learning check chooses one with the output.
-    initial_guess : {"zero", "reference", "computed-torque"}
-        u_0 (Sec. IV-A, eq. 40), computed from the nominal model.
+    initial_guess : {"auto", "zero", "reference", "computed-torque"}
+        u_0 (Sec. IV-A, eq. 40), computed from the nominal model. ``"auto"``: zero on the plant
+        in an ideal laboratory (the paper's simulations), the reference otherwise (its
+        experiments), resolved by the :class:`SwingUpSpec`.
     """
 
     method: str = "auto"
     options: dict = field(default_factory=dict)
-    initial_guess: str = "zero"
+    initial_guess: str = "auto"
 
     def __post_init__(self):
         law = None if self.method == "auto" else get_method(self.method)
@@ -200,14 +223,14 @@ class LearningSpec:
                     raise TypeError(f"{k!r} is not an option of any learning method (method 'auto')")
             if candidates:
                 object.__setattr__(self, "options", dict(options, ff_gains=candidates))
-            choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
+            choice("initial_guess", self.initial_guess, ("auto", *INITIAL_GUESSES))
             return
         first = dict(self.options, ff_gains=candidates[0]) if candidates else self.options
         built = method_options(law.name, **first)  # TypeError for an unknown option, ValueError for a bad value
         # the given options as the law's options object holds them (numbers as floats, lists as tuples)
         given = {k: candidates if k == "ff_gains" and candidates else getattr(built, k) for k in self.options}
         object.__setattr__(self, "options", given)
-        choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
+        choice("initial_guess", self.initial_guess, ("auto", *INITIAL_GUESSES))
 
     @property
     def law(self) -> Method:
@@ -306,7 +329,10 @@ class SwingUpSpec:
     output : "auto", "tip" or sequence of float
         The output y = c q that follows the reference (eq. 39). ``"tip"`` is the paper's tip
         angle (eq. 37), non-minimum phase at the upright of the paper's arm; ``"auto"`` is the
-        analysis's designed minimum-phase output.
+        analysis's designed minimum-phase output, except with ``method="auto"`` on a plant that
+        differs from the nominal model's ideal trials (a laboratory, a nominal model that is not
+        the plant), where it is the tip learned by the norm-optimal method
+        (:mod:`~compliant_ilc.ilc.defaults`).
     task : TaskSpec
     learning : LearningSpec
     feedback : FeedbackSpec
@@ -431,7 +457,7 @@ class SwingUpSpec:
         lab, arm, dt = self.lab, self.arm, self.task.dt
         if lab is None:
             return
-        duration = self.task.tf + self.task.hold
+        duration = self.task.tf + self.task.hold_or(0.0)
         for name in ("delay", "controller_period"):
             lab.samples(name, dt)  # whole samples of dt, else ValueError naming the field
             if getattr(lab, name) > duration:
@@ -463,6 +489,8 @@ class SwingUpSpec:
         """No field says ``"auto"`` (the output's ``"auto"`` is designed by the run, and stays)."""
         return (
             self.learning.method != "auto"
+            and self.learning.initial_guess != "auto"
+            and not isinstance(self.task.hold, str)
             and not (isinstance(self.feedback.gains, str) and self.feedback.gains == "auto")
             and self.identify != "auto"
         )
@@ -478,7 +506,9 @@ class SwingUpSpec:
         r = self._resolution
         out = dataclasses.replace(
             self,
-            learning=LearningSpec(method=r.method, options=r.options, initial_guess=self.learning.initial_guess),
+            output=r.output,
+            task=dataclasses.replace(self.task, hold=r.hold),
+            learning=LearningSpec(method=r.method, options=r.options, initial_guess=r.initial_guess),
             feedback=dataclasses.replace(self.feedback, gains=r.fb_gains),
             identify=r.identify if r.identify else "off",
         )
