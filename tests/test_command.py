@@ -106,7 +106,15 @@ def test_the_paper_law_learns_under_a_servo_lag_as_without_it():
     """A servo lag alone (60 rad/s, no noise) leaves the paper's law its accuracy: within a factor 2 of the
     ideal laboratory after 15 trials. Built on the servo's output, learning stalled near 4e-2 rad."""
     arm = ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(ROW.theta_s_deg), payload=ROW.payload)
-    kw = dict(tf=ROW.tf[0], iterations=15, fb_gains=ROW.fb_gains, ff_gains=ROW.ff_gains, mode="measured", settle=0.0)
+    kw = dict(
+        tf=ROW.tf[0],
+        iterations=15,
+        fb_gains=ROW.fb_gains,
+        ff_gains=ROW.ff_gains,
+        mode="measured",
+        settle=0.0,
+        initial_guess="zero",
+    )
     ideal = swing_up(arm, **kw)
     lagged = swing_up(arm, lab=Lab(servo_bandwidth=60.0), **kw)
     assert ideal.rms[-1] < 5e-3

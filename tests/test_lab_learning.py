@@ -20,6 +20,7 @@ def _experiment_arm():
 
 
 def _run(lab, iterations=5, **kw):
+    kw.setdefault("initial_guess", "zero")  # the tests' first trial is the feedback's alone
     return swing_up(
         _experiment_arm(),
         tf=ROW.tf[0],
@@ -85,6 +86,8 @@ def test_norm_optimal_learns_under_a_torque_limit_below_its_unconstrained_peak()
         lab=Lab(torque_limit=3.45),
         mode="model",
         settle=0.0,
+        fb_gains=(200.0, 40.0, 1.0),
+        initial_guess="zero",
     )
     for tr in res.trials:
         assert np.abs(tr.u_ff).max() <= 3.45 and np.abs(tr.applied).max() <= 3.45

@@ -70,7 +70,7 @@ def test_the_spec_resolves_the_feedback_mode_and_normalizes_values():
     s = ci.SwingUpSpec.from_keywords(2, output=np.array([1, 0.5]), ff_gains=[50, 5, 1], fb_gains=[1, 2, 3])
     assert s.output == (1.0, 0.5) and s.learning.options["ff_gains"] == (50.0, 5.0, 1.0)
     assert s.feedback.gains == (1.0, 2.0, 3.0) and s.learning.ff_candidates is None
-    assert s.task.samples == 5001 and s.nominal_model() is s.arm
+    assert s.resolved().task.samples == 5001 and s.nominal_model() is s.arm
 
 
 @pytest.mark.parametrize(
@@ -191,7 +191,7 @@ def test_cli_print_config_and_config_round_trip(tmp_path):
     )
     assert code == 0 and tomllib.loads(out4)["learning"] == {
         "method": "p-type",
-        "initial_guess": "zero",
+        "initial_guess": "auto",
         "options": {"kp": 5.0},
     }
 

@@ -22,6 +22,7 @@ same spec, bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -124,7 +125,15 @@ class LabSession:
                 f"identify = {spec.identify!r}: a lab session does not record excitation trials itself; fit "
                 "the model to the robot's logs (compliant-ilc identify) and give it as the nominal model"
             )
+        if spec.learning.method == "auto" and isinstance(spec.output, str) and spec.output == "auto":
+            # the paper's law learns from the logged angles alone (see below)
+            spec = dataclasses.replace(spec, learning=dataclasses.replace(spec.learning, method="paper"))
         spec = spec.resolved()
+        if spec.law.linearizes_trial and spec.feedback.mode == "measured":
+            raise ValueError(
+                f"method {spec.law.name!r} with measured-mode feedback linearizes the loop along the controller's "
+                "filtered output estimates, which a session's logs do not carry: use method paper, or mode model"
+            )
         directory = check_directory(directory, "session directory")
         if os.path.exists(os.path.join(directory, "session.json")):
             raise ValueError(f"{directory!r} already holds a lab session: continue it, or start one elsewhere")

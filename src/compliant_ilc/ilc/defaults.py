@@ -120,6 +120,14 @@ def _method(spec: SwingUpSpec, notes: list[str]) -> tuple[str, str | tuple]:
         return spec.learning.method, spec.output
     if is_auto(spec.output):
         differs = _differs(spec)
+        tip_options = {f.name for f in _fields(get_method("norm-optimal").options)}
+        theirs = sorted(set(spec.learning.options) - tip_options)
+        if differs and theirs:
+            notes.append(
+                f"Method paper (method auto): the options given ({', '.join(theirs)}) are not the norm-optimal "
+                "method's; the designed output is minimum phase at the upright, as the paper's law needs (A6)."
+            )
+            return "paper", spec.output
         if differs:
             notes.append(
                 f"Output tip, method norm-optimal (method and output auto), since {differs}: the tip learned by "
