@@ -73,7 +73,12 @@ def test_a_range_that_cannot_hold_the_upright_is_refused_before_any_trial():
 
 
 def test_norm_optimal_learns_under_a_torque_limit_below_its_unconstrained_peak():
-    """The bounded step (least-distance problem, NNLS) keeps |u_ff| <= limit and still reaches the upright."""
+    """End to end under a torque limit: every input within it, the upright still reached.
+
+    The projection after each update keeps the input feasible whatever the step; that the step
+    itself is the constrained optimum, better than clipping, is tested on a linear plant
+    (``test_bounded_step_is_the_constrained_optimum_and_beats_clipping``).
+    """
     arm = ArmParams.paper(2)
     res = swing_up(
         arm,

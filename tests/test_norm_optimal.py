@@ -5,6 +5,9 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
+import scipy.optimize
+from scipy.interpolate import BSpline
 
 from compliant_ilc import ArmParams
 from compliant_ilc.analysis import (
@@ -16,6 +19,7 @@ from compliant_ilc.analysis import (
 )
 from compliant_ilc.ilc import Problem, get_method, lifted, method_options, norm_optimal
 from compliant_ilc.ilc.phases import swing_up
+from compliant_ilc.simulate.record import Record
 from compliant_ilc.simulate.trial import simulate
 from compliant_ilc.system.feedback import Feedback, paper_feedback
 from compliant_ilc.system.reference import MinimumJerk
@@ -160,6 +164,172 @@ def test_tip_swing_up_under_the_testbed_ends_at_the_equilibrium_input():
     assert np.max(np.abs(u_end - arm.equilibrium_input(arm.upright())[0])) < 0.05
     assert res.rms[-1] < 1e-2
     assert res.settle_error < 0.05
+
+
+# ----------------------------------------------------------------------------- the step on a linear plant
+# One link without gravity, I q'' + F q' + K q = u: a linear plant whose lifted response y = G u
+# (zero-order hold, exact discretization) gives the optimum of the norm-optimal step in closed form.
+LIN_T = 0.5
+LIN_K = int(round(LIN_T / DT)) + 1
+LIN_OPTIONS = norm_optimal.NormOptimalOptions(
+    warm_start=0,
+    refine=False,
+    state_weight=0.0,
+    velocity_weight=0.0,
+    hold_rate_weight=0.0,
+    knot_spacing=0.02,
+    input_weight=1e-4,
+    radius=1e3,
+    max_radius=1e3,
+)
+
+
+@pytest.fixture(scope="module")
+def linear_plant():
+    """The arm, its lifted response G (K, K) from u to y = q, the sample times, a start u0 and yd."""
+    arm = ArmParams(
+        masses=[0.55], inertias=[0.01], lengths=[0.089], com=[0.085], damping=[0.1], stiffness=[1.0], gravity=0.0
+    )
+    inertia = 0.01 + 0.55 * 0.085**2
+    A = np.array([[0.0, 1.0], [-1.0 / inertia, -0.1 / inertia]])
+    aug = np.zeros((3, 3))
+    aug[:2, :2] = A * DT
+    aug[1, 2] = DT / inertia
+    E = scipy.linalg.expm(aug)
+    Ad, Bd = E[:2, :2], E[:2, 2]
+    markov = np.zeros(LIN_K)  # y_k = sum_{l<k} markov[k - l] u_l
+    x = Bd.copy()
+    for i in range(1, LIN_K):
+        markov[i] = x[0]
+        x = Ad @ x
+    G = np.zeros((LIN_K, LIN_K))
+    for col in range(LIN_K):
+        G[col + 1 :, col] = markov[1 : LIN_K - col]
+    t = np.arange(LIN_K) * DT
+    u0 = 0.2 * np.sin(7.0 * t)
+    yd = np.zeros((LIN_K, 3, 1))
+    yd[:, 0, 0] = 0.5 * np.sin(np.pi * t / LIN_T) ** 2
+    return arm, G, t, u0, yd
+
+
+def _spline_basis(t, spacing):
+    """Clamped cubic B-splines with knots every ``spacing`` seconds over the trial, shape (K, nbasis)."""
+    n_int = max(1, int(round(t[-1] / spacing)))
+    knots = np.r_[[0.0] * 3, np.linspace(0.0, t[-1], n_int + 1), [t[-1]] * 3]
+    return BSpline.design_matrix(t, knots, 3).toarray()
+
+
+def _linear_step(linear_plant, options, limits=None):
+    """The learner's next feedforward after one trial of u0 on the linear plant (the record built here)."""
+    arm, G, t, u0, yd = linear_plant
+    lr = norm_optimal.NormOptimalLearner(arm, [[1.0]], yd, DT, u0[:, None], LIN_T, None, options, input_limits=limits)
+    lr.update(Record.from_arrays(t, G @ u0, u0))
+    return lr.feedforward()[:, 0]
+
+
+def _lifted_problem(linear_plant, options):
+    """The stacked least squares of the step: ``min |a - A theta|^2``, du = B theta, and the cost of an input."""
+    arm, G, t, u0, yd = linear_plant
+    B = _spline_basis(t, options.knot_spacing)
+    Q, R = options.track_weight / LIN_K, options.input_weight / LIN_K
+    e0 = yd[:, 0, 0] - G @ u0
+    A = np.vstack([math.sqrt(Q) * G @ B, math.sqrt(R) * B])
+    a = np.r_[math.sqrt(Q) * e0, np.zeros(LIN_K)]
+
+    def cost(u):
+        e = yd[:, 0, 0] - G @ u
+        return Q * e @ e + R * np.sum((u - u0) ** 2)
+
+    return A, a, B, cost
+
+
+def test_norm_optimal_step_is_the_lifted_least_squares_optimum(linear_plant):
+    """du = B theta, theta = argmin ||e_j - G B theta||_Q^2 + ||B theta||_R^2, by numpy's lstsq."""
+    u0 = linear_plant[3]
+    A, a, B, _ = _lifted_problem(linear_plant, LIN_OPTIONS)
+    du = B @ np.linalg.lstsq(A, a, rcond=None)[0]
+    assert np.sqrt(np.mean(du**2)) < 0.1 * LIN_OPTIONS.radius  # the trust region is not active
+    step = _linear_step(linear_plant, LIN_OPTIONS) - u0
+    np.testing.assert_allclose(step, du, rtol=0, atol=1e-6 * np.abs(du).max())
+
+
+def test_norm_optimal_step_on_the_trust_region_boundary(linear_plant):
+    """A radius below the free step: the optimum of the step term R + mu / K with RMS(du) = radius."""
+    u0 = linear_plant[3]
+    A, a, B, _ = _lifted_problem(linear_plant, LIN_OPTIONS)
+    free = np.sqrt(np.mean((B @ np.linalg.lstsq(A, a, rcond=None)[0]) ** 2))
+    radius = 0.3 * free
+
+    def du(mu):
+        extra = math.sqrt(mu / LIN_K) * B
+        return B @ np.linalg.lstsq(np.vstack([A, extra]), np.r_[a, np.zeros(LIN_K)], rcond=None)[0]
+
+    mu = scipy.optimize.brentq(lambda mu: np.sqrt(np.mean(du(mu) ** 2)) - radius, 0.0, 1e6, xtol=1e-14, rtol=1e-14)
+    expected = du(mu)
+    options = dataclasses.replace(LIN_OPTIONS, radius=radius, min_radius=1e-9)
+    step = _linear_step(linear_plant, options) - u0
+    assert np.sqrt(np.mean(step**2)) == pytest.approx(radius, rel=1e-6)
+    np.testing.assert_allclose(step, expected, rtol=0, atol=1e-6 * np.abs(expected).max())
+
+
+def _constrained_optimum(linear_plant, A, a, B, limits):
+    """The spline step of least cost with ``u0 + du`` in range and rate at every sample (SLSQP)."""
+    u0 = linear_plant[3]
+    lo, hi, rate = limits
+    D = np.diff(B, axis=0)
+    rows, rhs = [B, -B], [hi - u0, u0 - lo]
+    if math.isfinite(rate):
+        rows += [D, -D]
+        rhs += [rate * DT - np.diff(u0), rate * DT + np.diff(u0)]
+    C, c = np.vstack(rows), np.concatenate(rhs)
+    keep = np.isfinite(c)
+    C, c = C[keep], c[keep]
+    H, g = A.T @ A, A.T @ a
+    scale = 1.0 / (a @ a)  # the objective of order one: SLSQP's tolerance is absolute
+    sol = scipy.optimize.minimize(
+        lambda x: scale * (x @ H @ x - 2.0 * g @ x),
+        np.zeros(B.shape[1]),
+        jac=lambda x: scale * (2.0 * H @ x - 2.0 * g),
+        constraints=[dict(type="ineq", fun=lambda x: c - C @ x, jac=lambda x: -C)],
+        method="SLSQP",
+        options=dict(ftol=1e-15, maxiter=500),
+    )
+    assert sol.success, sol.message
+    assert np.all(C @ sol.x <= c + 1e-9 * np.abs(c).max()), "SLSQP's step is not feasible"
+    return u0 + B @ sol.x
+
+
+@pytest.mark.parametrize(
+    "limits",
+    [
+        pytest.param((-1.0, 0.65, math.inf), id="range"),
+        pytest.param((-math.inf, math.inf, 5.0), id="rate"),
+        pytest.param((-0.1, 0.6, 6.0), id="range-and-rate"),
+        pytest.param(
+            (-1.0, 0.5, math.inf),
+            id="range-active-over-a-long-interval",
+            marks=pytest.mark.xfail(
+                strict=True,
+                raises=AssertionError,
+                reason="the bounded step adds one constraint per run of violating samples and stops after "
+                "8 passes: a limit active over 44% of the samples is left to the projection, at twice the "
+                "constrained optimum's cost",
+            ),
+        ),
+    ],
+)
+def test_bounded_step_is_the_constrained_optimum_and_beats_clipping(linear_plant, limits):
+    """With input limits the step is the least-cost feasible one; clipping the free step costs more."""
+    u0 = linear_plant[3]
+    A, a, B, cost = _lifted_problem(linear_plant, LIN_OPTIONS)
+    lo, hi, rate = limits
+    free = u0 + B @ np.linalg.lstsq(A, a, rcond=None)[0]
+    clipped, _ = lifted.clip_input(free[:, None], limits, DT)
+    best = _constrained_optimum(linear_plant, A, a, B, limits)
+    u1 = _linear_step(linear_plant, LIN_OPTIONS, limits)
+    assert lo <= u1.min() and u1.max() <= hi and np.abs(np.diff(u1)).max() <= rate * DT * (1 + 1e-12)
+    assert cost(clipped[:, 0]) > 1.2 * cost(best)  # the limits matter: clipping afterwards is not the answer
+    assert cost(u1) == pytest.approx(cost(best), rel=1e-5)
 
 
 # ----------------------------------------------------------------------------- analysis at the upright
