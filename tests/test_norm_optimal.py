@@ -9,7 +9,7 @@ import scipy.linalg
 import scipy.optimize
 from scipy.interpolate import BSpline
 
-from compliant_ilc import ArmParams
+from compliant_ilc import ArmParams, AssumptionWarning
 from compliant_ilc.analysis import (
     closed_loop_upright_poles,
     design_feedback,
@@ -432,22 +432,27 @@ def test_rejected_step_shrinks_the_trust_region_and_returns_to_the_best(arm2, ti
 
 
 @pytest.mark.slow
-def test_bad_nominal_model_does_not_blow_up(arm2):
-    """A nominal model far outside +-25%: learning either progresses or stops cleanly with a reason."""
+def test_a_nominal_far_outside_25_percent_is_refitted_and_swings_up(arm2):
+    """Masses +60 %, springs +50 %: the first trial misses, the refit on it (noise-free) recovers the
+    plant's base parameters, and the learner then converges as on an exact model."""
     bad = arm2.replace(masses=(0.88, 0.88), stiffness=(1.5, 1.5))
     res = swing_up(arm2, output="tip", method="norm-optimal", hold=2.0, iterations=4, nominal=bad, warm_start=10)
-    if res.diverged:
-        assert res.stop_reason and "Learning stopped" in res.diagnostics[-1]
-    else:
-        assert all(tr.ok for tr in res.trials)
-        assert np.all(np.isfinite(res.rms)) and res.rms[-1] < res.rms[0]
-        assert np.max(res.max_u) < 20.0
+    assert not res.diverged and all(tr.ok for tr in res.trials), res.stop_reason
+    assert res.swung_up(rms_tol=1e-3), res.summary()
+    assert res.rms[0] > 0.1 and res.model_estimates[0]["accepted"]
+
+
+def test_a_nominal_whose_feedback_destabilizes_the_plant_stops_at_the_first_trial(arm2):
+    """A nominal so wrong that the feedback designed on it makes the plant's sampled loop unstable:
+    the run says so before the first trial, that trial blows up and learning stops with the reason."""
     worse = arm2.replace(masses=(1.5, 0.2), lengths=(0.15, 0.05), com=(0.14, 0.02), stiffness=(3.0, 0.3))
-    res = swing_up(arm2, output="tip", method="norm-optimal", hold=1.0, iterations=3, nominal=worse, warm_start=3)
-    if res.diverged:
-        assert res.stop_reason and res.continuation is None
-    else:
-        assert all(tr.ok for tr in res.trials) and np.all(np.isfinite(res.rms))
+    with pytest.warns(AssumptionWarning, match="sampled closed loop at the upright .* is unstable"):
+        res = swing_up(arm2, output="tip", method="norm-optimal", hold=1.0, iterations=3, nominal=worse, warm_start=3)
+    assert res.diverged and res.iterations == 0 and "blew up" in res.stop_reason
+    assert res.continuation is None and any(d.startswith("Learning stopped") for d in res.diagnostics)
+    # why: the feedback holds the nominal's upright, not the plant's
+    assert np.max(closed_loop_upright_poles(worse, TIP2, res.feedback).real) < 0
+    assert np.max(closed_loop_upright_poles(arm2, TIP2, res.feedback).real) > 0
 
 
 # ----------------------------------------------------------------------------- determinism and options
