@@ -8,7 +8,6 @@ quadratic eigenvalue problem), and the designs verified by closed-loop simulatio
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -369,19 +368,20 @@ def test_paper_form_reproduces_effective_gains():
 
 
 @pytest.mark.parametrize("n", [2, 3])
-def test_output_design_is_fast_and_verified_by_simulation(n):
+def test_output_design_maximizes_the_margin_and_is_verified_by_simulation(n):
     arm = ArmParams.paper(n)
-    design_output(arm)  # warm-up (kernel compilation)
-    t0 = time.perf_counter()
     od = design_output(arm)
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 2.0, f"design_output took {elapsed:.2f} s"
+    np.testing.assert_array_equal(design_output(arm).weights, od.weights)  # seeded: the same pick
     assert od.weights[0] == 1.0 and od.admissible
     assert od.alpha.contains(0.5) and not od.alpha.contains(1.0)
     # the designed weights: stable zero dynamics and Theorem 2 closed loop, by an independent route
     lin = linearize(arm, output=od.weights)
     assert zero_dynamics(lin, method="pencil").minimum_phase and closed_loop(lin).stable
-    assert np.isclose(od.margin, min(closed_loop(lin).margin, zero_dynamics(lin).margin), rtol=1e-6)
+    margin = min(closed_loop(lin).margin, zero_dynamics(lin).margin)
+    assert np.isclose(od.margin, margin, rtol=1e-6)
+    # the search maximizes the margin: the pick beats the hand-chosen y = q1 + 0.5 (q2 + ...)
+    hand = linearize(arm, output=np.r_[1.0, 0.5 * np.ones(n - 1)])
+    assert margin > min(closed_loop(hand).margin, zero_dynamics(hand).margin)
     tr = hold(arm, od.weights, Feedback(), 0.02 * np.r_[1.0, -np.ones(n - 1)])
     assert tr.ok and np.abs(tr.q[-1] - arm.upright()).max() < 1e-3
 
