@@ -34,6 +34,7 @@ from compliant_ilc.analysis import (
     stiffness_change,
     zero_dynamics,
 )
+from compliant_ilc.model import dynamics
 from compliant_ilc.simulate import simulate
 from compliant_ilc.system.feedback import Feedback
 from compliant_ilc.system.reference import MinimumJerk
@@ -286,6 +287,96 @@ def test_paper_open_loop_eigenvalues_do_not_match_sec_IV_A(n):
     assert not cl.stable and all(np.real(PAPER_CLOSED_LOOP[n]) < 0)
     if n in OURS_CLOSED_LOOP_TIP:
         assert _match(cl.eigenvalues, OURS_CLOSED_LOOP_TIP[n]) < 1e-6
+
+
+def _state_derivative(arm, x, u):
+    """(qd, qdd) of eq. (1) by the reference numpy dynamics, shape (2n,)."""
+    n = arm.n
+    return np.r_[x[n:], dynamics.forward_dynamics(arm, x[:n], x[n:], np.atleast_1d(u))]
+
+
+def _central_jacobian(f, x0, h=1e-6):
+    """d f / d x at x0 by central differences, shape (f.size, x0.size)."""
+    cols = []
+    for i in range(x0.size):
+        dx = np.zeros(x0.size)
+        dx[i] = h
+        cols.append((f(x0 + dx) - f(x0 - dx)) / (2 * h))
+    return np.array(cols).T
+
+
+def _theorem2_closed_loop(arm, c, gains):
+    """State derivative of the arm under Theorem 2's feedback about the upright, y_d = c q_up held.
+
+    u = u_bar + D^-1 (Ups_0 (y_d - y) - Ups_1 y' - Ups_2 y''), with y'' = a(x) + D(x) u itself
+    depending on u (the implicit loop of eqs. 33-34): solved here for u at every state.
+    """
+    n, u_bar, yd = arm.n, float(arm.equilibrium_input()[0]), float(c @ arm.upright())
+    U0, U1, U2 = gains
+
+    def f(x):
+        q, qd = x[:n], x[n:]
+        a = c @ dynamics.forward_dynamics(arm, q, qd, [0.0])
+        D = c @ dynamics.forward_dynamics(arm, q, qd, [1.0]) - a  # qdd is affine in a torque
+        u = (u_bar + (U0 * (yd - c @ q) - U1 * (c @ qd) - U2 * a) / D) / (1.0 + U2)
+        return _state_derivative(arm, x, u)
+
+    return f
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_tip_closed_loop_eigenvalues_from_the_reference_dynamics(n):
+    """Theorem 2's feedback on the tip output: the spectrum of the closed loop linearized independently.
+
+    Central differences of the reference numpy dynamics with the implicit feedback law solved
+    at each state, against ``closed_loop`` (eq. 33) and, for 2-DoF, the recorded numbers.
+    """
+    arm = ArmParams.paper(n)
+    gains = (200.0, 40.0, 1.0)
+    x_up = np.r_[arm.upright(), np.zeros(n)]
+    A_cl = _central_jacobian(_theorem2_closed_loop(arm, np.ones(n), gains), x_up)
+    ev = np.linalg.eigvals(A_cl)
+    cl = closed_loop(linearize(arm), Feedback(gains=gains))
+    assert _match(cl.eigenvalues, ev) < 1e-6
+    if n in OURS_CLOSED_LOOP_TIP:
+        assert _match(OURS_CLOSED_LOOP_TIP[n], ev) < 1e-6
+    assert np.max(ev.real) > 0  # the feedback destabilizes the tip output's upright (DESIGN finding 2)
+
+
+def _rosenbrock_zeros(A, B, C):
+    """Transmission zeros: the finite generalized eigenvalues of [[A, B], [C, 0]] - s [[I, 0], [0, 0]]."""
+    nx, m = B.shape
+    M = np.block([[A, B], [C, np.zeros((C.shape[0], m))]])
+    N = np.zeros_like(M)
+    N[:nx, :nx] = np.eye(nx)
+    w = scipy.linalg.eig(M, N, right=False)
+    return w[np.isfinite(w) & (np.abs(w) < 1e8)]
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("gravity", [0.0, 9.81, 20.0])
+def test_tip_zeros_from_the_rosenbrock_matrix_of_the_reference_dynamics(n, gravity):
+    """The tip output's zeros at the upright, without python-control: a right-half-plane zero for any gravity."""
+    arm = ArmParams.paper(n).replace(gravity=gravity)
+    x_up = np.r_[arm.upright(), np.zeros(n)]
+    u_bar = arm.equilibrium_input()
+    A = _central_jacobian(lambda x: _state_derivative(arm, x, u_bar), x_up)
+    B = _central_jacobian(lambda u: _state_derivative(arm, x_up, u), u_bar)
+    z = _rosenbrock_zeros(A, B, np.r_[np.ones(n), np.zeros(n)][None, :])
+    assert z.size == 2 * n - 2  # relative degree 2: two infinite zeros
+    assert _match(zero_dynamics(linearize(arm)).eigenvalues, z) < 1e-6
+    if gravity == 9.81:
+        assert _match(OURS_TIP_ZEROS[n], z) < 1e-6
+    assert np.max(z.real) > 1.0  # non-minimum phase (DESIGN finding 1)
+
+
+@pytest.mark.parametrize("n, output", CASES)
+def test_zero_dynamics_match_the_rosenbrock_pencil(n, output):
+    for arm in (ArmParams.paper(n), ArmParams.paper(n, elastic="qbmove")):
+        lin = linearize(arm, output=output)
+        z = _rosenbrock_zeros(lin.A, lin.B, lin.C)
+        for method in ("normal_form", "pencil"):
+            assert _match(zero_dynamics(lin, method=method).eigenvalues, z) < 1e-6
 
 
 @pytest.mark.parametrize("n", [2, 3])
