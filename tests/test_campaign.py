@@ -1,6 +1,7 @@
 """Campaigns: studies as data, rows streamed to runs.csv, scores, resume, Ctrl-C, Dask, the CLI."""
 
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -93,7 +94,8 @@ def test_campaign_rows_scores_and_resume(tmp_path):
     noise = [r["swung_up"] == "true" for r in rows if r["category"] == "noise"]
     assert sc["methods"]["paper"]["categories"]["noise"]["score"] == pytest.approx(sum(noise) / len(noise))
     for r in rows:
-        assert (r["swung_up"] == "true") == (float(r["final_rms"]) <= 1e-2 and not r["error"])
+        # a small RMS is necessary, not sufficient (the end state is checked too: see below)
+        assert r["swung_up"] != "true" or (float(r["final_rms"]) <= cp.SCORE_RMS and not r["error"])
         assert r["worker"].startswith("local:")
     # the same seeds give the same numbers: one row against its own swing_up
     heavy = next(r for r in rows if r["case"] == "heavy")
@@ -102,6 +104,7 @@ def test_campaign_rows_scores_and_resume(tmp_path):
         arm.replace(masses=tuple(1.25 * m for m in arm.masses)), nominal=arm, method="paper", seed=0, **SETTINGS
     )
     assert float(heavy["final_rms"]) == direct.rms[-1]
+    assert (heavy["swung_up"] == "true") == direct.swung_up(rms_tol=cp.SCORE_RMS)
     assert os.path.exists(os.path.join(out, "scores.png"))
     # resume: drop the last row and a half line; only that run is done again
     with open(os.path.join(out, "runs.csv")) as f:
@@ -125,6 +128,31 @@ def test_campaign_rows_scores_and_resume(tmp_path):
     rows2 = _csv(os.path.join(out, "runs.csv"))
     assert len(rows2) == len(rows) and len(again.rows) == len(rows)
     assert rows2[-1]["final_rms"] == rows[-1]["final_rms"]
+
+
+@pytest.mark.parametrize("flaw", [None, "moving", "off the upright", "falls after the trials"])
+def test_a_row_is_swung_up_only_at_rest_at_the_upright_and_staying(monkeypatch, flaw):
+    """The row's swung_up is the run's whole criterion: a small RMS with a moving end state does not count."""
+    real = cp.swing_up
+
+    def run(spec):
+        res = real(spec)
+        assert res.rms[-1] <= cp.SCORE_RMS and res.swung_up(rms_tol=cp.SCORE_RMS)  # the run as it is swung up
+        if flaw == "moving":
+            res.final_qd = res.final_qd + 0.5  # rad/s at the end of every trial
+        elif flaw == "off the upright":
+            res.final_q = res.final_q + 0.1
+        elif flaw == "falls after the trials":
+            c = res.continuation
+            res.continuation = dataclasses.replace(c, q=c.q + np.linspace(0.0, 0.2, c.q.shape[0])[:, None])
+        return res
+
+    monkeypatch.setattr(cp, "swing_up", run)
+    runs, _ = cp.plan(_study(), ["paper"], 1)
+    row = cp.run_one(next(r for r in runs if r.case.name == "nominal"))
+    assert row["final_rms"] <= cp.SCORE_RMS and not row["error"]
+    assert row["swung_up"] is (flaw is None)
+    assert cp.scores([row])["paper"]["score"] == (1.0 if flaw is None else 0.0)
 
 
 def test_a_study_a_run_cannot_take_is_refused_before_any_run(tmp_path):
