@@ -179,6 +179,26 @@ def test_information_predicts_the_spread_of_fits():
     assert fit.std == pytest.approx(info.std, rel=0.2)
 
 
+def test_reported_std_matches_the_spread_of_fits_over_noise_seeds():
+    """The same input recorded with 30 draws of the encoder noise: the fits' spread is what they report."""
+    plant = ci.ArmParams.paper(1)
+    start = plant.replace(com=(0.08,), inertias=(0.011,), damping=(0.11,), stiffness=(1.05,))
+    u = design_excitation(plant, duration=2.0, max_angle=1.0, seed=0).u
+    fits = [identify(start, [ci.simulate(plant, u, noise=NOISE, seed=1000 + s).record]) for s in range(30)]
+    values = np.array([f.values for f in fits])
+    reported = np.array([f.std for f in fits])
+    spread = values.std(axis=0, ddof=1)
+    # the sample std of 30 draws is within about 13 % of the true spread (one sigma)
+    assert np.all((0.65 * spread < reported.mean(axis=0)) & (reported.mean(axis=0) < 1.5 * spread)), (
+        fits[0].names,
+        reported.mean(axis=0) / spread,
+    )
+    # and the fits scatter about the plant's values
+    truth = [plant.com[0], plant.inertias[0], plant.damping[0], plant.stiffness[0]]
+    assert fits[0].names == ["com[0]", "inertias[0]", "damping[0]", "stiffness[0]"]
+    assert np.all(np.abs(values.mean(axis=0) - truth) < 4 * spread / np.sqrt(len(fits)))
+
+
 # ------------------------------------------------------------------------- the CLI
 
 
