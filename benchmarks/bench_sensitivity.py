@@ -18,7 +18,8 @@ also compiles the kernels, or loads them from numba's cache):
    central differences of the closed-loop sample, F_k and G_k for every k), on numba's threads
    and on one thread;
 3. the lifted normal equations (``ilc.lifted._lifted``: H = J^T J and g = J^T r);
-4. the trust-region step (``ilc.lifted._trust_step`` through ``NormOptimalLearner._solve``);
+4. the trust-region step (``ilc.lifted._trust_step`` through ``NormOptimalLearner._solve``, refined
+   by the least-squares residual), and the refinement alone (``NormOptimalLearner._refined``);
 5. one whole ``NormOptimalLearner.update`` (objective, linearization, normal equations, step).
 
 Every time is also printed as a multiple of the compiled trial.
@@ -132,7 +133,9 @@ def case(dofs: int, repeats: int) -> list[tuple[str, float]]:
         )
     )
     base = lr._linear_model(tr)
-    rows.append(("trust-region step", best_time(lambda: lr._solve(base, lr.options.radius), repeats)))
+    rows.append(("trust-region step, refined", best_time(lambda: lr._solve(base, lr.options.radius), repeats)))
+    theta = lr._solve(base, lr.options.radius)[0]
+    rows.append(("the refinement alone (two steps)", best_time(lambda: lr._refined(base, theta, 0.0), repeats)))
 
     def update():
         lr._restart_steps()  # every call is a first update: objective, linear model, step

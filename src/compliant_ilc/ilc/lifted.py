@@ -1,4 +1,4 @@
-"""Lifted norm-optimal ILC pieces: sensitivity to spline coefficients, normal equations, trust-region step."""
+"""Lifted norm-optimal ILC pieces: sensitivity to spline coefficients, normal equations and residual, trust step."""
 
 from __future__ import annotations
 
@@ -197,12 +197,88 @@ def _lifted(F, G, bidx, bval, nbasis, C, wq, ws, wv, e, dq, qd, H, g, store):
 
 
 @nb.njit(**_JIT)
-def _trust_step(H, g, M, radius, theta):
+def _lifted_gradient(F, G, bidx, bval, nbasis, C, wq, ws, wv, e, dq, qd, theta, grad):
+    """``J^T (r + J theta)`` into ``grad`` (nt,) without forming J or ``J^T J``; returns ``||r + J theta||^2``.
+
+    The residual rows and their Jacobian J are those of :func:`_lifted` (``r`` the rows of
+    :func:`_weights` at the recorded trial). Forward, the linearized loop's response
+    ``dx_{k+1} = F_k dx_k + G_k Phi_k theta`` (``dx_0 = 0``) gives the residual ``r + J theta``
+    sample by sample; backward, ``lambda_k = w_k + F_k^T lambda_{k+1}`` (``w_k`` its rows times
+    their Jacobian in x) and ``grad = sum_k Phi_k^T G_k^T lambda_{k+1}``: one pass each way,
+    O(K nx^2), the product with J and its transpose as the adjoint computes them.
+    """
+    K = bidx.shape[0]
+    nx = F.shape[1]
+    m = G.shape[2]
+    n = dq.shape[1]
+    w = np.zeros((K, nx))
+    dx = np.zeros(nx)
+    nxt = np.empty(nx)
+    du = np.empty(m)
+    cq = np.empty(m)
+    cost = 0.0
+    for k in range(K):
+        # the residual rows of sample k at dx_k, and their Jacobian's transpose times them
+        for r in range(m):
+            v = e[k, r]
+            for i in range(n):
+                v -= C[r, i] * dx[i]
+            cq[r] = v
+            cost += wq[k] * v * v
+        for i in range(n):
+            v = 0.0
+            for r in range(m):
+                v -= C[r, i] * cq[r]
+            a = dq[k, i] + dx[i]
+            b = qd[k, i] + dx[n + i]
+            cost += ws[k] * a * a + wv[k] * b * b
+            w[k, i] = wq[k] * v + ws[k] * a
+            w[k, n + i] = wv[k] * b
+        if k == K - 1:
+            break
+        for r in range(m):
+            v = 0.0
+            for b in range(4):
+                v += bval[k, b] * theta[r * nbasis + bidx[k, b]]
+            du[r] = v
+        for i in range(nx):
+            v = 0.0
+            for j in range(nx):
+                v += F[k, i, j] * dx[j]
+            for r in range(m):
+                v += G[k, i, r] * du[r]
+            nxt[i] = v
+        for i in range(nx):
+            dx[i] = nxt[i]
+    lam = w[K - 1].copy()
+    nl = np.empty(nx)
+    grad[:] = 0.0
+    for kk in range(K - 1):
+        k = K - 2 - kk
+        # lam holds lambda_{k+1}
+        for r in range(m):
+            v = 0.0
+            for i in range(nx):
+                v += G[k, i, r] * lam[i]
+            for b in range(4):
+                grad[r * nbasis + bidx[k, b]] += bval[k, b] * v
+        for i in range(nx):
+            v = w[k, i]
+            for l in range(nx):
+                v += F[k, l, i] * lam[l]
+            nl[i] = v
+        for i in range(nx):
+            lam[i] = nl[i]
+    return cost
+
+
+@nb.njit(**_JIT)
+def _trust_step(H, g, M, radius, theta, mu_out):
     """Minimize ``2 g^T theta + theta^T H theta`` subject to ``theta^T M theta <= radius^2`` into ``theta``.
 
     H and M symmetric positive definite. More-Sorensen: ``(H + mu M) theta = -g`` with mu = 0
-    if that step is inside, else Newton's method on ``1/||theta||_M - 1/radius`` for mu > 0.
-    Returns 0, or 1 if ``H + mu M`` is not positive definite.
+    if that step is inside, else Newton's method on ``1/||theta||_M - 1/radius`` for mu > 0;
+    ``mu_out[0]`` receives mu. Returns 0, or 1 if ``H + mu M`` is not positive definite.
     """
     n = g.shape[0]
     A = np.empty((n, n))
@@ -213,6 +289,7 @@ def _trust_step(H, g, M, radius, theta):
     for i in range(n):
         b[i] = -g[i]
     mu = 0.0
+    mu_out[0] = 0.0
     for _ in range(100):
         for i in range(n):
             for j in range(n):
@@ -229,6 +306,7 @@ def _trust_step(H, g, M, radius, theta):
         for i in range(n):
             nrm2 += theta[i] * Mt[i]
         nrm = math.sqrt(max(nrm2, 0.0))
+        mu_out[0] = mu
         if nrm <= radius * (1.0 + 1e-9) and (mu == 0.0 or nrm >= radius * (1.0 - 1e-6)):
             return 0
         # d ||theta||_M^2 / d mu = -2 ||L^{-1} M theta||^2

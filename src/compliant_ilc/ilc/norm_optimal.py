@@ -24,6 +24,7 @@ import copy
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -41,7 +42,7 @@ from ..system.feedback import Feedback, paper_feedback
 from ..system.lab import Lab
 from . import _state
 from .base import Problem, Setup, register
-from .lifted import _lifted, _trust_step, clip_input, limit_rows
+from .lifted import _lifted, _lifted_gradient, _trust_step, clip_input, limit_rows
 from .norm_options import FEEDBACK_CHOICES, NormOptimalOptions
 from .paper import smoothed_derivatives
 from .refine import ModelRefiner, refine_model, replan, use_model
@@ -76,9 +77,26 @@ _STATE_KEYS = (
 # options and learner
 
 
+class _Lin(NamedTuple):
+    """The linearized loop along a trial, the residual's weights and signals: the lifted kernels' arguments."""
+
+    F: np.ndarray
+    G: np.ndarray
+    wq: np.ndarray
+    ws: np.ndarray
+    wv: np.ndarray
+    e: np.ndarray
+    dq: np.ndarray
+    qd: np.ndarray
+
+
 @dataclass
 class _Base:
-    """Linearized lifted model around one recorded trial (the current best)."""
+    """Linearized lifted model around one recorded trial (the current best).
+
+    ``lin`` is the linearization the normal equations were summed from; the step's refinement
+    (:meth:`NormOptimalLearner._refined`) multiplies by J and J^T through it.
+    """
 
     u_ff: np.ndarray
     cost: float
@@ -86,6 +104,7 @@ class _Base:
     Hobj: np.ndarray
     g: np.ndarray
     rms: float
+    lin: _Lin | None = None
 
 
 class NormOptimalLearner:
@@ -150,7 +169,11 @@ class NormOptimalLearner:
     every joint and velocity from the upright over the hold, with a weight rising linearly
     from t_f, and at the end) and ``J = dr/dtheta``, the update minimizes
     ``||r + J theta||^2 + theta^T (R + S) theta + 2 theta^T B^T S u`` subject to
-    ``||B theta||_rms <= radius`` (More-Sorensen). The ratio of the next trial's actual decrease
+    ``||B theta||_rms <= radius`` (More-Sorensen on the normal equations, whose condition number
+    is the square of J's, then two steps of refinement with the residual of the least-squares
+    problem itself, ``J^T (r + J theta)``, from the linearized loop: the corrected semi-normal
+    equations of Bjorck, which give the step to the accuracy of a QR solution at the cost of
+    a trial's linear recursion; :meth:`_refined`). The ratio of the next trial's actual decrease
     of the objective to the predicted one sets the next radius (a quarter of the step when the
     objective did not decrease, half of it below 0.25, doubled above 0.75 at the boundary). A
     step that does not decrease the objective is rejected: the next trial starts again from
@@ -356,35 +379,29 @@ class NormOptimalLearner:
         return self._rate_w[:, None] * np.diff(np.asarray(u_ff, dtype=float), axis=0) / self.dt
 
     # ------------------------------------------------------------------ model
-    def _linear_model(self, record: Record) -> _Base:
+    def _linearization(self, record: Record) -> _Lin:
+        """The nominal closed loop linearized along a record, with the residual's weights and signals."""
         q, qd, Z = self._measured(record)
         u_ff = np.asarray(record.u_ff, dtype=float)
-        n, m = self.nominal.n, self.nominal.m
         W = self._loop.lab_history(q, np.asarray(record.u, dtype=float), start=u_ff[0])
         F, G = self._loop.linearize(q, qd, Z, u_ff, self._yd_fb, h=self.options.fd_step, W=W)
+        _, (wq, ws, wv) = self._residual(q, qd)
+        e = np.ascontiguousarray(self.yd[:, 0, :] - q @ self.C.T)
+        dq = np.ascontiguousarray(q - self.nominal.upright()[None, :])
+        return _Lin(F, G, wq, ws, wv, e, dq, np.ascontiguousarray(qd))
+
+    def _linear_model(self, record: Record) -> _Base:
+        q, qd, _ = self._measured(record)
+        u_ff = np.asarray(record.u_ff, dtype=float)
+        n, m = self.nominal.n, self.nominal.m
+        lin = self._linearization(record)
         K = q.shape[0]
         nt = m * self.nbasis
-        r, (wq, ws, wv) = self._residual(q, qd)
-        e = self.yd[:, 0, :] - q @ self.C.T
-        dq = q - self.nominal.upright()[None, :]
+        r, _ = self._residual(q, qd)
         Hobj = np.empty((nt, nt))
         g = np.empty(nt)
         ok = _lifted(
-            F,
-            G,
-            self._bidx,
-            self._bval,
-            self.nbasis,
-            self.C,
-            wq,
-            ws,
-            wv,
-            np.ascontiguousarray(e),
-            np.ascontiguousarray(dq),
-            np.ascontiguousarray(qd),
-            Hobj,
-            g,
-            np.empty((0, 2 * n, nt)),
+            lin.F, lin.G, self._bidx, self._bval, self.nbasis, self.C, *lin[2:], Hobj, g, np.empty((0, 2 * n, nt))
         )
         if not ok:
             raise ValueError(
@@ -401,14 +418,71 @@ class NormOptimalLearner:
         H = Hobj + o.input_weight * self._gram_m
         track = self.t <= self.tf + 1e-12
         rms = float(np.sqrt(np.mean((self.yd[:, 0, :] - q @ self.C.T)[track] ** 2)))
-        return _Base(u_ff=u_ff, cost=float(r @ r) + self._effort(u_ff), H=H, Hobj=Hobj, g=g, rms=rms)
+        return _Base(u_ff=u_ff, cost=float(r @ r) + self._effort(u_ff), H=H, Hobj=Hobj, g=g, rms=rms, lin=lin)
+
+    def _model_gradient(self, base: _Base, theta: np.ndarray) -> np.ndarray:
+        """``g + Hobj theta`` from the least-squares problem itself, without the normal matrix.
+
+        ``J^T (r + J theta)`` by the linearized loop (:func:`.lifted._lifted_gradient`), the
+        hold's input rate and the effort from their rows (``D B``, ``B``, sparse): the product
+        with J and J^T instead of with ``J^T J``.
+        """
+        assert base.lin is not None
+        lin = base.lin
+        o = self.options
+        K = base.u_ff.shape[0]
+        grad = np.empty_like(theta)
+        _lifted_gradient(lin.F, lin.G, self._bidx, self._bval, self.nbasis, self.C, *lin[2:], theta, grad)
+        u1 = base.u_ff + self._expand(theta)
+        if o.effort_weight > 0.0:
+            grad += o.effort_weight * np.asarray(self._B.T @ u1).T.ravel() / K
+        if o.hold_rate_weight > 0.0:
+            grad += o.hold_rate_weight * np.asarray(self._DB.T @ self._weighted_rate(u1)).T.ravel() / K
+        return grad
+
+    def _refined(self, base: _Base, theta: np.ndarray, mu: float, steps: int = 2) -> np.ndarray:
+        """The step of ``(H + mu M) theta = -g`` refined with residuals of the least-squares problem.
+
+        ``theta += (H + mu M)^-1 rho`` with ``rho = -(g + Hobj theta) - (R + mu M) theta``, ``g +
+        Hobj theta`` formed as ``J^T (r + J theta)`` plus the input terms (:meth:`_model_gradient`)
+        rather than with the normal matrix: the corrected semi-normal equations (A. Bjorck,
+        "Stability analysis of the method of seminormal equations for linear least squares
+        problems", Linear Algebra Appl. 88/89, 1987; *Numerical Methods for Least Squares
+        Problems*, SIAM 1996, sec. 2.5.3). The normal matrix's solution is accurate to about
+        ``cond(H) eps``; one step of this refinement brings it to about ``cond(J) eps``, the
+        square root, as a QR factorization of the stacked system would, at the cost of a
+        forward and an adjoint pass of the linearized loop instead of a QR of its K (m + 2n)
+        rows. ``M`` the basis Gram matrix, ``R = input_weight M``.
+        """
+        if base.lin is None or steps <= 0:
+            return theta
+        A = base.H + mu * self._gram_m
+        cf = scipy.linalg.cho_factor(A, lower=True, check_finite=False)
+        reg = self.options.input_weight + mu
+        for _ in range(steps):
+            rho = -(self._model_gradient(base, theta) + reg * (self._gram_m @ theta))
+            delta = scipy.linalg.cho_solve(cf, rho, check_finite=False)
+            if not np.all(np.isfinite(delta)):
+                break
+            theta = theta + delta
+        return theta
 
     def _solve(self, base: _Base, radius: float):
-        """Trust-region step: theta, predicted decrease of the objective, RMS of the step."""
+        """Trust-region step: theta, predicted decrease of the objective, RMS of the step.
+
+        More-Sorensen on the normal equations (:func:`.lifted._trust_step`), then the step at
+        its multiplier refined by the least-squares residual (:meth:`_refined`) and kept inside
+        the radius.
+        """
         theta = np.empty(base.g.shape[0])
-        st = _trust_step(base.H, base.g, self._gram_m, float(radius), theta)
+        mu = np.zeros(1)
+        st = _trust_step(base.H, base.g, self._gram_m, float(radius), theta, mu)
         if st != 0:
             raise ValueError("the norm-optimal normal matrix is not positive definite (increase input_weight)")
+        theta = self._refined(base, theta, float(mu[0]))
+        nrm = math.sqrt(max(float(theta @ (self._gram_m @ theta)), 0.0))
+        if nrm > radius:
+            theta *= radius / nrm
         pred = -float(2.0 * base.g @ theta + theta @ (base.Hobj @ theta))
         step = float(math.sqrt(max(theta @ (self._gram_m @ theta), 0.0)))
         return theta, pred, step
@@ -639,6 +713,9 @@ class NormOptimalLearner:
                 )
             use_model(self, arm)
         self.u_ff = u_ff.copy()
+        if best is not None and rec is not None:
+            # the linearization the refinement multiplies through: the same numbers again, from the record
+            best.lin = self._linearization(rec)
         self._best, self._best_record, self._pending = best, rec, pending
         self.iteration = _state.integer(f"{owner}: iteration", scalars["iteration"])
         self.radius = float(_state.number(f"{owner}: radius", scalars["radius"]))  # type: ignore[arg-type]
