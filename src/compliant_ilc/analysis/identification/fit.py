@@ -47,9 +47,13 @@ from scipy.sparse.linalg import LinearOperator
 
 from ... import plots
 from ..._checks import finite_float, positive_int
+from ...model.kernels import PackedArm, pack
 from ...model.params import THETA_S_RANGE, ArmParams
+from ...simulate import _groups as _g
+from ...simulate import _lab
+from ...simulate import kernels as _k
 from ...simulate.record import Record
-from ...simulate.trial import simulate
+from ...simulate.trial import _outputs, simulate, trial_setup
 from .._results import Summarized, _floats, _num
 
 if TYPE_CHECKING:
@@ -298,21 +302,71 @@ def _initial_states(logs: list[Record], segs: list[_Segment]) -> np.ndarray:
     return np.array([np.r_[smooth[s.rec][0][s.k0], smooth[s.rec][1][s.k0]] for s in segs])
 
 
-def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarray:
-    """Simulated minus measured joint angles over every segment [rad], flattened."""
+def _shoot(arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop trials of ``arm`` under ``U`` (B, L, m) from the states ``X0`` (B, 2n), in one compiled batch.
+
+    The trials of :func:`~compliant_ilc.simulate.trial.simulate` (RK4, the input held over each
+    sample, stopped beyond 50 rad or 500 rad/s), run by the batch kernel
+    (:func:`compliant_ilc.simulate.kernels.run_batch`, numba's threads) without a Python-side
+    call per trial. Returns the joint angles (B, L, n) and the samples each trial completed (B,).
+    """
+    B, L, m = U.shape
     n = arm.n
-    out = []
-    for s, x0 in zip(segs, X0, strict=True):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            tr = simulate(arm, s.u, dt=s.dt, output="tip", q0=x0[:n], qd0=x0[n:], qmax=50.0, qdmax=500.0)
-        e = np.full(s.q.shape, _BLOWN)
-        qs = tr.q[:: s.stride]
-        k = qs.shape[0]
-        e[:k] = qs - s.q[:k]
-        if not np.all(np.isfinite(e)):
-            e[~np.isfinite(e)] = _BLOWN
-        out.append(e.ravel())
+    setup = _setup(arm, L, dt)
+    q0 = np.ascontiguousarray(X0[:, :n])
+    qd0 = np.ascontiguousarray(X0[:, n:])
+    z0 = np.zeros((B, 3, m))
+    z0[:, 0] = q0 @ setup.C.T
+    z0[:, 1] = qd0 @ setup.C.T
+    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
+    outs = _outputs((B,), L, n, m, w0.shape[1])
+    status = np.zeros(B, dtype=np.int64)
+    last = np.zeros(B, dtype=np.int64)
+    zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
+    inputs = _g.trial_inputs(q0, qd0, z0, w0, U, setup.yd, *zeros, setup.qmax, setup.qdmax)
+    stacked = _stacked(pack(arm), B)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
+    return outs.q, last + 1
+
+
+def _stacked(pk: PackedArm, B: int) -> PackedArm:
+    """B copies of a packed model stacked as :func:`~compliant_ilc.model.kernels.pack_batch` stacks arms."""
+    out = [np.ascontiguousarray(np.broadcast_to(a, (B,) + np.shape(a))) for a in pk[:6]]
+    for a in out:
+        a.flags.writeable = False  # the array type the batch kernel is compiled for
+    return PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
+
+
+def _setup(arm: ArmParams, L: int, dt: float):
+    """The open-loop :class:`~compliant_ilc.simulate.trial.TrialSetup` of L samples (output ``"tip"``, no feedback)."""
+    return trial_setup(
+        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
+    )
+
+
+def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarray:
+    """Simulated minus measured joint angles over every segment [rad], flattened.
+
+    The segments of one length and sample time run as one batch (:func:`_shoot`).
+    """
+    groups: dict[tuple[int, float], list[int]] = {}
+    for j, s in enumerate(segs):
+        groups.setdefault((s.u.shape[0], s.dt), []).append(j)
+    out: list[np.ndarray] = [np.empty(0)] * len(segs)
+    X0 = np.asarray(X0, dtype=float)
+    for (_, dt), idx in groups.items():
+        Q, done = _shoot(arm, np.stack([segs[j].u for j in idx]), X0[idx], dt)
+        for b, j in enumerate(idx):
+            s = segs[j]
+            e = np.full(s.q.shape, _BLOWN)
+            qs = Q[b, : done[b] : s.stride]
+            k = qs.shape[0]
+            e[:k] = qs - s.q[:k]
+            if not np.all(np.isfinite(e)):
+                e[~np.isfinite(e)] = _BLOWN
+            out[j] = e.ravel()
     return np.concatenate(out)
 
 
