@@ -447,7 +447,17 @@ def test_a_nominal_whose_feedback_destabilizes_the_plant_stops_at_the_first_tria
     the run says so before the first trial, that trial blows up and learning stops with the reason."""
     worse = arm2.replace(masses=(1.5, 0.2), lengths=(0.15, 0.05), com=(0.14, 0.02), stiffness=(3.0, 0.3))
     with pytest.warns(AssumptionWarning, match="sampled closed loop at the upright .* is unstable"):
-        res = swing_up(arm2, output="tip", method="norm-optimal", hold=1.0, iterations=3, nominal=worse, warm_start=3)
+        res = swing_up(
+            arm2,
+            output="tip",
+            method="norm-optimal",
+            hold=1.0,
+            iterations=3,
+            nominal=worse,
+            warm_start=3,
+            fb_gains=(200.0, 40.0, 1.0),
+            identify="off",  # the wrong model as given, not identified first
+        )
     assert res.diverged and res.iterations == 0 and "blew up" in res.stop_reason
     assert res.continuation is None and any(d.startswith("Learning stopped") for d in res.diagnostics)
     # why: the feedback holds the nominal's upright, not the plant's

@@ -53,9 +53,10 @@ from ..simulate.sensitivity import SampledLoop
 from ..simulate.trial import filtered_reference
 from ..system.feedback import Feedback
 from . import _state
+from ._feedback_choice import choose_feedback
 from .base import Problem, Setup, register
 from .lifted import clip_input
-from .norm_optimal import FEEDBACK_CHOICES, NormOptimalOptions, _choose_feedback
+from .norm_optimal import FEEDBACK_CHOICES, NormOptimalOptions
 from .paper import smoothed_derivatives
 
 __all__ = [
@@ -622,7 +623,7 @@ class ClassicLearner:
 
 def _build(problem: Problem, options) -> Setup:
     notes: list[str] = []
-    feedback = _choose_feedback(
+    feedback = choose_feedback(
         problem.nominal,
         problem.C,
         option=options.feedback,

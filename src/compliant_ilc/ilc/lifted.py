@@ -3,12 +3,26 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
 
 from ..model.kernels import cho_solve, cholesky
+
+
+class Linearized(NamedTuple):
+    """The linearized loop along a trial, the residual's weights and signals: the lifted kernels' arguments."""
+
+    F: np.ndarray
+    G: np.ndarray
+    wq: np.ndarray
+    ws: np.ndarray
+    wv: np.ndarray
+    e: np.ndarray
+    dq: np.ndarray
+    qd: np.ndarray
+
 
 _JIT: dict[str, Any] = dict(cache=True, nogil=True)
 

@@ -24,7 +24,6 @@ import copy
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -32,16 +31,17 @@ import scipy.optimize
 from scipy.interpolate import BSpline
 
 from .._checks import finite_float, positive_int
-from ..analysis.design.feedback import design_feedback, scaled_feedback
-from ..analysis.linear import upright_zeros
+from ..analysis.design.feedback import scaled_feedback
 from ..model.params import ArmParams
 from ..simulate.record import Record, as_record
 from ..simulate.sensitivity import SampledLoop
 from ..simulate.trial import filtered_reference, simulate
-from ..system.feedback import Feedback, paper_feedback
+from ..system.feedback import Feedback
 from ..system.lab import Lab
 from . import _state
+from ._feedback_choice import choose_feedback
 from .base import Problem, Setup, register
+from .lifted import Linearized as _Lin
 from .lifted import _lifted, _lifted_gradient, _trust_step, clip_input, limit_rows
 from .norm_options import FEEDBACK_CHOICES, NormOptimalOptions
 from .paper import smoothed_derivatives
@@ -75,19 +75,6 @@ _STATE_KEYS = (
 
 # ---------------------------------------------------------------------------------------------
 # options and learner
-
-
-class _Lin(NamedTuple):
-    """The linearized loop along a trial, the residual's weights and signals: the lifted kernels' arguments."""
-
-    F: np.ndarray
-    G: np.ndarray
-    wq: np.ndarray
-    ws: np.ndarray
-    wv: np.ndarray
-    e: np.ndarray
-    dq: np.ndarray
-    qd: np.ndarray
 
 
 @dataclass
@@ -860,61 +847,6 @@ class NormOptimalLearner:
 # assembly
 
 
-def _upright_candidate(nominal, C, gains, mode, bandwidth, beta) -> Feedback | None:
-    """The "upright" design's feedback (a candidate for the stabilizing design), in this mode; None without one."""
-    try:
-        fb = design_feedback(nominal, output=C, fb_gains=gains, beta=beta).feedback
-    except (ValueError, TypeError):
-        return None
-    if fb.mode != mode or fb.bandwidth != bandwidth:
-        fb = dataclasses.replace(fb, mode=mode, bandwidth=bandwidth)
-    return fb
-
-
-def _choose_feedback(
-    nominal, C, *, option, fb_gains, fb_scale, mode, bandwidth, dt, options, notes, law: str = "norm-optimal"
-):
-    if isinstance(option, Feedback):
-        notes.append(f"{law} feedback: user-supplied")
-        return option
-    if fb_scale == 0.0 or option == "none":
-        notes.append(f"{law}: no in-trial feedback")
-        return None
-    zeros = upright_zeros(nominal, C)
-    rhp = zeros[zeros.real > 1e-9]
-    if option == "auto":
-        option = "stabilizing" if rhp.size else "paper"
-        if rhp.size:
-            notes.append(
-                f"The output is non-minimum phase at the upright (zero at "
-                f"{', '.join(f'{z.real:.3g}' for z in rhp)} 1/s): Theorem 2's feedback "
-                "Gamma = D^-1 destabilizes it; using a designed low-gain feedback of the opposite sign."
-            )
-    if option == "paper":
-        notes.append(f"{law} feedback: Theorem 2 (Gamma = D^-1)")
-        return paper_feedback(fb_gains, mode=mode, scale=fb_scale, bandwidth=bandwidth)
-    other = _upright_candidate(nominal, C, fb_gains, mode, bandwidth, options.design_beta)
-    d = design_feedback(
-        nominal,
-        strategy="stabilizing",
-        output=C,
-        fb_gains=fb_gains,
-        mode=mode,
-        bandwidth=bandwidth,
-        dt=dt,
-        beta=options.design_beta,
-        uncertainty=options.design_uncertainty,
-        draws=options.design_draws,
-        gamma=options.fb_gamma,
-        candidates=[other] if other is not None else [],
-    )
-    fb = d.feedback
-    notes.append(d.summary())
-    if fb_scale != 1.0:
-        fb = scaled_feedback(fb, fb_scale)
-    return fb
-
-
 @register(
     "norm-optimal",
     options=NormOptimalOptions,
@@ -937,7 +869,7 @@ def build_norm_optimal(problem: Problem, options: NormOptimalOptions) -> Setup:
     warm-started on simulated trials of the nominal model before it is returned.
     """
     notes: list[str] = []
-    feedback = _choose_feedback(
+    feedback = choose_feedback(
         problem.nominal,
         problem.C,
         option=options.feedback,
