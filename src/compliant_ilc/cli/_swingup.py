@@ -205,6 +205,13 @@ def _swingup_parser(sub):
         "them fit in 256 MiB, else the first and the last), all, or ends (the first and the last)",
     )
     p.add_argument(
+        "--beta",
+        type=_float("--beta"),
+        default=None,
+        help="Proposition 1's bound on the stiffness change [N m/rad] that the designed feedback keeps "
+        "(default 2)",
+    )
+    p.add_argument(
         "--identify",
         type=_identify,
         default=None,
@@ -363,6 +370,7 @@ _SPEC_FLAGS = (
     "settle",
     "keep_trials",
     "identify",
+    "beta",
     "engine",
 )
 _ARM_FLAGS = ("dofs", "plant", "theta_s", "payload")

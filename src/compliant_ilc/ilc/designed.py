@@ -48,6 +48,7 @@ def designed_feedback(
     iterations,
     ff_choices=None,
     phase=None,
+    beta=2.0,
 ):
     """``fb_gains="design"``: the design, and the gains, scale, output and options of the run it gives.
 
@@ -55,7 +56,8 @@ def designed_feedback(
     (:func:`~compliant_ilc.analysis.design.feedback.alpha_candidates`) gets its own design; with
     ``ff_choices`` (several ``ff_gains`` triples of the paper's law) each design is paired with
     each triple. A learning check chooses among the pairs (:func:`learning_check`), and the
-    returned options carry the chosen ``ff_gains``; the design's ``check`` lists it.
+    returned options carry the chosen ``ff_gains``; the design's ``check`` lists it. ``beta``
+    [N m/rad] is Proposition 1's bound on the stiffness change that the design keeps.
     """
     if isinstance(output, str) and output == "auto":
         outputs = []
@@ -91,6 +93,7 @@ def designed_feedback(
             noise=noise,
             gamma="auto" if sign < 0 and get_method(method).feedback_option else "dinv",
             lab=lab,
+            beta=beta,
         )
         found.append((d, C, yd, u0))
     ffs = (None,) if ff_choices is None else tuple(tuple(float(x) for x in g) for g in ff_choices)

@@ -254,6 +254,7 @@ def design_run(spec: SwingUpSpec, callbacks: Callbacks | None = None) -> Design:
             iterations=spec.run.iterations,
             ff_choices=spec.learning.ff_candidates,
             phase=cb.phase,
+            beta=fb.beta,
         )
     engine = get_engine(spec.engine)
     if engine.warm_up is not None:

@@ -152,12 +152,16 @@ class FeedbackSpec:
         laboratory that has any effect, else "model".
     bandwidth : float
         Measured-mode derivative filter corner [rad/s].
+    beta : float
+        Proposition 1's bound on the stiffness change |S d tau_fb / d q| [N m/rad] that the
+        design keeps (``gains="design"``; the paper's 2).
     """
 
     gains: tuple | str = "auto"
     scale: float = 1.0
     mode: str | None = None
     bandwidth: float = 40.0
+    beta: float = 2.0
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
@@ -169,6 +173,7 @@ class FeedbackSpec:
         if self.mode is not None:
             choice("mode", self.mode, FEEDBACK_MODES)
         set_("bandwidth", finite_float("bandwidth", self.bandwidth, positive=True))
+        set_("beta", finite_float("beta", self.beta, positive=True))
 
     @property
     def designed(self) -> bool:
@@ -299,6 +304,7 @@ GROUP_KEYWORDS: dict[str, tuple[str, str]] = {
     "fb_scale": ("feedback", "scale"),
     "mode": ("feedback", "mode"),
     "bandwidth": ("feedback", "bandwidth"),
+    "beta": ("feedback", "beta"),
     "iterations": ("run", "iterations"),
     "seed": ("run", "seed"),
     "divergence_factor": ("run", "divergence_factor"),
