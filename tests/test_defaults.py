@@ -112,3 +112,16 @@ def test_the_run_records_the_resolved_spec_and_the_cli_says_what_auto_chose(tmp_
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["learning"]["method"] == "paper" and config["feedback"]["gains"] == list(TABLE_FB_GAINS)
     assert config["task"]["hold"] == 0.0 and config["identify"] == "off"
+
+
+def test_a_transition_too_short_for_the_designed_output_to_end_at_rest_takes_the_tip():
+    """At t_f = 2 s perfect tracking of the designed output leaves the paper's arm moving (ideal_tracking):
+    the defaults take the tip with the norm-optimal method, which ends at rest; at 5 s the designed output."""
+    short = ci.SwingUpSpec.from_keywords(2, tf=2.0).resolved()
+    assert (short.learning.method, short.output, short.task.hold) == ("norm-optimal", "tip", 2.0)
+    assert "moving at 0.21 rad/s" in short.notes[0]
+    assert ci.SwingUpSpec.from_keywords(2, tf=5.0).resolved().learning.method == "paper"
+    # given a law, or an option of one, the check does not decide
+    assert ci.SwingUpSpec.from_keywords(2, tf=2.0, method="paper").resolved().output == "auto"
+    assert ci.SwingUpSpec.from_keywords(2, tf=2.0, epsilon=0.8).resolved().learning.method == "paper"
+    assert ci.SwingUpSpec.from_keywords(2, warm_start=1).resolved().learning.method == "norm-optimal"

@@ -36,6 +36,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from .base import get_method, method_options
 
 if TYPE_CHECKING:
@@ -114,25 +116,73 @@ def _differs(spec: SwingUpSpec) -> str:
     return " and ".join(why)
 
 
-def _method(spec: SwingUpSpec, notes: list[str]) -> tuple[str, str | tuple]:
-    """The law and the output."""
+#: The sample time of the ideal-tracking check of :func:`_moving_end` [s] (its end state agrees with
+#: 1 ms to 1e-4 on the paper's arm) and the end state it calls at rest (:meth:`LearningResult.swung_up`'s).
+_REST_DT, _REST_Q, _REST_QD = 0.01, 0.05, 0.1
+
+
+def _moving_end(spec: SwingUpSpec) -> str:
+    """Why perfect tracking of the designed output leaves the nominal arm off the upright or moving at
+    t_f ("" when it ends at rest): :func:`~compliant_ilc.analysis.internal.ideal_tracking`."""
+    from ..analysis.internal import ideal_tracking
+    from ..simulate.trial import time_grid
+    from ..system.output import describe_output, output_matrix
+    from ..system.reference import MinimumJerk
+    from .loop import default_output
+
+    nom, tf = spec.nominal_model(), spec.task.tf
+    dt = max(spec.task.dt, _REST_DT)
+    C = output_matrix(nom, default_output(nom, fb_gains=TABLE_FB_GAINS))
+    yd = MinimumJerk(y_i=tuple(C @ np.zeros(nom.n)), y_f=tuple(C @ nom.upright()), tf=tf, hold=0.0)(
+        time_grid(tf, dt), 2
+    )
+    try:
+        it = ideal_tracking(nom, C, yd, dt=dt, tf=tf)
+    except ValueError:
+        return ""
+    if it.ok and it.end_q <= _REST_Q and it.end_qd <= _REST_QD:
+        return ""
+    state = (
+        "cannot be followed to the end"
+        if not it.ok
+        else f"ends {it.end_q:.2g} rad off the upright, moving at {it.end_qd:.2g} rad/s"
+    )
+    return f"perfect tracking of the designed output {describe_output(C)} over t_f = {tf:g} s {state}"
+
+
+def _method(spec: SwingUpSpec, notes: list[str], check_rest: bool) -> tuple[str, str | tuple]:
+    """The law and the output (``check_rest``: the ideal-tracking check of the designed output)."""
     if spec.learning.method != AUTO:
         return spec.learning.method, spec.output
     if is_auto(spec.output):
         differs = _differs(spec)
-        tip_options = {f.name for f in _fields(get_method("norm-optimal").options)}
-        theirs = sorted(set(spec.learning.options) - tip_options)
-        if differs and theirs:
+        given = set(spec.learning.options)
+        papers = sorted(given - {f.name for f in _fields(get_method("norm-optimal").options)})
+        tips = sorted(given - {f.name for f in _fields(get_method("paper").options)})
+        if papers:
             notes.append(
-                f"Method paper (method auto): the options given ({', '.join(theirs)}) are not the norm-optimal "
+                f"Method paper (method auto): the options given ({', '.join(papers)}) are not the norm-optimal "
                 "method's; the designed output is minimum phase at the upright, as the paper's law needs (A6)."
             )
             return "paper", spec.output
+        if tips:
+            notes.append(
+                f"Output tip, method norm-optimal (method and output auto): the options given ({', '.join(tips)}) "
+                "are the norm-optimal method's."
+            )
+            return "norm-optimal", "tip"
         if differs:
             notes.append(
                 f"Output tip, method norm-optimal (method and output auto), since {differs}: the tip learned by "
                 "the model-based, non-causal update is the configuration that passes the emulated experiments "
                 "(give method paper for the designed output with the paper's law)."
+            )
+            return "norm-optimal", "tip"
+        moving = _moving_end(spec) if check_rest else ""
+        if moving:
+            notes.append(
+                f"Output tip, method norm-optimal (method and output auto): {moving}, which no learning of that "
+                "output changes; the tip learned by the norm-optimal method ends at rest."
             )
             return "norm-optimal", "tip"
         notes.append(
@@ -164,15 +214,19 @@ def _fmt_zero(z: complex) -> str:
     return f"{z.real:+.3g}" if abs(z.imag) < 1e-9 else f"{z.real:+.3g} {'+' if z.imag > 0 else '-'} {abs(z.imag):.3g}i"
 
 
-def resolve(spec: SwingUpSpec) -> Resolution:
+def resolve(spec: SwingUpSpec, *, check_rest: bool = False) -> Resolution:
     """The law, the feedback's gains, the options and the identification that ``spec``'s ``"auto"`` fields stand for.
 
     A field that is not ``"auto"`` is kept as it is. TypeError names an option that the chosen
     law does not have (ValueError a bad value), saying which law ``"auto"`` chose.
+    ``check_rest``: with ``method`` and ``output`` auto on the plant in an ideal laboratory, check
+    first that perfect tracking of the designed output ends the arm at rest at the upright
+    (:func:`~compliant_ilc.analysis.internal.ideal_tracking` on the nominal model, about a second),
+    and take the tip with the norm-optimal method when it does not (short transitions).
     """
     notes: list[str] = []
     learning, fb = spec.learning, spec.feedback
-    method, output = _method(spec, notes)
+    method, output = _method(spec, notes, check_rest)
     law = get_method(method)
     options = dict(learning.options)
     differs = _differs(spec)

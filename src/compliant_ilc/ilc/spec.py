@@ -482,13 +482,13 @@ class SwingUpSpec:
 
     @property
     def law(self) -> Method:
-        """The registered learning law (the one ``method="auto"`` chose)."""
-        return get_method(self._resolution.method)
+        """The registered learning law (the one ``method="auto"`` chose: :meth:`resolved`)."""
+        return get_method(self.resolved()._resolution.method)
 
     @property
     def notes(self) -> tuple[str, ...]:
         """One sentence per choice that an ``"auto"`` field made, and why (:mod:`~compliant_ilc.ilc.defaults`)."""
-        return self._resolution.notes
+        return self.resolved()._resolution.notes
 
     @property
     def is_resolved(self) -> bool:
@@ -509,7 +509,10 @@ class SwingUpSpec:
         """
         if self.is_resolved:
             return self
-        r = self._resolution
+        done = self.__dict__.get("_resolved_spec")
+        if done is not None:
+            return done
+        r = resolve(self, check_rest=True)  # the ideal-tracking check where it decides the output
         out = dataclasses.replace(
             self,
             output=r.output,
@@ -519,6 +522,7 @@ class SwingUpSpec:
             identify=r.identify if r.identify else "off",
         )
         object.__setattr__(out, "_resolution", dataclasses.replace(out._resolution, notes=r.notes))
+        object.__setattr__(self, "_resolved_spec", out)
         return out
 
     def replace(self, **keywords) -> SwingUpSpec:
