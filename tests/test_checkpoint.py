@@ -129,7 +129,9 @@ class Payload:
 
 def _finished_run(tmp_path):
     d = tmp_path / "run"
-    code, _, err = run_cli(["swingup", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"])
+    code, _, err = run_cli(
+        ["swingup", "--method", "paper", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"]
+    )
     assert code in (0, 1), err
     return d
 

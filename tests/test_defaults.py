@@ -105,7 +105,7 @@ def test_a_reproduction_row_is_swingup_with_that_rows_flags(config):
 
 def test_the_run_records_the_resolved_spec_and_the_cli_says_what_auto_chose(tmp_path):
     code, out, err = run_cli(
-        ["swingup", "--tf", "1", "--iterations", "1", "--settle", "0", "--out", str(tmp_path), "--no-plots"]
+        ["swingup", "--tf", "3", "--iterations", "1", "--settle", "0", "--out", str(tmp_path), "--no-plots"]
     )
     assert code in (0, 1), err
     assert "Method paper (method auto)" in out

@@ -290,7 +290,7 @@ def test_default_swing_up_on_mujoco(tmp_path):
 
 
 def test_swing_up_engines_learn_the_same_numbers(monkeypatch):
-    kw = dict(iterations=2, tf=1.0, settle=0.5)
+    kw = dict(iterations=2, tf=1.0, settle=0.5, method="paper")
     a = swing_up(2, engine="ours", **kw)
     calls = []
     continuation = MujocoArm.continuation

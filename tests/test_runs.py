@@ -215,7 +215,9 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
     code, _, err = run_cli(["swingup", "--resume", str(empty)])
     assert code == 2 and "no checkpoint" in one_error_line(err)
     d = tmp_path / "run"
-    code, _, err = run_cli(["swingup", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"])
+    code, _, err = run_cli(
+        ["swingup", "--method", "paper", "--tf", "1", "--iterations", "2", "--out", str(d), "--quiet", "--no-plots"]
+    )
     assert code in (0, 1), err
     code, _, err = run_cli(["swingup", "--resume", str(d), "--tf", "3"])
     assert code == 2 and "--tf" in one_error_line(err)
@@ -333,7 +335,21 @@ def test_check_directory_names_the_problem(tmp_path):
 
 def test_json_dash_writes_only_the_json_to_stdout(tmp_path):
     code, out, err = run_cli(
-        ["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--json", "-", "--no-plots", "--quiet"]
+        [
+            "swingup",
+            "--method",
+            "paper",
+            "--tf",
+            "1",
+            "--iterations",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--json",
+            "-",
+            "--no-plots",
+            "--quiet",
+        ]
     )
     assert code in (0, 1), err
     d = json.loads(out)
@@ -588,7 +604,9 @@ def test_progress_line_in_place_on_a_terminal_plain_lines_when_piped():
 
 
 def test_progress_of_every_phase_on_stderr_and_quiet_silences_it(tmp_path):
-    code, out, err = run_cli(["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots"])
+    code, out, err = run_cli(
+        ["swingup", "--method", "paper", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots"]
+    )
     assert code in (0, 1)
     for words in (
         "designing a minimum-phase output",
@@ -598,7 +616,19 @@ def test_progress_of_every_phase_on_stderr_and_quiet_silences_it(tmp_path):
     ):
         assert words in err
     code, out, err = run_cli(
-        ["swingup", "--tf", "1", "--iterations", "2", "--out", str(tmp_path), "--no-plots", "--quiet"]
+        [
+            "swingup",
+            "--method",
+            "paper",
+            "--tf",
+            "1",
+            "--iterations",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--no-plots",
+            "--quiet",
+        ]
     )
     assert code in (0, 1) and err == ""
 
@@ -636,7 +666,19 @@ def test_sigterm_ends_a_run_as_ctrl_c_does(tmp_path):
     import signal
 
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "compliant_ilc", "swingup", "--tf", "2", "--iterations", "5000", "--no-plots"]
+    argv = [
+        sys.executable,
+        "-m",
+        "compliant_ilc",
+        "swingup",
+        "--method",
+        "paper",
+        "--tf",
+        "2",
+        "--iterations",
+        "5000",
+        "--no-plots",
+    ]
     proc = subprocess.Popen(argv + ["--out", str(out), "--quiet"], stderr=subprocess.PIPE, text=True, env=ENV)
     try:
         deadline = time.time() + 300  # the first run in a fresh tree compiles the kernels
@@ -664,6 +706,18 @@ def test_resume_of_a_directory_that_does_not_exist_creates_nothing(tmp_path):
 def test_a_json_name_too_long_for_its_temporary_file_is_refused_before_the_run(tmp_path):
     name = "s" * 250 + ".json"  # fits the usual 255-byte limit; its temporary file does not
     code, out, err = run_cli(
-        ["swingup", "--tf", "1", "--iterations", "1", "--out", str(tmp_path / "o"), "--json", str(tmp_path / name)]
+        [
+            "swingup",
+            "--method",
+            "paper",
+            "--tf",
+            "1",
+            "--iterations",
+            "1",
+            "--out",
+            str(tmp_path / "o"),
+            "--json",
+            str(tmp_path / name),
+        ]
     )
     assert code == 2 and "--json" in one_error_line(err) and not (tmp_path / "o").exists()

@@ -208,7 +208,19 @@ def test_identify_reads_a_run_directory_and_a_session(tmp_path):
     from compliant_ilc.analysis.identification import read_logs
 
     code, out, err = run_cli(
-        ["swingup", "--tf", "1", "--iterations", "2", "--quiet", "--no-plots", "--out", str(tmp_path / "r")]
+        [
+            "swingup",
+            "--method",
+            "paper",
+            "--tf",
+            "1",
+            "--iterations",
+            "2",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            str(tmp_path / "r"),
+        ]
     )
     assert code in (0, 1), err
     recs, names = read_logs(tmp_path / "r")

@@ -153,7 +153,9 @@ def test_every_flat_keyword_of_swing_up_sets_a_field():
 
 def test_a_run_is_reproducible_from_its_config_json_alone(tmp_path):
     """swing_up(spec) and swing_up(keywords) give the same numbers, and the run's config.json gives them again."""
-    kw = dict(tf=2.0, iterations=3, noise=0.01, uncertainty=0.2, seed=5, initial_guess="computed-torque")
+    kw = dict(
+        tf=2.0, iterations=3, noise=0.01, uncertainty=0.2, seed=5, initial_guess="computed-torque", method="paper"
+    )
     a = ci.swing_up(2, **kw)
     spec = ci.SwingUpSpec.from_dict(json.loads(json.dumps(a.config)))
     assert spec == ci.SwingUpSpec.from_keywords(2, **kw).resolved()
@@ -164,7 +166,7 @@ def test_a_run_is_reproducible_from_its_config_json_alone(tmp_path):
 
 
 def test_the_phases_one_by_one_give_the_run_of_swing_up():
-    spec = ci.SwingUpSpec.from_keywords(2, tf=2.0, iterations=2)
+    spec = ci.SwingUpSpec.from_keywords(2, tf=2.0, iterations=2, method="paper")
     design = ci.ilc.design_run(spec)
     controller = ci.ilc.build_controller(spec, design)
     plant = ci.ilc.build_plant(spec, design, controller)
@@ -197,7 +199,7 @@ def test_cli_print_config_and_config_round_trip(tmp_path):
 
 
 def test_cli_runs_a_config_json_again_to_the_same_numbers(tmp_path):
-    argv = ["swingup", "--tf", "2", "--iterations", "2", "--quiet", "--no-plots"]
+    argv = ["swingup", "--method", "paper", "--tf", "2", "--iterations", "2", "--quiet", "--no-plots"]
     code, out, err = run_cli(argv + ["--out", str(tmp_path / "a")])
     assert code in (0, 1), err
     cfg = tmp_path / "a" / "config.json"
@@ -223,7 +225,7 @@ def test_cli_spec_errors_are_one_line_naming_the_flag(argv, word):
 
 
 def test_a_run_reports_the_stiffness_change_of_the_feedback_that_ran(tmp_path):
-    res = ci.swing_up(2, tf=2.0, iterations=2)
+    res = ci.swing_up(2, tf=2.0, iterations=2, method="paper")
     sc = ci.stiffness_change(
         res.plant,
         res.trials[-1],
@@ -236,7 +238,19 @@ def test_a_run_reports_the_stiffness_change_of_the_feedback_that_ran(tmp_path):
     assert res.stiffness_change == {"mean": float(sc.mean), "max": float(sc.max)}
     assert 0 < res.stiffness_change["mean"] <= res.stiffness_change["max"]
     code, out, err = run_cli(
-        ["swingup", "--tf", "2", "--iterations", "2", "--quiet", "--no-plots", "--out", str(tmp_path)]
+        [
+            "swingup",
+            "--method",
+            "paper",
+            "--tf",
+            "2",
+            "--iterations",
+            "2",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            str(tmp_path),
+        ]
     )
     assert json.loads((tmp_path / "summary.json").read_text())["stiffness_change"].keys() == {"mean", "max"}
     assert ci.swing_up(2, tf=2.0, iterations=1, fb_scale=0.0).stiffness_change is None  # no feedback

@@ -124,7 +124,19 @@ def test_cli_prints_the_design_before_learning(tmp_path):
 
     out, err = io.StringIO(), io.StringIO()
     js = tmp_path / "s.json"
-    argv = ["swingup", "--fb-gains", "design", "--iterations", "2", "--tf", "2", "--out", str(tmp_path / "o")]
+    argv = [
+        "swingup",
+        "--method",
+        "paper",
+        "--fb-gains",
+        "design",
+        "--iterations",
+        "2",
+        "--tf",
+        "2",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     code = main(argv + ["--no-plots", "--json", str(js)], out=out, err=err)
     text = out.getvalue()
     assert code in (0, 1), err.getvalue()

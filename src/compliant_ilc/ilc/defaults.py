@@ -119,6 +119,8 @@ def _differs(spec: SwingUpSpec) -> str:
 #: The sample time of the ideal-tracking check of :func:`_moving_end` [s] (its end state agrees with
 #: 1 ms to 1e-4 on the paper's arm) and the end state it calls at rest (:meth:`LearningResult.swung_up`'s).
 _REST_DT, _REST_Q, _REST_QD = 0.01, 0.05, 0.1
+#: Transitions longer than this [s] are not checked (the reference's accelerations fall as 1/t_f^2).
+_REST_TF = 30.0
 
 
 def _moving_end(spec: SwingUpSpec) -> str:
@@ -131,6 +133,8 @@ def _moving_end(spec: SwingUpSpec) -> str:
     from .loop import default_output
 
     nom, tf = spec.nominal_model(), spec.task.tf
+    if tf > _REST_TF:
+        return ""  # slower than any swing-up whose internal motion is left moving; and a bounded check
     dt = max(spec.task.dt, _REST_DT)
     C = output_matrix(nom, default_output(nom, fb_gains=TABLE_FB_GAINS))
     yd = MinimumJerk(y_i=tuple(C @ np.zeros(nom.n)), y_f=tuple(C @ nom.upright()), tf=tf, hold=0.0)(

@@ -25,7 +25,13 @@ from .base import Problem, get_method
 from .guesses import initial_guess as make_initial_guess
 from .run import LearningRun
 
-__all__ = ["designed_feedback", "learning_check"]
+__all__ = ["DESIGN_MARGIN", "designed_feedback", "learning_check"]
+
+#: The share of beta that the designed feedback's mean stiffness change keeps on the design's models.
+#: On the emulated qbMove arms the plant's trial changed the stiffness by up to 3% more than the
+#: design's models did (the 30 deg, 0.35 kg row beyond Table I: 2.06 N m/rad for a design at
+#: beta = 2); at 0.9 beta it changed it by 1.86.
+DESIGN_MARGIN = 0.9
 
 
 def designed_feedback(
@@ -57,7 +63,8 @@ def designed_feedback(
     ``ff_choices`` (several ``ff_gains`` triples of the paper's law) each design is paired with
     each triple. A learning check chooses among the pairs (:func:`learning_check`), and the
     returned options carry the chosen ``ff_gains``; the design's ``check`` lists it. ``beta``
-    [N m/rad] is Proposition 1's bound on the stiffness change that the design keeps.
+    [N m/rad] is Proposition 1's bound on the stiffness change: the design keeps
+    :data:`DESIGN_MARGIN` of it on its models, a margin for the plant it does not know.
     """
     if isinstance(output, str) and output == "auto":
         outputs = []
@@ -93,7 +100,7 @@ def designed_feedback(
             noise=noise,
             gamma="auto" if sign < 0 and get_method(method).feedback_option else "dinv",
             lab=lab,
-            beta=beta,
+            beta=beta * DESIGN_MARGIN,
         )
         found.append((d, C, yd, u0))
     ffs = (None,) if ff_choices is None else tuple(tuple(float(x) for x in g) for g in ff_choices)
