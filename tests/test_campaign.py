@@ -1,10 +1,16 @@
 """Campaigns: studies as data, rows streamed to runs.csv, scores, resume, Ctrl-C, Dask, the CLI."""
 
+import contextlib
 import csv
 import dataclasses
 import io
 import json
 import os
+import socket
+import subprocess
+import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -318,3 +324,152 @@ def test_a_campaign_too_large_to_plan_is_refused_at_once():
     st = get_study("robustness")
     with pytest.raises(ValueError, match="would make .* runs"):
         cp.plan(st, draws=10_000_000)
+
+
+# ---------------------------------------------------------------------------------------------
+# a scheduler address that is not a Dask scheduler, and one that goes away
+
+
+@contextlib.contextmanager
+def _listener(answer: bytes | None):
+    """A TCP listener on the loopback that accepts and then sends ``answer`` (or nothing, ever)."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    srv.settimeout(0.2)
+    stop = threading.Event()
+    held = []
+
+    def serve():
+        while not stop.is_set():
+            try:
+                conn, _ = srv.accept()
+            except (TimeoutError, OSError):
+                continue
+            held.append(conn)
+            if answer:
+                conn.sendall(answer)
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        yield f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    finally:
+        stop.set()
+        t.join(5)
+        for c in held:
+            c.close()
+        srv.close()
+
+
+def _one_method_study(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text(
+        'name = "one"\nmethods = ["pd-type"]\n[settings]\niterations = 2\ntf = 2.0\nhold = 0.5\nsettle = 0.5\n'
+        '[[cases]]\nname = "nominal"\n'
+    )
+    return str(f)
+
+
+@pytest.mark.parametrize(
+    "answer, word",
+    [
+        (None, "does not answer as a Dask scheduler within 1 s"),  # accepts, never answers
+        (b"HTTP/1.1 400 Bad Request\r\n\r\n", "is not a Dask scheduler"),  # a frame of 3.5 EiB if believed
+        (b"\xff" * 64, "is not a Dask scheduler"),
+    ],
+)
+def test_a_listener_that_is_not_a_dask_scheduler_is_refused_within_the_connect_timeout(
+    tmp_path, monkeypatch, answer, word
+):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(cp, "CONNECT_TIMEOUT", 1.0, raising=False)
+    study = _one_method_study(tmp_path)
+    with _listener(answer) as address:
+        out, err = io.StringIO(), io.StringIO()
+        t0 = time.perf_counter()
+        argv = ["campaign", "--study", study, "--out", str(tmp_path / "o"), "--scheduler", address, "--quiet"]
+        code = main(argv, out=out, err=err)
+        waited = time.perf_counter() - t0
+    assert code == 2, err.getvalue()
+    lines = err.getvalue().strip().splitlines()
+    assert len(lines) == 1 and address in lines[0] and word in lines[0], err.getvalue()
+    assert waited < 1.0 + 10.0  # the connect timeout, and the planning before it
+    assert not (tmp_path / "o" / "runs.csv").exists()
+
+
+def test_a_scheduler_address_that_is_not_an_address_is_named(tmp_path):
+    pytest.importorskip("distributed")
+    for address in ("nonsense://x", "localhost"):
+        err = io.StringIO()
+        argv = [
+            "campaign",
+            "--study",
+            _one_method_study(tmp_path),
+            "--out",
+            str(tmp_path / "o"),
+            "--scheduler",
+            address,
+        ]
+        assert main(argv, out=io.StringIO(), err=err) == 2
+        lines = err.getvalue().strip().splitlines()
+        assert len(lines) == 1 and repr(address) in lines[0] and "tcp://host:8786" in lines[0]
+
+
+_CLUSTER = """
+import sys, time
+from distributed import LocalCluster
+cl = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
+                  dashboard_address=None)
+print(cl.scheduler_address, flush=True)
+time.sleep(300)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX signals")
+def test_a_scheduler_killed_mid_campaign_keeps_the_rows_and_says_how_to_resume(tmp_path, monkeypatch):
+    """The scheduler (and its worker) killed after the first rows: the rows stay, one line, status 1."""
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(cp, "CONNECT_TIMEOUT", 2.0, raising=False)
+    src = os.path.join(os.path.dirname(__file__), os.pardir, "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cluster = subprocess.Popen([sys.executable, "-c", _CLUSTER], stdout=subprocess.PIPE, text=True, env=env)
+    out_dir = tmp_path / "o"
+    csv_path = out_dir / "runs.csv"
+    try:
+        address = cluster.stdout.readline().strip()
+        assert address.startswith("tcp://"), address
+
+        def kill_after_two_rows():
+            deadline = time.time() + 300  # a fresh tree compiles the kernels first
+            while time.time() < deadline and cluster.poll() is None:
+                if csv_path.exists() and len(csv_path.read_text().splitlines()) >= 3:
+                    cluster.kill()
+                    return
+                time.sleep(0.02)
+
+        killer = threading.Thread(target=kill_after_two_rows, daemon=True)
+        killer.start()
+        cases = "".join(f'[[cases]]\nname = "c{i}"\ncategory = "noise"\nnoise = {i + 1}e-4\n' for i in range(12))
+        f = tmp_path / "s.toml"
+        f.write_text(
+            'name = "many"\nmethods = ["pd-type"]\ndraws = 1\n'
+            "[settings]\niterations = 2\ntf = 2.0\nhold = 0.5\nsettle = 0.5\n" + cases
+        )
+        err = io.StringIO()
+        t0 = time.perf_counter()
+        argv = ["campaign", "--study", str(f), "--out", str(out_dir), "--scheduler", address, "--quiet", "--no-plots"]
+        code = main(argv, out=io.StringIO(), err=err)
+        waited = time.perf_counter() - t0
+        killer.join(5)
+    finally:
+        if cluster.poll() is None:
+            cluster.kill()
+        cluster.wait()
+    assert code == 1, err.getvalue()
+    lines = err.getvalue().strip().splitlines()
+    assert len(lines) == 1 and "lost the Dask scheduler" in lines[0] and "--resume" in lines[0], err.getvalue()
+    rows = _csv(csv_path)
+    assert 2 <= len(rows) < 12 and f"after {len(rows)} of 12 runs" in lines[0]
+    assert cp.read_rows(str(csv_path))  # the kept rows read back for --resume
+    print(f"scheduler lost: ended {waited:.1f} s after the start")

@@ -144,7 +144,7 @@ def _campaign_parser(sub):
 
 def _cmd_campaign(args, out, err):
     from .._files import check_directory
-    from ..experiments.campaign import CampaignInterrupted, run_campaign
+    from ..experiments.campaign import CampaignInterrupted, SchedulerLost, run_campaign
     from ..ilc import method_names
 
     methods = None
@@ -176,6 +176,12 @@ def _cmd_campaign(args, out, err):
             f"(continue with: {PROG} campaign --resume --out {exc.out} and the same --study, --methods, --draws)\n"
         )
         return 130
+    except SchedulerLost as exc:
+        err.write(
+            f"{PROG}: {exc}; the finished runs are kept in {exc.out}/runs.csv (continue with: {PROG} campaign "
+            f"--resume --out {exc.out} and the same --study, --methods, --draws, --scheduler)\n"
+        )
+        return 1
     out.write(res.summary() + "\n")
     out.write(f"wrote {os.path.join(res.out, 'runs.csv')}, scores.json ({res.elapsed:.1f} s)\n")
     return 0

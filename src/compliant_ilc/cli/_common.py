@@ -16,9 +16,11 @@ PROG = "compliant-ilc"
 #: Exit statuses of every command.
 EXIT_CODES = {
     0: "done: the arm swung up (swingup), the command completed (analyze, reproduce, campaign, identify)",
-    1: "the run ended but the arm did not swing up (learning diverged, or the arm is not upright at the end)",
+    1: "the run ended but the arm did not swing up (learning diverged, or the arm is not upright at the end); "
+    "campaign: the Dask scheduler was lost mid-campaign (the finished rows are kept, resume with --resume)",
     2: "bad input or refused, before any work: a bad value, an output path that cannot be written, a "
-    "directory in use by another run, a run too large for this machine, nothing to resume",
+    "directory in use by another run, a run too large for this machine, nothing to resume, a Dask "
+    "scheduler that cannot be reached or is not one",
     130: "interrupted (Ctrl-C): swingup keeps the finished iterations (resume with --resume DIR), reproduce the "
     "finished scenarios (resume with --resume), campaign the finished rows (resume with --resume)",
 }

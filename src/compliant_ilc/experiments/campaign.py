@@ -17,6 +17,7 @@ worker of each row. Dask is an optional extra (``pip install 'compliant-ilc[clus
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -38,7 +39,16 @@ from .pool import cap_jobs, run_pool
 from .reproduce import _stiffness
 from .studies import Case, Study, get_study
 
-__all__ = ["COLUMNS", "CampaignInterrupted", "CampaignResult", "CampaignRun", "run_campaign", "run_one", "scores"]
+__all__ = [
+    "COLUMNS",
+    "CampaignInterrupted",
+    "CampaignResult",
+    "CampaignRun",
+    "SchedulerLost",
+    "run_campaign",
+    "run_one",
+    "scores",
+]
 
 #: Columns of ``runs.csv``, in order.
 COLUMNS = (
@@ -65,6 +75,10 @@ MAX_RUNS = 1_000_000
 #: Times a Dask task is retried after its worker was lost.
 RETRIES = 2
 
+#: Seconds to reach a Dask scheduler (connection, handshake, first answer) and, once connected,
+#: to reconnect to it after the connection was lost before the campaign stops.
+CONNECT_TIMEOUT = 10.0
+
 
 class CampaignInterrupted(KeyboardInterrupt):
     """Ctrl-C during a campaign; the finished rows are in ``runs.csv``. ``done`` of ``total`` runs."""
@@ -72,6 +86,18 @@ class CampaignInterrupted(KeyboardInterrupt):
     def __init__(self, done: int, total: int, out: str):
         super().__init__(f"interrupted after {done} of {total} runs")
         self.done, self.total, self.out = done, total, out
+
+
+class SchedulerLost(RuntimeError):
+    """The Dask scheduler went away during a campaign; the finished rows are in ``runs.csv``.
+
+    Attributes ``done``, ``total`` and ``out`` as :class:`CampaignInterrupted`; ``reason`` is what
+    distributed said.
+    """
+
+    def __init__(self, reason: str, done: int = 0, total: int = 0, out: str = ""):
+        super().__init__(f"lost the Dask scheduler after {done} of {total} runs ({reason})")
+        self.reason, self.done, self.total, self.out = reason, done, total, out
 
 
 def _lab_class():
@@ -431,21 +457,94 @@ def plan(study: Study, methods=None, draws: int | None = None) -> tuple[list[Cam
     return runs, skipped
 
 
-def _connect(scheduler: str):
-    """A ``distributed.Client`` on ``scheduler``; ValueError naming it when Dask is missing or it is unreachable."""
+def _scheduler_identity(scheduler: str, timeout: float) -> dict:
+    """What the Dask server at ``scheduler`` says it is (its ``identity``), within ``timeout`` seconds.
+
+    ``distributed.comm.connect`` bounds the TCP connection by its timeout but not the handshake
+    after it, which waits for as long as a listener that is not a Dask server stays silent; here the
+    connection, the handshake and the question share one deadline. Raises ``TimeoutError`` when it
+    is not met, ``OSError`` when nothing listens, and whatever the comm raises on bytes that are not
+    Dask's (``MemoryError`` for a frame length read from garbage, ``ValueError``, ...).
+    """
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    async def ask() -> dict:
+        comm = await connect(scheduler, timeout=timeout, **Security().get_connection_args("client"))
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded() -> dict:
+        return await asyncio.wait_for(ask(), timeout)
+
+    # a thread of its own: the caller may be running an event loop (a notebook)
+    pool = ThreadPoolExecutor(1, thread_name_prefix="compliant-ilc-probe")
     try:
+        return pool.submit(asyncio.run, bounded()).result(timeout + 5.0)
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _connect(scheduler: str, timeout: float | None = None):
+    """A ``distributed.Client`` on ``scheduler``; ValueError naming it when Dask is missing, nothing
+    answers there within ``timeout`` seconds (:data:`CONNECT_TIMEOUT`), or what answers is not a Dask
+    scheduler."""
+    timeout = CONNECT_TIMEOUT if timeout is None else timeout
+    try:
+        import dask
         from distributed import Client
     except ImportError:
         raise ValueError(
             "scheduler needs Dask distributed (install the extra: pip install 'compliant-ilc[cluster]')"
         ) from None
+    from distributed.comm import get_address_host_port, parse_address
+    from distributed.comm.registry import get_backend
+
     try:
-        return Client(scheduler, timeout="10s")
+        if not isinstance(scheduler, str) or not scheduler.strip():
+            raise ValueError("it is empty")
+        scheme = parse_address(scheduler)[0]
+        get_backend(scheme)
+        if scheme != "inproc":  # a scheduler in this process (a LocalCluster without processes)
+            get_address_host_port(scheduler)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"scheduler must be an address such as tcp://host:8786, got {scheduler!r} ({exc})") from None
+    try:
+        ident = _scheduler_identity(scheduler, timeout)
+    except TimeoutError:
+        raise ValueError(f"scheduler {scheduler!r} does not answer as a Dask scheduler within {timeout:g} s") from None
+    except OSError as exc:
+        raise ValueError(f"scheduler {scheduler!r} is unreachable: {exc}") from None
+    except Exception as exc:  # bytes that are not Dask's: MemoryError, ValueError, msgpack errors ...
+        raise ValueError(
+            f"scheduler {scheduler!r} is not a Dask scheduler (it answered with something else: {type(exc).__name__})"
+        ) from None
+    kind = ident.get("type") if isinstance(ident, dict) else None
+    if kind != "Scheduler":
+        raise ValueError(
+            f"scheduler {scheduler!r} is not a Dask scheduler (it answered as {kind or 'something else'!s})"
+        )
+    try:
+        with dask.config.set({"distributed.comm.timeouts.connect": f"{timeout}s"}):
+            return Client(scheduler, timeout=f"{timeout}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise ValueError(f"scheduler {scheduler!r} is unreachable: {exc}") from None
 
 
 def _on_dask(client, specs, on_row):
+    """Run ``specs`` as tasks of ``client`` and hand each row to ``on_row`` as it finishes.
+
+    Raises :class:`SchedulerLost` when the connection to the scheduler is lost (the client gives
+    up after its timeout, cancelling the tasks not yet finished).
+    """
+    from concurrent.futures import CancelledError
+
     from distributed import as_completed
 
     futures = client.map(
@@ -454,8 +553,13 @@ def _on_dask(client, specs, on_row):
     try:
         for fut in as_completed(futures):
             on_row(fut.result())
+    except (CancelledError, OSError) as exc:
+        if client.status == "running":
+            raise
+        raise SchedulerLost(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
     except BaseException:
-        client.cancel(futures)
+        if client.status == "running":
+            client.cancel(futures)
         raise
 
 
@@ -489,7 +593,8 @@ def run_campaign(
     resume : bool
         Keep the rows already in ``out/runs.csv`` (same study) and run only the others.
     scheduler : str, optional
-        Address of a Dask scheduler (``tcp://host:8786``): run there instead of locally.
+        Address of a Dask scheduler (``tcp://host:8786``): run there instead of locally. One that
+        does not answer as a Dask scheduler within :data:`CONNECT_TIMEOUT` is refused.
     stream : file, optional
         Progress lines (rows done / total, ETA); default none.
     quiet : bool
@@ -504,6 +609,9 @@ def run_campaign(
         unreachable scheduler, a directory in use, ``resume`` of another study.
     CampaignInterrupted
         On Ctrl-C, after the finished rows were written.
+    SchedulerLost
+        When the Dask scheduler goes away mid-campaign and does not come back within
+        :data:`CONNECT_TIMEOUT`, after the finished rows were written.
     """
     t0 = time.perf_counter()
     if not isinstance(study, Study):
@@ -512,6 +620,43 @@ def run_campaign(
     out = check_directory(out, "out")
     csv_path = os.path.join(out, "runs.csv")
     meta_path = os.path.join(out, "campaign.json")
+    quiet_dask = _QuietDistributed() if scheduler is not None and _have_distributed() else contextlib.nullcontext()
+    with quiet_dask:
+        return _run(study, specs, skipped, out, csv_path, meta_path, t0, scheduler, jobs, resume, stream, quiet, plots)
+
+
+def _have_distributed() -> bool:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _QuietDistributed:
+    """distributed's own log records (its reconnection attempts, the tracebacks of a lost
+    scheduler) kept off stderr while a campaign runs; the campaign says in one line what happened."""
+
+    def __enter__(self):
+        import logging
+
+        import distributed  # noqa: F401 - configures its loggers, each with a level of its own
+
+        names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+        self._levels = {n: logging.getLogger(n).level for n in names}
+        for n in names:
+            logging.getLogger(n).setLevel(logging.CRITICAL)
+        return self
+
+    def __exit__(self, *exc):
+        import logging
+
+        for n, level in self._levels.items():
+            logging.getLogger(n).setLevel(level)
+        return False
+
+
+def _run(study, specs, skipped, out, csv_path, meta_path, t0, scheduler, jobs, resume, stream, quiet, plots):
     client = _connect(scheduler) if scheduler is not None else None
     try:
         with DirectoryLock(out):
@@ -569,6 +714,9 @@ def run_campaign(
             except KeyboardInterrupt:
                 line.done()
                 raise CampaignInterrupted(len(rows), total, out) from None
+            except SchedulerLost as exc:
+                line.done()
+                raise SchedulerLost(exc.reason, len(rows), total, out) from None
             finally:
                 writer.close()
             line.done()
