@@ -46,6 +46,7 @@ import scipy.signal
 import scipy.sparse.linalg
 
 from .._checks import choice, finite_float, positive_int
+from .._jit import cache_kernels
 from ..model.kernels import decoupling_many, pack
 from ..model.params import ArmParams
 from ..simulate.record import Record, as_record
@@ -69,7 +70,7 @@ __all__ = [
     "zero_phase_lowpass",
 ]
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True)
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True)
 BASES = ("applied", "feedforward")
 
 

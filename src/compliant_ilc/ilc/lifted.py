@@ -8,6 +8,7 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
+from .._jit import cache_kernels
 from ..model.kernels import cho_solve, cholesky
 
 
@@ -24,7 +25,7 @@ class Linearized(NamedTuple):
     qd: np.ndarray
 
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True)
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True)
 
 
 @nb.njit(**_JIT)

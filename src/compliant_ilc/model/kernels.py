@@ -51,7 +51,9 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
+from .._jit import cache_kernels
+
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
 _LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see the performance notes
 # loops over many states: allocation-free, a function of their own (a reference-counted loop
 # would count every row view it takes)

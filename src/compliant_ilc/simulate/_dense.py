@@ -12,7 +12,9 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-_LEAF: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy", _nrt=False, inline="always")
+from .._jit import cache_kernels
+
+_LEAF: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy", _nrt=False, inline="always")
 
 
 @nb.njit(**_LEAF)

@@ -22,11 +22,12 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
+from .._jit import cache_kernels
 from ..model.kernels import PackedArm, read_only
 from ..system.feedback import Feedback, derivative_filter
 from ._lab import LabParams
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
 _LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see compliant_ilc.model.kernels
 
 FB_NONE = 0

@@ -11,10 +11,11 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 
+from .._jit import cache_kernels
 from ..model.kernels import apply_friction, cho_solve, decoupling_from_factor, net_force
 from ._dense import solve_small_ws
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
 
 # implicit feedback: Newton iterations at most, and halvings of one step at most
 _NEWTON_ITERATIONS = 60

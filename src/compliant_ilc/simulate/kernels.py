@@ -69,6 +69,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from .._jit import cache_kernels
 from ..model.kernels import (
     DynamicsScratch,
     PackedArm,
@@ -109,7 +110,7 @@ from ._groups import (
 from ._implicit import ImplicitScratch, _into_drivers, implicit_feedback
 from ._parallel import in_parallel
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
 _LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see compliant_ilc.model.kernels
 # the large pieces of the sample: inlined into the drivers, not into the sample (see _into_drivers)
 _PIECE: dict[str, Any] = dict(_JIT, _nrt=False, inline=_into_drivers)

@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import plots
 from .._checks import finite_float, real_array
+from .._jit import cache_kernels
 from ..model.kernels import PackedArm, pack, pack_batch
 from ..model.params import ArmParams
 from ..system.feedback import Feedback
@@ -310,7 +311,7 @@ def filtered_reference(yd: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, z0: np.nd
     return out
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=cache_kernels(), nogil=True, error_model="numpy")
 def _filter_reference(yd, Ad, Bd, z0, out, period):
     """The reference through the measured-mode filter: ``out`` (K, 3, m) from ``yd`` (K, 3, m).
 

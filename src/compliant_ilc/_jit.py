@@ -1,0 +1,108 @@
+"""Where numba keeps the compiled kernels: its own cache locations, else a private temporary one.
+
+numba's ``cache=True`` looks for a writable cache directory when a function is decorated, in
+order: ``NUMBA_CACHE_DIR`` if set, ``__pycache__`` beside the source file, then the user's cache
+directory (``~/.cache/numba``); with none of them writable it raises ``RuntimeError`` at import.
+:func:`cache_kernels` asks numba's own locators first; when none of them can write for this
+package's files (an installation that its user cannot write, with a read-only ``$HOME``), it
+points numba at ``compliant-ilc-numba-USER`` under :func:`tempfile.gettempdir` (created for this
+user only), and when even that cannot be had, the kernels are compiled without an on-disk cache
+(compiled again in every process) and one line says so on stderr.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import stat
+import sys
+import tempfile
+
+__all__ = ["cache_kernels"]
+
+# a file of each directory that holds compiled kernels (numba's in-tree cache is per directory)
+_KERNEL_FILES = (("model", "kernels.py"), ("ilc", "classic.py"), ("simulate", "kernels.py"))
+
+
+def _kernel_files() -> list[str]:
+    here = os.path.dirname(os.path.abspath(__file__))
+    return [os.path.join(here, *parts) for parts in _KERNEL_FILES]
+
+
+def _locate() -> None:  # a function for numba's locators to place (they read its first line)
+    """Nothing: stands for a kernel when numba's locators are asked where they would cache it."""
+
+
+def numba_can_cache(py_file: str) -> bool:
+    """Whether one of numba's cache locators can write a cache for a function of ``py_file``."""
+    from numba.core import caching
+
+    locators = getattr(caching.CacheImpl, "_locator_classes", None) or (
+        caching.UserProvidedCacheLocator,
+        caching.InTreeCacheLocator,
+        caching.UserWideCacheLocator,
+    )
+    for locator in locators:
+        try:
+            if locator.from_function(_locate, py_file) is not None:
+                return True
+        except (OSError, RuntimeError, ValueError):
+            continue
+    return False
+
+
+def _private_directory() -> str | None:
+    """``compliant-ilc-numba-USER`` under the temporary directory, this user's only, or None.
+
+    A directory there that another user owns, or that others can write, is not used: numba's
+    cache files are loaded as code.
+    """
+    try:
+        user = str(os.getuid()) if hasattr(os, "getuid") else os.getlogin()
+    except OSError:
+        user = "user"
+    path = os.path.join(tempfile.gettempdir(), f"compliant-ilc-numba-{user}")
+    try:
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.stat(path, follow_symlinks=False)
+        if not stat.S_ISDIR(st.st_mode) or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+            return None
+        if hasattr(os, "getuid") and st.st_uid != os.getuid():
+            return None
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError:
+        return None
+    return path
+
+
+@functools.cache
+def cache_kernels() -> bool:
+    """The ``cache`` option of the kernels' ``numba.njit``: True with a writable cache directory.
+
+    Called when the kernel modules are imported, before their functions are decorated. When
+    numba's own locations cannot be written, ``NUMBA_CACHE_DIR`` (numba's setting and the
+    environment, so that worker processes inherit it) is set to a private directory under the
+    temporary directory; when that cannot be had either, returns False after one line on stderr.
+
+    Returns
+    -------
+    bool
+        Whether numba can keep the compiled kernels on disk.
+    """
+    files = _kernel_files()
+    if all(numba_can_cache(f) for f in files):
+        return True
+    path = _private_directory()
+    if path is not None:
+        from numba.core import config
+
+        config.CACHE_DIR = path
+        os.environ["NUMBA_CACHE_DIR"] = path
+        if all(numba_can_cache(f) for f in files):
+            return True
+    sys.stderr.write(
+        "compliant-ilc: note: no writable cache directory for the compiled kernels (the package "
+        "directory, the user cache and the temporary directory); they are compiled in every process "
+        "(set NUMBA_CACHE_DIR to a writable directory to keep them)\n"
+    )
+    return False

@@ -1,0 +1,93 @@
+"""Where the compiled kernels are cached when numba's own locations cannot be written."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+SRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "src")
+
+
+def _unwritable_install(tmp_path):
+    """A copy of the package where no ``__pycache__`` can be made (each is a file) and a ``$HOME``
+    whose ``.cache`` is a file: neither numba's in-tree nor its user-wide cache can be written
+    (true for root too, unlike permission bits)."""
+    pkg = tmp_path / "site"
+    shutil.copytree(
+        os.path.join(SRC, "compliant_ilc"), pkg / "compliant_ilc", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    for d, _, _ in os.walk(pkg):
+        open(os.path.join(d, "__pycache__"), "w").close()
+    home = tmp_path / "home"
+    home.mkdir()
+    (home / ".cache").write_text("")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    mpl = tmp_path / "mpl"
+    mpl.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(PYTHONPATH=str(pkg), HOME=str(home), TMPDIR=str(tmp), MPLCONFIGDIR=str(mpl), MPLBACKEND="Agg")
+    env.pop("XDG_CACHE_HOME", None)
+    return env, tmp
+
+
+def test_version_help_and_the_kernels_without_a_writable_package_or_home(tmp_path):
+    env, tmp = _unwritable_install(tmp_path)
+    for argv, word in ((["--version"], "compliant-ilc 0.1"), (["--help"], "exit status")):
+        code = (
+            "import runpy, sys; sys.argv[0] = 'compliant-ilc'; runpy.run_module('compliant_ilc', run_name='__main__')"
+        )
+        p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env)
+        assert p.returncode == 0 and word in p.stdout and p.stderr == "", p.stderr
+    code = (
+        "import sys, compliant_ilc.cli\n"
+        "compliant_ilc.cli.build_parser().format_help()\n"
+        "assert 'numba' not in sys.modules\n"
+        "import compliant_ilc.simulate.kernels, compliant_ilc.simulate.trial, compliant_ilc.ilc.classic\n"
+        "import compliant_ilc.ilc.lifted, numba\n"
+        "print(numba.config.CACHE_DIR)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    cache = p.stdout.strip()
+    assert os.path.dirname(cache) == str(tmp) and os.path.basename(cache).startswith("compliant-ilc-numba-")
+    assert os.stat(cache).st_mode & 0o077 == 0  # this user's only
+
+
+def test_no_writable_place_at_all_compiles_without_a_cache_and_says_so(tmp_path, monkeypatch, capsys):
+    from numba.core import config
+
+    from compliant_ilc import _jit
+
+    monkeypatch.setattr(config, "CACHE_DIR", config.CACHE_DIR)
+    monkeypatch.setattr(_jit, "numba_can_cache", lambda py_file: False)
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    monkeypatch.setattr(_jit.tempfile, "tempdir", str(blocked / "tmp"))  # under a file: cannot be made
+    assert _jit.cache_kernels.__wrapped__() is False
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "NUMBA_CACHE_DIR" in err
+
+
+def test_a_shared_temporary_cache_directory_is_not_used(tmp_path, monkeypatch):
+    """Another user's (or a world-writable) directory of that name could hold code: not used."""
+    from compliant_ilc import _jit
+
+    monkeypatch.setattr(_jit.tempfile, "tempdir", str(tmp_path))
+    path = _jit._private_directory()
+    assert path is not None and os.path.dirname(path) == str(tmp_path)
+    os.chmod(path, 0o777)
+    assert _jit._private_directory() is None
+
+
+@pytest.mark.slow
+def test_a_run_without_a_writable_package_or_home_compiles_into_the_temporary_cache(tmp_path):
+    """End to end: the kernels compile (minutes: an empty cache) and run; the second run loads them."""
+    env, tmp = _unwritable_install(tmp_path)
+    argv = [sys.executable, "-m", "compliant_ilc", "swingup", "--tf", "1", "--iterations", "1", "--settle", "0"]
+    argv += ["--no-plots", "--quiet", "--out", str(tmp_path / "run")]
+    p = subprocess.run(argv, capture_output=True, text=True, env=env)
+    assert p.returncode in (0, 1) and "Traceback" not in p.stderr, p.stderr
+    assert any(f.endswith(".nbi") for _, _, fs in os.walk(tmp) for f in fs)
