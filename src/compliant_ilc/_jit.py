@@ -96,7 +96,7 @@ def cache_kernels() -> bool:
     if path is not None:
         from numba.core import config
 
-        config.CACHE_DIR = path
+        config.CACHE_DIR = path  # type: ignore[attr-defined]
         os.environ["NUMBA_CACHE_DIR"] = path
         if all(numba_can_cache(f) for f in files):
             return True

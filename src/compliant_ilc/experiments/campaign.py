@@ -656,7 +656,22 @@ class _QuietDistributed:
         return False
 
 
-def _run(study, specs, skipped, out, csv_path, meta_path, t0, scheduler, jobs, resume, stream, quiet, plots):
+def _run(
+    study: Study,
+    specs: list[CampaignRun],
+    skipped: list[str],
+    out: str,
+    csv_path: str,
+    meta_path: str,
+    t0: float,
+    scheduler: str | None,
+    jobs: int | None,
+    resume: bool,
+    stream,
+    quiet: bool,
+    plots: bool,
+) -> CampaignResult:
+    """The campaign after its plan: connect, lock ``out``, run what is not done yet, write the results."""
     client = _connect(scheduler) if scheduler is not None else None
     try:
         with DirectoryLock(out):
