@@ -130,3 +130,17 @@ def test_classic_options_are_checked():
         ci.swing_up(2, method="p-type", kd=1.0)
     with pytest.raises(ValueError, match="Nyquist"):
         ci.swing_up(2, method="p-type", q_filter=600.0, iterations=1)
+
+
+def test_a_lead_longer_than_the_trial_is_refused_by_the_learner():
+    """Shifting by more samples than the trial has made an array as long as the lead (1e9 samples
+    for a lead of 1e6 s): refused when the learner is built."""
+    from compliant_ilc.ilc.classic import ClassicLearner
+
+    K, dt = 11, 0.01
+    args = (_linear_arm(), [[1.0]], np.zeros((K, 3, 1)), dt, np.zeros((K, 1)))
+    with pytest.raises(ValueError, match="lead = 1e\\+06 s is longer than the trial"):
+        ClassicLearner(*args, ci.PTypeOptions(lead=1e6))
+    learner = ClassicLearner(*args, ci.PTypeOptions(lead=(K - 1) * dt))
+    x = np.arange(K, dtype=float)[:, None]
+    assert np.array_equal(learner._shifted(x), np.full((K, 1), K - 1.0))

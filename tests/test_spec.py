@@ -247,3 +247,13 @@ def test_a_laboratory_delay_longer_than_the_trial_is_refused():
         ci.SwingUpSpec.from_keywords(2, lab=ci.Lab(delay=1e9), tf=2.0)
     code, out, err = run_cli(["swingup", "--lab", "testbed", "--lab-scale", "delay=1e12", "--print-config"])
     assert code == 2 and err.count("\n") == 1 and "longer than the trial" in err
+
+
+def test_a_learning_lead_longer_than_the_trial_is_refused_before_any_work(tmp_path):
+    for method in ("p-type", "pd-type"):
+        with pytest.raises(ValueError, match="lead = 1e\\+06 s is longer than the trial \\(tf \\+ hold = 2.5 s\\)"):
+            ci.SwingUpSpec.from_keywords(2, method=method, lead=1e6, tf=2.0, hold=0.5)
+    ci.SwingUpSpec.from_keywords(2, method="p-type", lead=2.5, tf=2.0, hold=0.5)  # the whole trial is a lead
+    code, out, err = run_cli(["swingup", "--method", "p-type", "--lead", "1e6", "--out", str(tmp_path / "o")])
+    assert code == 2 and err.count("\n") == 1 and err.startswith("compliant-ilc: error: --lead = 1e+06 s"), err
+    assert not (tmp_path / "o").exists()

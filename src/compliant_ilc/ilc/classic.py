@@ -503,6 +503,8 @@ class ClassicLearner:
                 raise ValueError("the nominal decoupling matrix is singular at the straight configuration")
             self._Dinv = np.linalg.inv(Dbar)
             self._lead = int(round(options.lead / self.dt))
+            if self._lead >= K:
+                raise ValueError(f"lead = {options.lead:g} s is longer than the trial ({K} samples of {self.dt:g} s)")
         else:
             self._loop = SampledLoop(nominal, nominal, self.C, feedback, self.dt)
             self._yd_fb = self.yd
@@ -534,8 +536,8 @@ class ClassicLearner:
         return LiftedLoop(F, G, self.C)
 
     def _shifted(self, x: np.ndarray) -> np.ndarray:
-        """``x(t + delta)``, the last sample held beyond the end."""
-        d = self._lead
+        """``x(t + delta)``, the last sample held beyond the end (as many samples as ``x``)."""
+        d = min(self._lead, x.shape[0])
         if d == 0:
             return x
         return np.concatenate([x[d:], np.repeat(x[-1:], d, axis=0)])

@@ -411,6 +411,7 @@ class SwingUpSpec:
         set_("noise", finite_float("noise", self.noise, nonnegative=True))
         set_("lab", as_lab(self.lab))
         self._check_lab()
+        self._check_lead()
         if self.feedback.mode is None:
             mode = "measured" if self.lab is not None and not self.lab.ideal else "model"
             set_("feedback", dataclasses.replace(self.feedback, mode=mode))
@@ -458,6 +459,13 @@ class SwingUpSpec:
         object.__setattr__(
             self, "output", tuple(float(x) for x in w) if w.ndim == 1 else tuple(tuple(map(float, r)) for r in w)
         )
+
+    def _check_lead(self) -> None:
+        """A learning-step lead (p-type, pd-type) no longer than the trial it shifts the error within."""
+        lead = getattr(self.learning.law_options(), "lead", None)
+        duration = self.task.tf + self.task.hold
+        if lead is not None and lead > duration:
+            raise ValueError(f"lead = {lead:g} s is longer than the trial (tf + hold = {duration:g} s)")
 
     def _check_lab(self) -> None:
         lab, arm, dt = self.lab, self.arm, self.task.dt
