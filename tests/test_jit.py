@@ -1,9 +1,12 @@
 """Where the compiled kernels are cached when numba's own locations cannot be written."""
 
+import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -91,3 +94,70 @@ def test_a_run_without_a_writable_package_or_home_compiles_into_the_temporary_ca
     p = subprocess.run(argv, capture_output=True, text=True, env=env)
     assert p.returncode in (0, 1) and "Traceback" not in p.stderr, p.stderr
     assert any(f.endswith(".nbi") for _, _, fs in os.walk(tmp) for f in fs)
+
+
+# ---------------------------------------------------------------------------------------------
+# Ctrl-C while the kernels compile
+
+_INTERRUPTED_COMPILE = """
+import sys
+from numba.core.registry import cpu_target
+
+engine = cpu_target.target_context.codegen()._engine._ee
+notify, calls = engine._object_cache_notify, []
+
+
+def interrupted(module, buf):  # Ctrl-C arriving while LLVM hands numba the object code
+    calls.append(module.name)
+    if len(calls) == {n}:
+        raise KeyboardInterrupt
+    return notify(module, buf)
+
+
+engine._object_cache_notify = interrupted
+from compliant_ilc.cli import main
+
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _swingup_argv(out):
+    return ["swingup", "--tf", "1", "--iterations", "2", "--settle", "0", "--no-plots", "--quiet", "--out", str(out)]
+
+
+def _ends_as_an_interrupt(p, out):
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 130 and len(lines) == 1 and lines[0].startswith("compliant-ilc: interrupted"), p.stderr
+    summary = out / "summary.json"
+    if summary.exists():  # interrupted after the first trials: the record says so
+        assert json.loads(summary.read_text())["interrupted"] is True
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_an_interrupt_swallowed_in_a_compilation_callback_ends_as_an_interrupt(tmp_path, n):
+    """The KeyboardInterrupt raised in numba's object-code callback (which ctypes swallows, and
+    after which numba failed with "no compiled object yet") ends the command as Ctrl-C does."""
+    env = dict(os.environ, PYTHONPATH=SRC, NUMBA_CACHE_DIR=str(tmp_path / "cache"), MPLBACKEND="Agg")
+    code = _INTERRUPTED_COMPILE.replace("{n}", str(n))
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, "-c", code, *_swingup_argv(out)], capture_output=True, text=True, env=env)
+    _ends_as_an_interrupt(p, out)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX signals")
+def test_ctrl_c_while_the_kernels_compile_ends_as_an_interrupt(tmp_path):
+    """SIGINT at several moments of a first run on an empty cache (the imports, then compiling)."""
+    for delay in (1.0, 2.0, 3.0, 4.5, 6.0, 8.0):
+        env = dict(os.environ, PYTHONPATH=SRC, NUMBA_CACHE_DIR=str(tmp_path / f"cache{delay}"), MPLBACKEND="Agg")
+        out = tmp_path / f"run{delay}"
+        argv = [sys.executable, "-m", "compliant_ilc", *_swingup_argv(out)]
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            time.sleep(delay)
+            proc.send_signal(signal.SIGINT)
+            stdout, stderr = proc.communicate(timeout=300)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        _ends_as_an_interrupt(subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), out)

@@ -8,6 +8,15 @@ package's files (an installation that its user cannot write, with a read-only ``
 points numba at ``compliant-ilc-numba-USER`` under :func:`tempfile.gettempdir` (created for this
 user only), and when even that cannot be had, the kernels are compiled without an on-disk cache
 (compiled again in every process) and one line says so on stderr.
+
+Ctrl-C while numba compiles: the interrupt can arrive while LLVM is calling back into Python
+(numba's hook that receives the compiled object code), where the ``KeyboardInterrupt`` is
+swallowed (``sys.unraisablehook`` prints it) and the compilation goes on without its object
+code, to fail later with numba's ``RuntimeError: no compiled object yet``. :class:`_CompileInterrupts`
+keeps such an interrupt, silently, and raises it as a ``KeyboardInterrupt`` at the next of numba's
+``numba:compile`` events: the end of the compilation it arrived in, before numba saves the result
+to its cache (or the start of the first one, when it arrived in numba's own set-up). An
+interrupt while compiling ends as any other does.
 """
 
 from __future__ import annotations
@@ -17,8 +26,12 @@ import os
 import stat
 import sys
 import tempfile
+from collections.abc import Callable
+from typing import Any
 
-__all__ = ["cache_kernels"]
+from numba.core import event
+
+__all__ = ["cache_kernels", "guard_compilation"]
 
 # a file of each directory that holds compiled kernels (numba's in-tree cache is per directory)
 _KERNEL_FILES = (("model", "kernels.py"), ("ilc", "classic.py"), ("simulate", "kernels.py"))
@@ -75,11 +88,60 @@ def _private_directory() -> str | None:
     return path
 
 
+class _CompileInterrupts(event.Listener):
+    """Interrupts swallowed in numba's callbacks, raised when a compilation starts or ends.
+
+    Its :meth:`unraisable` (``sys.unraisablehook``) keeps a ``KeyboardInterrupt`` that arrived in
+    a callback of llvmlite or numba (where it could not be raised) instead of printing it; the
+    next ``numba:compile`` event (the start or the end of a compilation: the end of the one it
+    arrived in, or the start of the one after numba's own set-up) raises it as a
+    ``KeyboardInterrupt``. Anything else goes to the hook that was there before.
+    """
+
+    def __init__(self, hook: Callable[[Any], object]) -> None:
+        self.pending = False
+        self._hook = hook
+
+    def unraisable(self, info) -> None:
+        """``sys.unraisablehook``: keep a KeyboardInterrupt of numba's callbacks, pass the rest on."""
+        where = getattr(info.object, "__module__", None) or ""
+        if (
+            info.exc_type is not None
+            and issubclass(info.exc_type, KeyboardInterrupt)
+            and where.split(".")[0] in ("llvmlite", "numba")
+        ):
+            self.pending = True
+            return
+        self._hook(info)
+
+    def _raise_pending(self) -> None:
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+    def on_start(self, ev) -> None:
+        self._raise_pending()
+
+    def on_end(self, ev) -> None:
+        self._raise_pending()
+
+
+@functools.cache
+def guard_compilation() -> _CompileInterrupts:
+    """Install :class:`_CompileInterrupts` on numba's ``numba:compile`` events and as
+    ``sys.unraisablehook`` (once per process)."""
+    listener = _CompileInterrupts(sys.unraisablehook)
+    sys.unraisablehook = listener.unraisable
+    event.register("numba:compile", listener)
+    return listener
+
+
 @functools.cache
 def cache_kernels() -> bool:
     """The ``cache`` option of the kernels' ``numba.njit``: True with a writable cache directory.
 
-    Called when the kernel modules are imported, before their functions are decorated. When
+    Called when the kernel modules are imported, before their functions are decorated (and
+    installs :func:`guard_compilation` for their compilations). When
     numba's own locations cannot be written, ``NUMBA_CACHE_DIR`` (numba's setting and the
     environment, so that worker processes inherit it) is set to a private directory under the
     temporary directory; when that cannot be had either, returns False after one line on stderr.
@@ -89,6 +151,7 @@ def cache_kernels() -> bool:
     bool
         Whether numba can keep the compiled kernels on disk.
     """
+    guard_compilation()
     files = _kernel_files()
     if all(numba_can_cache(f) for f in files):
         return True
