@@ -667,3 +667,56 @@ def test_a_json_name_too_long_for_its_temporary_file_is_refused_before_the_run(t
         ["swingup", "--tf", "1", "--iterations", "1", "--out", str(tmp_path / "o"), "--json", str(tmp_path / name)]
     )
     assert code == 2 and "--json" in one_error_line(err) and not (tmp_path / "o").exists()
+
+
+# ----------------------------------------------------------------------------- the trial log
+def test_the_trial_log_grows_by_appending_and_the_summary_is_not_rewritten_every_trial(tmp_path, monkeypatch):
+    from compliant_ilc.ilc import store
+
+    monkeypatch.setattr(store, "_DATA_SPACING", 1e9)  # as for a long run, where a rewrite costs more than a trial
+    summaries = []
+    real = store.atomic_json
+    monkeypatch.setattr(store, "atomic_json", lambda path, *a, **k: (summaries.append(path), real(path, *a, **k))[1])
+    logs = []
+    with RunDirectory(tmp_path / "run") as rd:
+
+        def on_trial(run):
+            rd.checkpoint(run)
+            if run.done:
+                logs.append((tmp_path / "run" / store.TRIAL_LOG).read_bytes())
+
+        res = ci.swing_up(2, tf=1.0, iterations=8, settle=0.0, on_trial=on_trial)
+        rd.write(res, plots=False)
+    grown = [b[len(a) :].count(b"\n") for a, b in zip(logs, logs[1:]) if b.startswith(a)]
+    assert len(grown) == len(logs) - 1 and sum(grown) == 7 and logs[0].count(b"\n") == 1  # appended, a line a trial
+    # before the first trial, after the last and at the end; not after each of the 8
+    assert len([p for p in summaries if p.endswith("summary.json")]) <= 4
+    log = store.read_trial_log(tmp_path / "run")
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [e["iteration"] for e in log] == list(range(1, 9)) and [e["rms"] for e in log] == summary["rms"]
+    assert {e["run_id"] for e in log} == {summary["run_id"]}
+
+
+def test_a_torn_last_log_line_is_not_read_and_a_damaged_one_before_it_is_refused(tmp_path):
+    from compliant_ilc.ilc import store
+
+    with RunDirectory(tmp_path / "run") as rd:
+        with pytest.raises(ci.LearningInterrupted):
+            ci.swing_up(2, tf=1.0, iterations=4, settle=0.0, on_trial=rd.checkpoint, progress=interrupt_at(4))
+    path = tmp_path / "run" / store.TRIAL_LOG
+    good = path.read_bytes()
+    assert len(store.read_trial_log(path)) == 3
+    line = good.splitlines(keepends=True)[-1]
+    for torn in (line[: len(line) // 2], line[:-1], line.replace(b'"rms":', b'"rms":1')):  # cut; no end; changed
+        path.write_bytes(good + torn)
+        assert [e["iteration"] for e in store.read_trial_log(path)] == [1, 2, 3]
+    path.write_bytes(good.replace(b'"iteration":2,', b'"iteration":2,"x":0,', 1))
+    with pytest.raises(ValueError, match="line 2 is damaged"):
+        store.read_trial_log(path)
+    path.write_bytes(good + line[: len(line) // 2])  # a crash mid-append: resumed from the checkpoint's trials
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        run = rd.load()
+        assert [e["iteration"] for e in store.read_trial_log(path)] == list(range(1, len(run.rms) + 1))
+        res = ci.resume_learning(run, on_trial=rd.checkpoint)
+    log = store.read_trial_log(path)
+    assert [e["iteration"] for e in log] == [1, 2, 3, 4] and [e["rms"] for e in log] == [float(r) for r in res.rms]

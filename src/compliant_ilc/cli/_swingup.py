@@ -30,9 +30,10 @@ def _swingup_parser(sub):
         "swingup",
         help="learn a swing-up and report the learning table",
         description="Learn the swing-up of a compliant arm by iterative learning control. The run "
-        "directory (--out) is locked while the run writes there; the record (summary.json, "
-        "data.npz) and a checkpoint are updated after every trial, so an interrupted run "
-        "can be continued with --resume DIR.",
+        "directory (--out) is locked while the run writes there; every finished trial is appended "
+        "to trials.jsonl and the checkpoint is updated after it, so an interrupted run can be "
+        "continued with --resume DIR; the record (summary.json, data.npz) is rewritten as often "
+        "as costs at most a tenth of the run, and always at the end.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -594,7 +594,7 @@ def run_campaign(
         Keep the rows already in ``out/runs.csv`` (same study) and run only the others.
     scheduler : str, optional
         Address of a Dask scheduler (``tcp://host:8786``): run there instead of locally. One that
-        does not answer as a Dask scheduler within :data:`CONNECT_TIMEOUT` is refused.
+        does not answer as a Dask scheduler within ``CONNECT_TIMEOUT`` (10 s) is refused.
     stream : file, optional
         Progress lines (rows done / total, ETA); default none.
     quiet : bool
@@ -611,7 +611,7 @@ def run_campaign(
         On Ctrl-C, after the finished rows were written.
     SchedulerLost
         When the Dask scheduler goes away mid-campaign and does not come back within
-        :data:`CONNECT_TIMEOUT`, after the finished rows were written.
+        ``CONNECT_TIMEOUT`` (10 s), after the finished rows were written.
     """
     t0 = time.perf_counter()
     if not isinstance(study, Study):

@@ -11,20 +11,27 @@ run there is refused with the holder's pid and command), and writes
   after the last finished trial (its progress, the learner's and the plant's state), its kept
   trials one file each. Arrays and JSON only, no pickles: :meth:`RunDirectory.load` rebuilds the
   run from its spec and sets that state back, and runs no code from the files, whoever wrote them;
+- ``trials.jsonl``: the run's trials, appended one line each as it finishes (flushed and synced
+  to disk): its ``iteration``, ``rms``, ``rms_hold``, ``max_u``, ``fb_share``, ``saturation``,
+  the ``run_id`` and a CRC-32 of the line (``crc``); :func:`read_trial_log` reads it;
 - the figures (``rms.png``, ``tracking.png``, ``joints.png``, ``input.png``).
 
-Every file goes to a temporary name in the directory and is renamed over the old one, so
-each is always complete. During a run the checkpoint and ``summary.json`` are rewritten after
-every trial; ``data.npz``, which grows with the kept trials, after a trial when the time since
-its last writing is at least ten times what that writing took (so it costs at most about a
-tenth of the run), and always at the end and on an interrupt. Both carry the run's ``run_id``
-and iteration count (``iterations``), so a reader can tell which run and trial they are of.
+Every other file goes to a temporary name in the directory and is renamed over the old one, so
+each is always complete. During a run the checkpoint is rewritten after every trial;
+``summary.json`` and ``data.npz``, which grow with the iterations and the kept trials, after a
+trial when the time since their last writing is at least ten times what that writing took (so
+each costs at most about a tenth of the run; with fast trials that is every trial for the first
+few hundred), and always at the end and on an interrupt. Both carry the run's ``run_id`` and
+iteration count (``iterations``), so a reader can tell which run and trial they are of; the log
+has every finished trial at once. A line that a crash cut off (the log's last, without its end
+of line, or not matching its CRC) is not read; a damaged line before the last is refused.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import shutil
@@ -32,6 +39,7 @@ import tempfile
 import time
 import uuid
 import warnings
+import zlib
 from collections.abc import Callable
 
 import numpy as np
@@ -52,7 +60,7 @@ from .base import Resumable
 from .result import LearningResult
 from .run import LearningRun
 
-__all__ = ["CHECKPOINT", "RunDirectory"]
+__all__ = ["CHECKPOINT", "TRIAL_LOG", "RunDirectory", "read_trial_log"]
 
 #: File name of the checkpoint in a run directory, and the folder of its trials.
 CHECKPOINT = "checkpoint.npz"
@@ -62,7 +70,9 @@ _PICKLED = "checkpoint.pkl"
 _FORMAT = 2
 #: ``data.npz`` is rewritten after a trial once this many times its last writing time has passed.
 _DATA_SPACING = 10.0
-_RECORD_FILES = ("config.json", "summary.json", "data.npz", CHECKPOINT, _PICKLED)
+#: The append-only log of a run's trials, one JSON line per finished trial.
+TRIAL_LOG = "trials.jsonl"
+_RECORD_FILES = ("config.json", "summary.json", "data.npz", TRIAL_LOG, CHECKPOINT, _PICKLED)
 
 
 class RunDirectory:
@@ -96,6 +106,9 @@ class RunDirectory:
         self._trial_files: set[str] = set()
         self._data_at = -1e9
         self._data_cost = 0.0
+        self._summary_at = -1e9
+        self._summary_cost = 0.0
+        self._logged = 0  # trials in the log
         self._config_text: str | None = None  # config.json as last written (a resumed run may extend it)
         if not self.resume:
             self._clear()
@@ -154,15 +167,39 @@ class RunDirectory:
                 with contextlib.suppress(OSError):
                     os.unlink(os.path.join(tdir, name))
             self._trial_files &= set(names)
-            due = time.perf_counter() - self._data_at >= _DATA_SPACING * self._data_cost
-            self._write(run.result(), plots=False, data=due or run.finished)
+            self._append_log(run)
+            now = time.perf_counter()
+            data = run.finished or now - self._data_at >= _DATA_SPACING * self._data_cost
+            summary = run.finished or now - self._summary_at >= _DATA_SPACING * self._summary_cost
+            if data or summary:
+                self._write(run.result(), plots=False, data=data, summary=summary)
+
+    def _append_log(self, run: LearningRun) -> None:
+        """Append the trials finished since the last call to ``trials.jsonl``, synced to disk."""
+        n = len(run.rms)
+        if n < self._logged:  # a run that started again: the log restarts with it
+            self._logged = 0
+        if n == self._logged:
+            return
+        mode = "a" if self._logged else "w"
+        with open(self.file(TRIAL_LOG), mode, encoding="utf-8") as f:
+            for i in range(self._logged, n):
+                f.write(_log_line(run, i, self.run_id))
+            f.flush()
+            os.fsync(f.fileno())
+        self._logged = n
+
+    def _rewrite_log(self, run: LearningRun) -> None:
+        """``trials.jsonl`` of ``run`` as a whole, written atomically (a resumed run's log)."""
+        atomic_write(self.file(TRIAL_LOG), "".join(_log_line(run, i, self.run_id) for i in range(len(run.rms))))
+        self._logged = len(run.rms)
 
     def write(self, res: LearningResult, *, plots: bool = True) -> list[str]:
         """Write the record of ``res`` (and its figures); returns the names of the files written."""
         with deferred_interrupt():
             return self._write(res, plots=plots)
 
-    def _write(self, res: LearningResult, *, plots: bool, data: bool = True) -> list[str]:
+    def _write(self, res: LearningResult, *, plots: bool, data: bool = True, summary: bool = True) -> list[str]:
         written = []
         text = json_text(res.config)
         if text != self._config_text or not os.path.exists(self.file("config.json")):
@@ -175,10 +212,14 @@ class RunDirectory:
             self._data_at = time.perf_counter()
             self._data_cost = self._data_at - t0
             written.append("data.npz")
-        summary = res.to_dict()
-        summary["run_id"] = self.run_id
-        atomic_json(self.file("summary.json"), summary)
-        written.append("summary.json")
+        if summary:
+            t0 = time.perf_counter()
+            doc = res.to_dict()
+            doc["run_id"] = self.run_id
+            atomic_json(self.file("summary.json"), doc)
+            self._summary_at = time.perf_counter()
+            self._summary_cost = self._summary_at - t0
+            written.append("summary.json")
         if plots and res.trials:
             written += self._figures(res)
         return written
@@ -277,6 +318,7 @@ class RunDirectory:
             )
         self._trial_files = set(doc["trial_files"])
         self.run_id = doc["run_id"]
+        self._rewrite_log(run)  # the checkpoint's trials: a line cut off by a crash, or after it, goes
         return run
 
     def _read_checkpoint(self, where: str) -> tuple[dict, dict, dict]:
@@ -338,6 +380,86 @@ _DOC_KEYS = (
     "trial_files",
 )
 _TRIAL_NAME = re.compile(r"trial-\d{5,}\.npz")
+
+
+def _crc(fields: dict) -> str:
+    return f"{zlib.crc32(json.dumps(fields, sort_keys=True, separators=(',', ':')).encode()):08x}"
+
+
+def _log_line(run: LearningRun, i: int, run_id: str) -> str:
+    """The log line of the run's trial ``i + 1`` (its per-iteration records), ending with its CRC-32."""
+
+    def num(values, i):
+        if i >= len(values):
+            return None
+        v = float(values[i])
+        return v if math.isfinite(v) else None
+
+    fields = dict(
+        run_id=run_id,
+        iteration=i + 1,
+        rms=num(run.rms, i),
+        rms_hold=num(run.rms_hold, i),
+        max_u=num(run.max_u, i),
+        fb_share=num(run.share, i),
+        saturation=num(run.saturation, i),
+    )
+    return json.dumps(dict(fields, crc=_crc(fields)), separators=(",", ":")) + "\n"
+
+
+def read_trial_log(path: str | os.PathLike) -> list[dict]:
+    """The trials of a run directory's ``trials.jsonl``, one dict per finished trial, in order.
+
+    A last line that a crash cut off (no end of line, not JSON, or its CRC-32 does not match) is
+    left out; the ``crc`` field is removed from the lines returned.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The log file, or the run directory that holds it.
+
+    Returns
+    -------
+    list of dict
+        ``run_id``, ``iteration``, ``rms``, ``rms_hold``, ``max_u``, ``fb_share`` and
+        ``saturation`` of each trial (None where a value is not finite or not recorded).
+
+    Raises
+    ------
+    ValueError
+        When a line before the last is damaged (naming it), or the iterations are not 1, 2, ...
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        path = os.path.join(path, TRIAL_LOG)
+    with open(path, "rb") as f:
+        data = f.read()
+    lines = data.split(b"\n")
+    complete, rest = lines[:-1], lines[-1]  # rest: a last line without its end of line
+    out: list[dict] = []
+    for number, raw in enumerate(complete, start=1):
+        entry = _log_entry(raw)
+        if entry is None:
+            if number == len(complete) and not rest:
+                break  # the last line, torn by a crash
+            raise ValueError(f"{path!r}: line {number} is damaged (not a trial record of this package)")
+        if entry["iteration"] != len(out) + 1:
+            raise ValueError(f"{path!r}: line {number} is of iteration {entry['iteration']}, expected {len(out) + 1}")
+        out.append(entry)
+    return out
+
+
+def _log_entry(raw: bytes) -> dict | None:
+    try:
+        entry = json.loads(raw)
+    except ValueError:
+        return None
+    if not isinstance(entry, dict) or not isinstance(entry.get("crc"), str):
+        return None
+    crc = entry.pop("crc")
+    if crc != _crc(entry) or not isinstance(entry.get("iteration"), int):
+        return None
+    return entry
 
 
 def _resumable(obj, what: str) -> tuple[dict, dict]:
