@@ -378,6 +378,7 @@ def _one_method_study(tmp_path):
         (b"HTTP/1.1 400 Bad Request\r\n\r\n", "is not a Dask scheduler"),  # a frame of 3.5 EiB if believed
         (b"\xff" * 64, "is not a Dask scheduler"),
     ],
+    ids=["silent", "http", "binary"],
 )
 def test_a_listener_that_is_not_a_dask_scheduler_is_refused_within_the_connect_timeout(
     tmp_path, monkeypatch, answer, word
@@ -450,7 +451,7 @@ def test_a_scheduler_killed_mid_campaign_keeps_the_rows_and_says_how_to_resume(t
 
         killer = threading.Thread(target=kill_after_two_rows, daemon=True)
         killer.start()
-        cases = "".join(f'[[cases]]\nname = "c{i}"\ncategory = "noise"\nnoise = {i + 1}e-4\n' for i in range(12))
+        cases = "".join(f'[[cases]]\nname = "c{i}"\ncategory = "noise"\nnoise = {i + 1}e-4\n' for i in range(30))
         f = tmp_path / "s.toml"
         f.write_text(
             'name = "many"\nmethods = ["pd-type"]\ndraws = 1\n'
@@ -470,6 +471,6 @@ def test_a_scheduler_killed_mid_campaign_keeps_the_rows_and_says_how_to_resume(t
     lines = err.getvalue().strip().splitlines()
     assert len(lines) == 1 and "lost the Dask scheduler" in lines[0] and "--resume" in lines[0], err.getvalue()
     rows = _csv(csv_path)
-    assert 2 <= len(rows) < 12 and f"after {len(rows)} of 12 runs" in lines[0]
+    assert 2 <= len(rows) < 30 and f"after {len(rows)} of 30 runs" in lines[0]
     assert cp.read_rows(str(csv_path))  # the kept rows read back for --resume
     print(f"scheduler lost: ended {waited:.1f} s after the start")
