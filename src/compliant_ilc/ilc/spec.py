@@ -411,7 +411,6 @@ class SwingUpSpec:
         set_("noise", finite_float("noise", self.noise, nonnegative=True))
         set_("lab", as_lab(self.lab))
         self._check_lab()
-        self._check_lead()
         if self.feedback.mode is None:
             mode = "measured" if self.lab is not None and not self.lab.ideal else "model"
             set_("feedback", dataclasses.replace(self.feedback, mode=mode))
@@ -421,6 +420,7 @@ class SwingUpSpec:
         self._check_identify()
         resolution = resolve(self)  # what "auto" stands for (TypeError for an option the chosen law lacks)
         object.__setattr__(self, "_resolution", resolution)
+        self._check_lead(resolution)
         if self.learning.ff_candidates is not None and resolution.fb_gains != "design":
             raise ValueError(
                 f"ff_gains: several triples (candidates of the learning check) need fb_gains='design', "
@@ -460,11 +460,12 @@ class SwingUpSpec:
             self, "output", tuple(float(x) for x in w) if w.ndim == 1 else tuple(tuple(map(float, r)) for r in w)
         )
 
-    def _check_lead(self) -> None:
-        """A learning-step lead (p-type, pd-type) no longer than the trial it shifts the error within."""
-        lead = getattr(self.learning.law_options(), "lead", None)
-        duration = self.task.tf + self.task.hold
-        if lead is not None and lead > duration:
+    def _check_lead(self, r: Resolution) -> None:
+        """A learning-step lead (p-type, pd-type) no longer than the trial it shifts the error within
+        (the law and the hold as ``"auto"`` resolves them)."""
+        lead = r.options.get("lead")  # given (checked by the law's options); the default is 0.01 s
+        duration = self.task.tf + r.hold
+        if isinstance(lead, float) and lead > duration:
             raise ValueError(f"lead = {lead:g} s is longer than the trial (tf + hold = {duration:g} s)")
 
     def _check_lab(self) -> None:
