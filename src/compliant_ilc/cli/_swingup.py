@@ -209,8 +209,7 @@ def _swingup_parser(sub):
         "--beta",
         type=_float("--beta"),
         default=None,
-        help="Proposition 1's bound on the stiffness change [N m/rad] that the designed feedback keeps "
-        "(default 2)",
+        help="Proposition 1's bound on the stiffness change [N m/rad] that the designed feedback keeps (default 2)",
     )
     p.add_argument(
         "--identify",
