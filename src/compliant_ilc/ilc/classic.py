@@ -46,6 +46,7 @@ import scipy.signal
 import scipy.sparse.linalg
 
 from .._checks import choice, finite_float, positive_int
+from .._jit import cache_kernels
 from ..model.kernels import decoupling_many, pack
 from ..model.params import ArmParams
 from ..simulate.record import Record, as_record
@@ -69,7 +70,7 @@ __all__ = [
     "zero_phase_lowpass",
 ]
 
-_JIT: dict[str, Any] = dict(cache=True, nogil=True)
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True)
 BASES = ("applied", "feedforward")
 
 
@@ -502,6 +503,8 @@ class ClassicLearner:
                 raise ValueError("the nominal decoupling matrix is singular at the straight configuration")
             self._Dinv = np.linalg.inv(Dbar)
             self._lead = int(round(options.lead / self.dt))
+            if self._lead >= K:
+                raise ValueError(f"lead = {options.lead:g} s is longer than the trial ({K} samples of {self.dt:g} s)")
         else:
             self._loop = SampledLoop(nominal, nominal, self.C, feedback, self.dt)
             self._yd_fb = self.yd
@@ -533,8 +536,8 @@ class ClassicLearner:
         return LiftedLoop(F, G, self.C)
 
     def _shifted(self, x: np.ndarray) -> np.ndarray:
-        """``x(t + delta)``, the last sample held beyond the end."""
-        d = self._lead
+        """``x(t + delta)``, the last sample held beyond the end (as many samples as ``x``)."""
+        d = min(self._lead, x.shape[0])
         if d == 0:
             return x
         return np.concatenate([x[d:], np.repeat(x[-1:], d, axis=0)])
