@@ -13,6 +13,7 @@ ORDER = [
     "_limits",
     "_progress",
     "_toml",
+    "_jit",
     "model",
     "system",
     "plots",
