@@ -82,7 +82,7 @@ class _Base:
     """Linearized lifted model around one recorded trial (the current best).
 
     ``lin`` is the linearization the normal equations were summed from; the step's refinement
-    (:meth:`NormOptimalLearner._refined`) multiplies by J and J^T through it.
+    (``NormOptimalLearner._refined``) multiplies by J and J^T through it.
     """
 
     u_ff: np.ndarray
@@ -160,7 +160,7 @@ class NormOptimalLearner:
     is the square of J's, then two steps of refinement with the residual of the least-squares
     problem itself, ``J^T (r + J theta)``, from the linearized loop: the corrected semi-normal
     equations of Bjorck, which give the step to the accuracy of a QR solution at the cost of
-    a trial's linear recursion; :meth:`_refined`). The ratio of the next trial's actual decrease
+    a trial's linear recursion; ``_refined``). The ratio of the next trial's actual decrease
     of the objective to the predicted one sets the next radius (a quarter of the step when the
     objective did not decrease, half of it below 0.25, doubled above 0.75 at the boundary). A
     step that does not decrease the objective is rejected: the next trial starts again from
@@ -458,7 +458,7 @@ class NormOptimalLearner:
         """Trust-region step: theta, predicted decrease of the objective, RMS of the step.
 
         More-Sorensen on the normal equations (:func:`.lifted._trust_step`), then the step at
-        its multiplier refined by the least-squares residual (:meth:`_refined`) and kept inside
+        its multiplier refined by the least-squares residual (``_refined``) and kept inside
         the radius.
         """
         theta = np.empty(base.g.shape[0])

@@ -153,7 +153,7 @@ class FeedbackSpec:
     bandwidth : float
         Measured-mode derivative filter corner [rad/s].
     beta : float
-        Proposition 1's bound on the stiffness change |S d tau_fb / d q| [N m/rad] that the
+        Proposition 1's bound on the stiffness change ``|S d tau_fb / d q|`` [N m/rad] that the
         design keeps (``gains="design"``; the paper's 2).
     """
 
@@ -511,7 +511,7 @@ class SwingUpSpec:
         )
 
     def resolved(self) -> SwingUpSpec:
-        """The spec with its ``"auto"`` law, feedback and identification resolved (:func:`~.defaults.resolve`).
+        """The spec with its ``"auto"`` fields resolved (:func:`~compliant_ilc.ilc.defaults.resolve`).
 
         What a run records as its ``config.json``: running it again gives the same run. Its
         :attr:`notes` are those of this spec.

@@ -4,7 +4,8 @@
   output error with multiple shooting; :func:`base_parameters`, :func:`prediction_error`;
 - ``logs``: robot logs (``.npz``, ``.csv``) as records, and arms from JSON files.
 
-The inputs to record for it are designed in ``compliant_ilc.analysis.design.excitation``;
+The inputs to record for it are designed in ``compliant_ilc.analysis.design.excitation``, and
+``excited`` records them on an arm and fits it (the identification phase of a run);
 the emulated experiments' use of it is ``compliant_ilc.experiments.identified_presets``.
 """
 
