@@ -13,7 +13,7 @@ configuration of the emulated experiments, from the spec alone and before any tr
   passes the emulated experiments of Sec. IV-B and the rows beyond Table I, where the designed
   output with the paper's law passes Table I's rows and few of the others (the reproduction's
   report, ``docs/reproduction``);
-- the hold (``hold="auto"``): the law's (:attr:`~compliant_ilc.ilc.base.Method.default_hold`:
+- the hold (``hold="auto"``): the law's (``Method.default_hold``:
   2 s for the norm-optimal method, which learns to stop there, else 0);
 - the first input (``initial_guess="auto"``): zero in the paper's simulations, the reference
   in its experiments (a laboratory or a nominal model that is not the plant);
@@ -27,7 +27,7 @@ configuration of the emulated experiments, from the spec alone and before any tr
   trials on the arm and a fit of the model to them before learning
   (:func:`~compliant_ilc.analysis.identification.excited.identify_by_excitation`); otherwise off.
 
-Each choice that ``"auto"`` made is one sentence of the run's report (:attr:`Resolution.notes`).
+Each choice that ``"auto"`` made is one sentence of the run's report (``Resolution.notes``).
 """
 
 from __future__ import annotations
