@@ -436,7 +436,17 @@ def test_a_nominal_far_outside_25_percent_is_refitted_and_swings_up(arm2):
     """Masses +60 %, springs +50 %: the first trial misses, the refit on it (noise-free) recovers the
     plant's base parameters, and the learner then converges as on an exact model."""
     bad = arm2.replace(masses=(0.88, 0.88), stiffness=(1.5, 1.5))
-    res = swing_up(arm2, output="tip", method="norm-optimal", hold=2.0, iterations=4, nominal=bad, warm_start=10)
+    res = swing_up(
+        arm2,
+        output="tip",
+        method="norm-optimal",
+        hold=2.0,
+        iterations=4,
+        nominal=bad,
+        warm_start=10,
+        fb_gains=(200.0, 40.0, 1.0),
+        identify="off",  # the refit, not the identification phase, finds the arm
+    )
     assert not res.diverged and all(tr.ok for tr in res.trials), res.stop_reason
     assert res.swung_up(rms_tol=1e-3), res.summary()
     assert res.rms[0] > 0.1 and res.model_estimates[0]["accepted"]

@@ -108,7 +108,7 @@ def test_experiment_row_swings_up_with_designed_gains():
     # the 16 deg, 5 s row without the testbed's servo, delay and friction (with them it tracks to
     # 7.3e-3 rad but drifts 0.19 rad in the settle)
     sc = next(s for s in scenarios() if s.name == "fig4/exp-0.35kg-16deg/ours-output")
-    assert sc.kwargs["fb_gains"] == "design" and sc.kwargs["lab"] == "testbed"
+    assert sc.spec().resolved().feedback.gains == "design" and sc.kwargs["lab"] == "testbed"
     sc = dataclasses.replace(sc, kwargs={k: v for k, v in sc.kwargs.items() if k != "lab"})
     r = run_scenario(sc)
     assert r["swung_up"], r["stop_reason"]
@@ -257,7 +257,7 @@ def test_designed_output_is_chosen_by_a_learning_check():
     import compliant_ilc as ci
     from compliant_ilc.analysis.design.feedback import alpha_candidates
 
-    r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3)
+    r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3, method="paper")
     d = r.design["fb_design"]
     alphas = alpha_candidates(ArmParams.paper(2))
     assert [c["alpha"] for c in d["check"]] == pytest.approx(alphas) and len(alphas) == 3
@@ -269,7 +269,7 @@ def test_designed_output_is_chosen_by_a_learning_check():
     assert r.design["weights"][0][1] == pytest.approx(best["alpha"])
     assert any(x.startswith("Output chosen by a learning check") for x in r.diagnostics)
     # a fixed output has no check
-    fixed = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=1)
+    fixed = ci.swing_up(2, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=1, method="paper")
     assert fixed.design["fb_design"]["check"] == [] and fixed.design["weights"][0][1] == pytest.approx(0.3)
 
 
