@@ -14,7 +14,6 @@ the learner does not know; :func:`identification_section` writes the result as a
 from __future__ import annotations
 
 import math
-import time
 
 from ..analysis.identification.excited import identify_by_excitation
 from ..model.params import ArmParams
@@ -60,7 +59,6 @@ def identified_arm(
         (per joint), ``residual_rms`` [rad], ``seconds`` (the recordings' and the fit's), ``recordings``,
         ``duration`` [s].
     """
-    t0 = time.perf_counter()
     found = identify_by_excitation(
         plant,
         plant.linearized_springs(),
@@ -71,7 +69,7 @@ def identified_arm(
         max_angle=max_angle,
         guess_deg=guess_deg,
     )
-    digest = preset_digest(plant, dict(found.to_dict(), seconds=time.perf_counter() - t0))
+    digest = preset_digest(plant, found.to_dict())
     return found.arm, digest
 
 

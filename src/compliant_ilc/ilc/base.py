@@ -211,6 +211,11 @@ class Method:
     model_based: bool = False
     default_hold: float = 0.0
 
+    @property
+    def option_names(self) -> frozenset[str]:
+        """The names of its options (the fields of :attr:`options`)."""
+        return frozenset(f.name for f in dataclasses.fields(self.options))
+
 
 _REGISTRY: dict[str, Method] = {}
 

@@ -32,7 +32,6 @@ Each choice that ``"auto"`` made is one sentence of the run's report (``Resoluti
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -154,15 +153,14 @@ def _moving_end(spec: SwingUpSpec) -> str:
     return f"perfect tracking of the designed output {describe_output(C)} over t_f = {tf:g} s {state}"
 
 
-def _method(spec: SwingUpSpec, notes: list[str], check_rest: bool) -> tuple[str, str | tuple]:
-    """The law and the output (``check_rest``: the ideal-tracking check of the designed output)."""
+def _method(spec: SwingUpSpec, differs: str, notes: list[str], check_rest: bool) -> tuple[str, str | tuple]:
+    """The law and the output (``differs``: :func:`_differs`; ``check_rest``: the ideal-tracking check)."""
     if spec.learning.method != AUTO:
         return spec.learning.method, spec.output
     if is_auto(spec.output):
-        differs = _differs(spec)
         given = set(spec.learning.options)
-        papers = sorted(given - {f.name for f in _fields(get_method("norm-optimal").options)})
-        tips = sorted(given - {f.name for f in _fields(get_method("paper").options)})
+        papers = sorted(given - get_method("norm-optimal").option_names)
+        tips = sorted(given - get_method("paper").option_names)
         if papers:
             notes.append(
                 f"Method paper (method auto): the options given ({', '.join(papers)}) are not the norm-optimal "
@@ -230,10 +228,10 @@ def resolve(spec: SwingUpSpec, *, check_rest: bool = False) -> Resolution:
     """
     notes: list[str] = []
     learning, fb = spec.learning, spec.feedback
-    method, output = _method(spec, notes, check_rest)
+    differs = _differs(spec)
+    method, output = _method(spec, differs, notes, check_rest)
     law = get_method(method)
     options = dict(learning.options)
-    differs = _differs(spec)
     hold = spec.task.hold
     if is_auto(hold):
         hold = law.default_hold
@@ -251,7 +249,7 @@ def resolve(spec: SwingUpSpec, *, check_rest: bool = False) -> Resolution:
         if differs:
             gains = "design"
             text = f"Feedback designed on the sampled closed loop (fb_gains auto), since {differs}"
-            if "ff_gains" in {f.name for f in _fields(law.options)} and "ff_gains" not in options:
+            if "ff_gains" in law.option_names and "ff_gains" not in options:
                 default = law.options().ff_gains
                 options["ff_gains"] = ff_choices(default)
                 text += "; a learning check chooses the feedforward gains among " + ", ".join(
@@ -284,13 +282,9 @@ def resolve(spec: SwingUpSpec, *, check_rest: bool = False) -> Resolution:
     )
 
 
-def _fields(cls) -> tuple:
-    return dataclasses.fields(cls)
-
-
 def _check_options(method: str, options: dict[str, Any]) -> None:
     """The options given with ``method="auto"`` against the law it chose (the first of several ff_gains)."""
-    known = {f.name for f in _fields(get_method(method).options)}
+    known = get_method(method).option_names
     for k in options:
         if k not in known:
             raise TypeError(

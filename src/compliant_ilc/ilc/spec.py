@@ -34,7 +34,7 @@ from ..system.feedback import FEEDBACK_MODES, Feedback
 from ..system.lab import Lab, as_lab
 from ..system.output import output_matrix
 from .base import Method, _jsonable, get_method, method_names, method_options
-from .defaults import Resolution, resolve
+from .defaults import Resolution, is_auto, resolve
 from .guesses import INITIAL_GUESSES
 from .run import KEEP_TRIALS
 
@@ -222,7 +222,7 @@ class LearningSpec:
         object.__setattr__(self, "options", options)
         candidates = self.ff_candidates
         if law is None:  # the spec checks the options against the law "auto" chooses
-            known = {f.name for m in method_names() for f in dataclasses.fields(get_method(m).options)}
+            known = frozenset().union(*(get_method(m).option_names for m in method_names()))
             for k in options:
                 if k not in known:
                     raise TypeError(f"{k!r} is not an option of any learning method (method 'auto')")
@@ -505,8 +505,8 @@ class SwingUpSpec:
         return (
             self.learning.method != "auto"
             and self.learning.initial_guess != "auto"
-            and not isinstance(self.task.hold, str)
-            and not (isinstance(self.feedback.gains, str) and self.feedback.gains == "auto")
+            and not is_auto(self.task.hold)
+            and not is_auto(self.feedback.gains)
             and self.identify != "auto"
         )
 
