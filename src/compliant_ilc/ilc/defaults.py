@@ -118,8 +118,9 @@ def _differs(spec: SwingUpSpec) -> str:
 #: The sample time of the ideal-tracking check of :func:`_moving_end` [s] (its end state agrees with
 #: 1 ms to 1e-4 on the paper's arm) and the end state it calls at rest (:meth:`LearningResult.swung_up`'s).
 _REST_DT, _REST_Q, _REST_QD = 0.01, 0.05, 0.1
-#: Transitions longer than this [s] are not checked (the reference's accelerations fall as 1/t_f^2).
-_REST_TF = 30.0
+#: Transitions longer than this [s] are not checked: the reference's accelerations fall as 1/t_f^2,
+#: and on the paper's arm perfect tracking already ends at 0.022 rad/s for t_f = 5 s (0.1 is the bound).
+_REST_TF = 10.0
 
 
 def _moving_end(spec: SwingUpSpec) -> str:
