@@ -213,7 +213,7 @@ class Method:
 
     @property
     def option_names(self) -> frozenset[str]:
-        """The names of its options (the fields of :attr:`options`)."""
+        """The names of its options (the fields of its ``options`` class)."""
         return frozenset(f.name for f in dataclasses.fields(self.options))
 
 
