@@ -161,3 +161,57 @@ def test_ctrl_c_while_the_kernels_compile_ends_as_an_interrupt(tmp_path):
             if proc.poll() is None:
                 proc.kill()
         _ends_as_an_interrupt(subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr), out)
+
+
+def _fresh_kernel():
+    """A numba function compiled on its first call (no cache): one real ``numba:compile``."""
+    import numba
+
+    @numba.njit(cache=False)
+    def add_one(x):
+        return x + 1.0
+
+    return add_one
+
+
+def test_the_compile_watch_announces_a_compilation_once_and_times_it():
+    from compliant_ilc._jit import compile_watch
+
+    watch = compile_watch()
+    seconds, count = watch.seconds, watch.count
+    notices = []
+    watch.announce(lambda: notices.append("start"))
+    kernel = _fresh_kernel()
+    assert kernel(1.0) == 2.0
+    assert notices == ["start"]
+    assert watch.count == count + 1
+    assert watch.seconds > seconds
+    kernel(2.0)  # compiled already: no event
+    _fresh_kernel()(3.0)  # a second compilation: the notice was used up
+    assert notices == ["start"]
+    assert watch.count == count + 2
+
+
+def test_the_swingup_progress_names_a_compiling_step_and_its_compile_time():
+    import io
+
+    from compliant_ilc.cli._common import _Progress
+
+    err = io.StringIO()
+    progress = _Progress(err, quiet=False)
+    progress.phase("designing a minimum-phase output")
+    _fresh_kernel()(1.0)
+    progress.expect_compile("the first trial")  # no compilation follows: nothing said
+    progress.done()
+    lines = err.getvalue().splitlines()
+    assert lines[0] == "designing a minimum-phase output"
+    assert lines[1].startswith("compiling kernels for this machine")
+    assert lines[2].startswith("compiling took ") and "(1 kernel;" in lines[2]
+    assert len(lines) == 3
+
+    quiet = io.StringIO()
+    progress = _Progress(quiet, quiet=True)
+    progress.phase("designing")
+    _fresh_kernel()(1.0)
+    progress.done()
+    assert quiet.getvalue() == ""

@@ -26,12 +26,13 @@ import os
 import stat
 import sys
 import tempfile
+import time
 from collections.abc import Callable
 from typing import Any
 
 from numba.core import event
 
-__all__ = ["cache_kernels", "guard_compilation"]
+__all__ = ["cache_kernels", "compile_watch", "guard_compilation"]
 
 # a file of each directory that holds compiled kernels (numba's in-tree cache is per directory)
 _KERNEL_FILES = (("model", "kernels.py"), ("ilc", "classic.py"), ("simulate", "kernels.py"))
@@ -134,6 +135,55 @@ def guard_compilation() -> _CompileInterrupts:
     sys.unraisablehook = listener.unraisable
     event.register("numba:compile", listener)
     return listener
+
+
+class CompileWatch(event.Listener):
+    """numba's compilations in this process (cache misses only), announced as they start and timed.
+
+    numba fires ``numba:compile`` only when it compiles, not when it loads a kernel from its
+    cache, so a run on a warm cache sees no event. Nested compilations (a kernel compiling the
+    functions it calls) count once, as the outermost one.
+
+    Attributes
+    ----------
+    seconds : float
+        Wall time spent in outermost compilations so far [s].
+    count : int
+        Number of outermost compilations so far.
+    """
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.count = 0
+        self._depth = 0
+        self._t0 = 0.0
+        self._notice: Callable[[], object] | None = None
+
+    def announce(self, notice: Callable[[], object] | None) -> None:
+        """Call ``notice()`` when the next outermost compilation starts (once; None cancels)."""
+        self._notice = notice
+
+    def on_start(self, ev) -> None:
+        if self._depth == 0:
+            self._t0 = time.perf_counter()
+            notice, self._notice = self._notice, None
+            if notice is not None:
+                notice()
+        self._depth += 1
+
+    def on_end(self, ev) -> None:
+        self._depth = max(self._depth - 1, 0)
+        if self._depth == 0:
+            self.seconds += time.perf_counter() - self._t0
+            self.count += 1
+
+
+@functools.cache
+def compile_watch() -> CompileWatch:
+    """The process's :class:`CompileWatch`, registered on numba's ``numba:compile`` events (once)."""
+    watch = CompileWatch()
+    event.register("numba:compile", watch)
+    return watch
 
 
 @functools.cache

@@ -149,13 +149,25 @@ class _Progress:
     """Progress of a swing-up on stderr: phases, then one message per trial (silent with --quiet)."""
 
     def __init__(self, err, quiet: bool):
+        from .._jit import compile_watch
         from .._progress import ProgressLine
 
         self.line = ProgressLine(err, enabled=not quiet)
         self.start: float | None = None
+        self.watch = compile_watch()
+        self._compiled = (self.watch.seconds, self.watch.count)
+        self.expect_compile("")
+
+    def expect_compile(self, text: str) -> None:
+        """Say so when the step that ``text`` names starts compiling kernels (a cold numba cache)."""
+        lead = f"{text}: " if text and self.line.tty else ""
+        self.watch.announce(
+            lambda: self.line(f"{lead}compiling kernels for this machine (once: numba caches them for later runs)")
+        )
 
     def phase(self, text: str) -> None:
         self.line(text, transient=text.startswith("warm start"))
+        self.expect_compile(text)
 
     def trial(self, j: int, J: int, rms: float) -> None:
         if self.start is None:
@@ -172,6 +184,13 @@ class _Progress:
         self.line.clear()
 
     def done(self) -> None:
+        seconds = self.watch.seconds - self._compiled[0]
+        count = self.watch.count - self._compiled[1]
+        if count:
+            self.line(
+                f"compiling took {seconds:.0f} s of this run ({count} kernel{'s' if count > 1 else ''}; "
+                "later runs load them from numba's cache)"
+            )
         self.line.done()
 
 

@@ -533,6 +533,7 @@ def _cmd_swingup(args, out, err):
             for d in diags:
                 text.write(f"  - {d}\n")
             text.flush()
+            progress.expect_compile("the first trial")
 
         try:
             with warnings.catch_warnings():
