@@ -1,14 +1,22 @@
-"""Cost of the output design (``design_output``) for the 2-DoF and 3-DoF paper arms.
+"""Cost of the output design (``design_output``) for the paper arms, and of a testbed row's design phase.
 
 Usage::
 
     python benchmarks/bench_design.py            # best of 5
     python benchmarks/bench_design.py --repeats 3
+    python benchmarks/bench_design.py --no-row   # the output design only
 
 Each time is the best of ``--repeats`` calls after a warm-up call (the first run on a machine
 also compiles the kernels, or loads them from numba's cache). The design searches the output
 weights of ``ArmParams.paper(n)`` with its default grid (601 points of alpha for n = 2, a
 60 x 60 grid and Nelder-Mead for n = 3); it is meant to take well under 2 s.
+
+The row is the design phase (``compliant_ilc.ilc.phases.design_run``) of Table I's first
+emulated experiment (qbMove at 20 deg, 0.25 kg, t_f = 5 s, the testbed laboratory, the
+linear-spring nominal model) in the configuration with the designed output and the paper's law:
+the feedback designed for each output weight and the learning check among them and the row's
+feedforward gains 50,20,0.5 with their position and velocity weights scaled (``ff_choices``), as
+the reproduction runs it. It is timed once, after one untimed call.
 """
 
 from __future__ import annotations
@@ -23,10 +31,13 @@ import time
 # times over, so BLAS runs single-threaded unless the caller says otherwise.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import _figures  # noqa: E402
 import numpy as np  # noqa: E402
 
-from compliant_ilc import ArmParams  # noqa: E402
+from compliant_ilc import ArmParams, SwingUpSpec  # noqa: E402
 from compliant_ilc.analysis import design_output  # noqa: E402
+from compliant_ilc.ilc.defaults import ff_choices  # noqa: E402
+from compliant_ilc.ilc.phases import design_run  # noqa: E402
 
 
 def best_time(fn, repeats: int) -> float:
@@ -42,7 +53,10 @@ def best_time(fn, repeats: int) -> float:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-row", action="store_true", help="leave out the testbed row's design phase")
+    _figures.add_option(ap)
     args = ap.parse_args(argv)
+    figs = []
     print("| arm | design_output [s] | weights | margin [1/s] |")
     print("|---|---|---|---|")
     for n in (2, 3):
@@ -51,12 +65,29 @@ def main(argv=None) -> None:
         od = design_output(arm)
         w = ", ".join(f"{c:.4g}" for c in od.weights)
         print(f"| paper({n}) | {t:.3f} | ({w}) | {od.margin:.3g} |")
+        figs.append(_figures.figure(f"output design, {n}-DoF paper arm (`design_output`)", t))
+    if not args.no_row:
+        spec = SwingUpSpec.from_keywords(
+            ArmParams.paper(2, elastic="qbmove", theta_s=math.radians(20.0), payload=0.25),
+            nominal="linear-springs",
+            lab="testbed",
+            noise=0.002,
+            tf=5.0,
+            initial_guess="reference",
+            output="auto",
+            method="paper",
+            ff_gains=ff_choices((50, 20, 0.5)),
+        )
+        t = best_time(lambda: design_run(spec), 1)
+        print(f"\ndesign phase of the testbed row (designed feedback per output weight, learning check): {t:.1f} s")
+        figs.append(_figures.figure("design phase of a testbed row: feedback design and learning check", t))
     print()
     print(f"machine: {platform.platform()}, {os.cpu_count()} logical CPUs")
     print(
         f"python {platform.python_version()}, numpy {np.__version__}, "
         f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
     )
+    _figures.write(args.json, "bench_design.py", figs)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import os
 import platform
 import time
 
+import _figures
 import numba as nb
 import numpy as np
 
@@ -169,6 +170,7 @@ def best_of(fn, repeats):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    _figures.add_option(ap)
     args = ap.parse_args(argv)
     reps = 2 if args.quick else 5
     arm = ci.ArmParams.paper(2)
@@ -231,6 +233,15 @@ def main(argv=None):
     print(f"| hand-written numba loop (this case only) | {t_hand:.3f} | 1.00 |")
     print(f"| plain Python/numpy loop (scaled from {steps} steps, trials only) | {t_py:.1f} | {t_py / t_hand:.0f} |")
     print(f"\nRMS per iteration, library vs hand-written: max relative difference {agree:.1e}")
+    what = f"{J}-iteration swing-up, 2-DoF, paper's law (`swing_up`)"
+    _figures.write(
+        args.json,
+        "bench_learning.py",
+        [
+            _figures.figure(what, t_lib, "hand-written numba loop for this case only", t_hand),
+            _figures.figure(what, t_lib, "plain Python/numpy loop (trials only)", t_py),
+        ],
+    )
 
 
 if __name__ == "__main__":

@@ -40,6 +40,7 @@ import warnings
 # times over, so BLAS runs single-threaded unless the caller says otherwise.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import _figures  # noqa: E402
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -161,14 +162,20 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="2-DoF only, best of 3")
     ap.add_argument("--repeats", type=int, default=None, help="repeats per timing (default 7, 3 with --quick)")
     ap.add_argument("--dofs", type=int, nargs="+", default=None, help="arms to time (default 2 3)")
+    _figures.add_option(ap)
     a = ap.parse_args(argv)
     repeats = a.repeats or (3 if a.quick else 7)
     dofs = a.dofs or ([2] if a.quick else [2, 3])
     print(f"# compliant-ilc: norm-optimal update against one compiled trial ({datetime.date.today()})")
     print()
+    figs = []
     for d in dofs:
         rows = case(d, repeats)
         trial = rows[0][1]
+        against = f"one compiled trial of the same horizon ({d}-DoF)"
+        for name, sec in rows[-2:]:  # the whole update without and with a model refit
+            what = f"one norm-optimal update, {d}-DoF tip, {TF:g} s + {HOLD:g} s hold: {name}"
+            figs.append(_figures.figure(what, sec, against, trial))
         print(
             f"## {d}-DoF paper arm, tip output, t_f = {TF:g} s + {HOLD:g} s hold at {1 / DT:g} Hz (best of {repeats})"
         )
@@ -179,6 +186,7 @@ def main(argv=None):
             print(f"| {name} | {sec * 1e3:.3f} | {sec / trial:.1f} |")
         print(flush=True)
     print("\n".join(machine()))
+    _figures.write(a.json, "bench_sensitivity.py", figs)
     return 0
 
 

@@ -34,6 +34,7 @@ import os
 import platform
 import time
 
+import _figures
 import numba as nb
 import numpy as np
 
@@ -320,7 +321,7 @@ def engine_table(p, uff, ref, fb, w, trial, repeats):
         from compliant_ilc.simulate.mujoco_plant import MujocoArm
     except ImportError:
         print("7 engines: mujoco not importable, skipped\n")
-        return
+        return None
     K = uff.shape[0]
     yd = ref(np.arange(K) * DT, 2)
     kw = dict(reference=yd, dt=DT, output=w, feedback=fb)
@@ -336,6 +337,7 @@ def engine_table(p, uff, ref, fb, w, trial, repeats):
         f"max |dq| vs 1: {dq:.1e} rad"
     )
     print(f"  MujocoArm / SimulatedArm = {t_mj / t_ours:.0f}x (a Python loop over the samples: controller, MuJoCo)\n")
+    return t_ours, t_mj
 
 
 def best_time(fn, repeats):
@@ -374,6 +376,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short trials and few repeats (smoke run)")
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats per case (best is kept)")
+    _figures.add_option(ap)
     args = ap.parse_args(argv)
     quick = args.quick
     repeats = args.repeats or (2 if quick else 7)
@@ -438,7 +441,15 @@ def main(argv=None):
     print(ratios + f";  Python / simulate = {t_py / t_lib:.0f}x\n")
 
     # 7. the engines of the learning loop
-    engine_table(p, uff, ref, fb, w, trial, repeats)
+    engines = engine_table(p, uff, ref, fb, w, trial, repeats)
+    trial_name = f"one {tf:g} s, {1 / DT:.0f} Hz closed-loop trial, 2-DoF (`simulate`)"
+    figs = [
+        _figures.figure(trial_name, t_lib, "hand-written numba loop for this case only", t_hand),
+        _figures.figure(trial_name, t_lib, "plain Python/numpy loop", t_py),
+    ]
+    if engines is not None:
+        figs.append(_figures.figure('the same trial on MuJoCo (`engine="mujoco"`)', engines[1], "ours", engines[0]))
+    _figures.write(args.json, "bench_simulator.py", figs)
 
     # 4. batch
     rng = np.random.default_rng(0)

@@ -21,6 +21,8 @@ import subprocess
 import sys
 import time
 
+import _figures
+
 SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
 
 COMMANDS = {
@@ -43,6 +45,7 @@ def _time(args: list[str], env: dict[str, str]) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=15, help="timed rounds (default 15)")
+    _figures.add_option(ap)
     args = ap.parse_args()
     env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
     times: dict[str, list[float]] = {name: [] for name in COMMANDS}
@@ -58,6 +61,11 @@ def main() -> None:
     for name, ts in times.items():
         med = statistics.median(ts)
         print(f"| `{name}` | {med:.3f} | {min(ts):.3f} | {med / numpy_median:.2f} |")
+    figs = [
+        _figures.figure(f"`{name}` (median of {args.runs})", statistics.median(times[name]), YARDSTICK, numpy_median)
+        for name in ("compliant-ilc --help", "compliant-ilc swingup --help")
+    ]
+    _figures.write(args.json, "bench_startup.py", figs)
 
 
 if __name__ == "__main__":

@@ -46,6 +46,21 @@ def test_clip_input_gives_a_feasible_input_and_leaves_a_feasible_one_alone():
     assert frac2 == 0.0
 
 
+def test_clip_input_equals_the_sample_by_sample_projection():
+    """The compiled rate limit against the projection written sample by sample with numpy, two inputs."""
+    rng = np.random.default_rng(1)
+    dt, limits = 1e-3, (-0.5, 0.7, 8.0)
+    u = np.cumsum(rng.normal(0.0, 0.01, (3000, 2)), axis=0)
+    ref = np.clip(u, limits[0], limits[1])
+    for k in range(1, ref.shape[0]):
+        ref[k] = np.clip(ref[k], ref[k - 1] - limits[2] * dt, ref[k - 1] + limits[2] * dt)
+    given = u.copy()
+    v, frac = clip_input(u, limits, dt)
+    np.testing.assert_array_equal(v, ref)
+    np.testing.assert_array_equal(u, given)  # the input given is left as it was
+    assert 0.0 < frac < 1.0
+
+
 def test_a_testbed_run_learns_within_the_servo_limits():
     """The testbed: measured-mode feedback, every feedforward in the servo's range and rate, a sat column."""
     lab = Lab.testbed().scaled(servo_rate=0.125)  # 1 rad/s: below the reference's peak speed

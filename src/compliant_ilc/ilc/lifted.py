@@ -360,11 +360,19 @@ def clip_input(u: np.ndarray, limits: tuple[float, float, float] | None, dt: flo
     lo, hi, rate = limits
     v = np.clip(u, lo, hi)
     if math.isfinite(rate):
-        d = rate * dt
-        for k in range(1, v.shape[0]):
-            v[k] = np.clip(v[k], v[k - 1] - d, v[k - 1] + d)
+        _rate_limit(v, rate * dt)
     changed = np.any(v != u, axis=1)
     return v, float(np.mean(changed))
+
+
+@nb.njit(**_JIT)
+def _rate_limit(v, d):
+    """Each sample of ``v`` (K, m), from the second, clipped in place to within ``d`` of the one before."""
+    for k in range(1, v.shape[0]):
+        for j in range(v.shape[1]):
+            lo = v[k - 1, j] - d
+            hi = v[k - 1, j] + d
+            v[k, j] = min(max(v[k, j], lo), hi)
 
 
 def _worst(sel: np.ndarray, score: np.ndarray) -> list[int]:
