@@ -21,6 +21,8 @@ import platform
 import tempfile
 import time
 
+import _figures
+
 import compliant_ilc as ci
 from compliant_ilc.experiments.studies import Study
 
@@ -31,6 +33,7 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=2)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--study", default="robustness")
+    _figures.add_option(ap)
     args = ap.parse_args()
     methods = args.methods.split(",")
     base = ci.get_study(args.study)
@@ -50,6 +53,10 @@ def main() -> None:
     print(f"campaign: {what}: {len(res.rows)} runs, {workers} workers")
     print(f"sum of single-run times {single:.1f} s; / workers {ideal:.1f} s; wall {wall:.1f} s")
     print(f"ratio wall / (sum / workers) = {wall / ideal:.3f}  (target <= 1.3)")
+    fig = _figures.figure(
+        f"campaign, {what}: {len(res.rows)} runs on {workers} workers", wall, "its runs' time / workers", ideal
+    )
+    _figures.write(args.json, "bench_campaign.py", [fig])
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ RUNS = (
     ("bench_sensitivity.py", ["--quick"]),
     ("bench_design.py", ["--repeats", "3"]),
     ("bench_startup.py", ["--runs", "5"]),
+    ("bench_campaign.py", ["--methods", "paper,p-type,norm-optimal", "--draws", "2"]),
 )
 
 
@@ -66,12 +67,14 @@ def table(docs: list[dict]) -> str:
     m = docs[0]["machine"]
     dates = sorted({d["date"] for d in docs})
     loads = [d["machine"]["load"] for d in docs if d["machine"].get("load") is not None]
-    load = f", load average {min(loads):.1f} to {max(loads):.1f} while they ran" if loads else ""
+    span = f"{min(loads):.1f}" if loads and f"{min(loads):.1f}" == f"{max(loads):.1f}" else None
+    load = (f", load average {span or f'{min(loads):.1f} to {max(loads):.1f}'} while they ran") if loads else ""
     lines = [
         f"Measured {' to '.join(dates[:: max(len(dates) - 1, 1)])} by `python benchmarks/speed_table.py` on "
         f"{m['cpu']} ({m['cores']} logical CPUs, {m['usable']} usable; {m['system']}), Python {m['python']}, "
         f"numpy {m['numpy']}, numba {m['numba']}{load}. Each time is the best of a few repeats after a "
-        "warm-up; the ratio is to the floor it is compared with, timed in the same process.",
+        "warm-up (the design phase and the campaign: one timed run); the ratio is to the floor it is "
+        "compared with, timed in the same process.",
         "",
         "| what | time | compared with | its time | ratio |",
         "|---|---|---|---|---|",
