@@ -511,7 +511,18 @@ def accel_many(Q, QD, U, arm, out):
 
 
 @nb.njit(**_LOOP)
-def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x):
+def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x, npin, mpin):
+    """The loop of :func:`decoupling_many`; ``npin``, ``mpin``: 0, or n and m as compile-time constants.
+
+    After the size checks every loop bound taken from these shapes is that constant, which
+    lets the compiler unroll the small loops (the same operations, in the same order).
+    """
+    if npin != 0 and (Q.shape[1] != npin or M.shape[0] != npin or M.shape[1] != npin or L.shape[0] != npin):
+        return False
+    if npin != 0 and (L.shape[1] != npin or c.shape[0] != npin or s.shape[0] != npin or x.shape[0] != npin):
+        return False
+    if mpin != 0 and (U.shape[1] != mpin or C.shape[0] != mpin or arm.act.shape[0] != mpin or out.shape[2] != mpin):
+        return False
     ok = True
     for k in range(Q.shape[0]):
         ok &= _decoupling_ws(Q[k], U[k], C, arm, out[k], M, L, c, s, x)
@@ -519,12 +530,43 @@ def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x):
 
 
 @nb.njit(**_JIT)
-def decoupling_many(Q, U, C, arm, out):
-    """Decoupling matrices along a trajectory: ``Q`` (K, n), ``U`` (K, m) into ``out`` (K, m, m)."""
+def _decoupling_run(Q, U, C, arm, out, npin, mpin):
+    """:func:`decoupling_many` compiled for one pinned size (0, 0: any)."""
+    nb.literally(npin)
+    nb.literally(mpin)
     n = Q.shape[1]
     MM = np.empty((2, n, n))
     V = np.empty((3, n))
-    return _decoupling_loop(Q, U, C, arm, out, MM[0], MM[1], V[0], V[1], V[2])
+    return _decoupling_loop(Q, U, C, arm, out, MM[0], MM[1], V[0], V[1], V[2], npin, mpin)
+
+
+# one compiled entry per pinned size (as the trial loop's, compliant_ilc.simulate.kernels)
+@nb.njit(**_JIT)
+def _decoupling_any(Q, U, C, arm, out):
+    return _decoupling_run(Q, U, C, arm, out, 0, 0)
+
+
+@nb.njit(**_JIT)
+def _decoupling_21(Q, U, C, arm, out):
+    return _decoupling_run(Q, U, C, arm, out, 2, 1)
+
+
+@nb.njit(**_JIT)
+def _decoupling_31(Q, U, C, arm, out):
+    return _decoupling_run(Q, U, C, arm, out, 3, 1)
+
+
+_DECOUPLING_ENTRIES = {(2, 1): _decoupling_21, (3, 1): _decoupling_31}
+
+
+def decoupling_many(Q, U, C, arm, out):
+    """Decoupling matrices along a trajectory: ``Q`` (K, n), ``U`` (K, m) into ``out`` (K, m, m).
+
+    The paper's arms driven at one joint (n, m) = (2, 1), (3, 1) run a loop compiled for
+    their size; the numbers are those of the general loop.
+    """
+    entry = _DECOUPLING_ENTRIES.get((Q.shape[1], U.shape[1]), _decoupling_any)
+    return entry(Q, U, C, arm, out)
 
 
 def forward_dynamics(p, q, qd, u):

@@ -31,6 +31,7 @@ from .trial import (
     _total_noise,
     law_model,
     run_prepared,
+    setup_loop,
     trial_setup,
 )
 
@@ -150,6 +151,7 @@ class SimulatedArm:
         self.lab: Lab | None = self._setup.lab
         self._noise = _total_noise(self.noise, self.lab)
         self._packs = (pack(arm), pack(law_model(feedback, self.nominal)))
+        self._loop = setup_loop(*self._packs, self._setup)  # the trials' loop parameters, made once
         self._rng = _rng(seed, self._noise + (0.0 if self.lab is None else self.lab.input_noise))
         self._bounds = dict(qmax=qmax, qdmax=qdmax, lab=self.lab)
 
@@ -227,5 +229,7 @@ class SimulatedArm:
 
     def _trial(self, setup: TrialSetup, uff: np.ndarray, *, rng=None) -> Trial:
         """One trial of the prepared ``setup`` with feedforward ``uff``: the engine's part of a plant
-        (noise from ``rng``, by default the trials' generator)."""
-        return run_prepared(*self._packs, setup, uff, self._rng if rng is None else rng, self._noise)
+        (noise from ``rng``, by default the trials' generator). The trials' setup runs with the
+        loop parameters made once by the constructor."""
+        loop = self._loop if setup is self._setup else None
+        return run_prepared(*self._packs, setup, uff, self._rng if rng is None else rng, self._noise, loop=loop)

@@ -524,29 +524,46 @@ def run_prepared(
     uff: np.ndarray,
     rng: np.random.Generator | None,
     noise: float,
+    *,
+    loop: _g.LoopParams | None = None,
 ) -> Trial:
     """One trial on checked arguments: ``setup`` from :func:`trial_setup`, ``uff`` from :func:`_check_uff`.
 
     The one place where a single trial calls the compiled loop; :func:`simulate` and the
     simulated plant (:class:`~compliant_ilc.simulate.plant.SimulatedArm`) both come here.
+    ``loop``: the loop's parameters of these packs and ``setup`` (:func:`setup_loop`), made
+    once by a caller that runs many trials of them; by default made here.
     """
     K, n, m = uff.shape[0], setup.q0.shape[0], uff.shape[1]
     W = _noise(rng, noise, K, n)
     V = _lab_noise(rng, setup.lab, K, m)
-    loop, inputs, outs = kernel_arguments(plant_pack, nominal_pack, setup, uff, W, V)
+    loop, inputs, outs = kernel_arguments(plant_pack, nominal_pack, setup, uff, W, V, loop=loop)
     status, last = _k.run_trial(loop, inputs, outs)
     return _wrap(setup.t, outs, status, last, None if noise == 0.0 else W, not setup.measured, setup.lab)
 
 
+def setup_loop(plant_pack: PackedArm, nominal_pack: PackedArm, setup: TrialSetup) -> _g.LoopParams:
+    """The loop's parameters (:func:`._groups.loop_params`) of the trials of ``setup``: the same for every trial."""
+    return _g.loop_params(plant_pack, nominal_pack, setup.law, setup.lab_params, setup.dt)
+
+
 def kernel_arguments(
-    plant_pack: PackedArm, nominal_pack: PackedArm, setup: TrialSetup, uff: np.ndarray, W: np.ndarray, V: np.ndarray
+    plant_pack: PackedArm,
+    nominal_pack: PackedArm,
+    setup: TrialSetup,
+    uff: np.ndarray,
+    W: np.ndarray,
+    V: np.ndarray,
+    *,
+    loop: _g.LoopParams | None = None,
 ) -> tuple[_g.LoopParams, _g.TrialInputs, _g.TrialRecords]:
     """The arguments of :func:`.kernels.run_trial` for one trial of ``setup`` with feedforward
     ``uff`` (K, m), encoder noise ``W`` (K, n) and input noise ``V`` (K, m): the loop's
-    parameters, the trial's inputs and fresh records."""
+    parameters (``loop`` when given, from :func:`setup_loop`), the trial's inputs and fresh records."""
     K, n, m = uff.shape[0], setup.q0.shape[0], uff.shape[1]
     w0 = _lab.lab_initial(setup.lab_params, setup.q0, uff[0])
-    loop = _g.loop_params(plant_pack, nominal_pack, setup.law, setup.lab_params, setup.dt)
+    if loop is None:
+        loop = setup_loop(plant_pack, nominal_pack, setup)
     inputs = _g.trial_inputs(setup.q0, setup.qd0, setup.z0, w0, uff, setup.yd, W, V, setup.qmax, setup.qdmax)
     return loop, inputs, _outputs((), K, n, m, w0.shape[0])
 
