@@ -55,3 +55,25 @@ def test_python_block_runs_on_its_own(path, k, code, tmp_path, monkeypatch, caps
         assert res.method == "" and not res.diverged
         assert res.rms[-1] < 0.03  # the measured output, with 0.01 rad of encoder noise
         assert out.rstrip().splitlines()[-1].startswith("swung up: no")  # as the guide says, and why
+
+
+def _speed_table(path: pathlib.Path) -> str:
+    text = path.read_text()
+    start, end = "<!-- speed-table -->\n", "<!-- /speed-table -->"
+    assert start in text and end in text, f"{path.name} has no speed table block"
+    return text.split(start, 1)[1].split(end, 1)[0]
+
+
+def test_the_speed_tables_are_one_benchmark_run_with_its_date_and_machine():
+    """The README's and the speed guide's tables are what ``benchmarks/speed_table.py`` wrote, together."""
+    readme, guide = _speed_table(README), _speed_table(ROOT / "docs" / "guide" / "speed.md")
+    assert readme == guide, "the README's speed table and the speed guide's differ: run benchmarks/speed_table.py"
+    head = readme.splitlines()[0]
+    assert re.match(r"Measured \d{4}-\d\d-\d\d", head) and "logical CPUs" in head and "numba" in head, head
+    rows = [ln for ln in readme.splitlines() if ln.startswith("| ") and not ln.startswith("| what")]
+    assert len(rows) >= 8, readme
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert re.fullmatch(r"[\d.]+ (s|ms|µs)", cells[1]), row
+        if cells[2]:  # compared with a floor: its time and the ratio
+            assert re.fullmatch(r"[\d.]+ (s|ms|µs)", cells[3]) and re.fullmatch(r"[\d.]+x", cells[4]), row
