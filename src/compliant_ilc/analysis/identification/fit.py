@@ -339,11 +339,24 @@ def _stacked(pk: PackedArm, B: int) -> PackedArm:
     return PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
 
 
+_SETUPS: dict[tuple, Any] = {}
+
+
 def _setup(arm: ArmParams, L: int, dt: float):
-    """The open-loop :class:`~compliant_ilc.simulate.trial.TrialSetup` of L samples (output ``"tip"``, no feedback)."""
-    return trial_setup(
-        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
-    )
+    """The open-loop :class:`~compliant_ilc.simulate.trial.TrialSetup` of L samples (output ``"tip"``, no feedback).
+
+    Kept per joints, inputs, input kind, length and sample time, the only properties of the
+    arm it depends on (a fit shoots the same segments hundreds of times).
+    """
+    key = (arm.n, arm.m, arm.input, int(L), float(dt))
+    setup = _SETUPS.get(key)
+    if setup is None:
+        if len(_SETUPS) >= 64:
+            _SETUPS.clear()
+        setup = _SETUPS[key] = trial_setup(
+            arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
+        )
+    return setup
 
 
 def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarray:
