@@ -43,7 +43,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
-from scipy.sparse.linalg import LinearOperator
 
 from ... import plots
 from ..._checks import finite_float, positive_int
@@ -55,6 +54,7 @@ from ...simulate import kernels as _k
 from ...simulate.record import Record
 from ...simulate.trial import _outputs, simulate, trial_setup
 from .._results import Summarized, _floats, _num
+from ._jacobian import _jacobian, covariance
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -383,96 +383,6 @@ def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarr
     return np.concatenate(out)
 
 
-class _Jac:
-    """The fit's Jacobian in its block form: dense physical columns, one (rows_s, 2n) block per segment.
-
-    Products are formed with :func:`numpy.einsum` (its own loops, not a threaded BLAS call:
-    on a loaded machine a threaded matrix-vector product of this size costs tens of times
-    more than the loop), and the segments' states are eliminated by their small blocks.
-    """
-
-    def __init__(self, P: np.ndarray, X: np.ndarray, sizes: list[int]):
-        self.P, self.X = P, X
-        self.starts = np.cumsum([0] + sizes[:-1]).astype(np.intp)
-        self.seg = np.repeat(np.arange(len(sizes)), sizes)
-        self.S = len(sizes)
-        self.p = P.shape[1]
-        self.shape = (P.shape[0], self.p + X.shape[1] * self.S)
-
-    def matvec(self, v):
-        v = np.ravel(v)
-        V = v[self.p :].reshape(self.S, -1)
-        return np.einsum("ij,j->i", self.P, v[: self.p]) + np.einsum("ij,ij->i", self.X, V[self.seg])
-
-    def rmatvec(self, w):
-        w = np.ravel(w)
-        top = np.einsum("ij,i->j", self.P, w)
-        blocks = np.add.reduceat(self.X * w[:, None], self.starts, axis=0)
-        return np.r_[top, blocks.ravel()]
-
-    def operator(self) -> LinearOperator:
-        return LinearOperator(self.shape, matvec=self.matvec, rmatvec=self.rmatvec, dtype=float)
-
-    def column_norms(self) -> np.ndarray:
-        top = np.sqrt(np.einsum("ij,ij->j", self.P, self.P))
-        blocks = np.sqrt(np.add.reduceat(self.X**2, self.starts, axis=0))
-        return np.r_[top, blocks.ravel()]
-
-    def reduced(self) -> np.ndarray:
-        """J^T J of the physical columns with the segments' states eliminated (Schur complement), (p, p)."""
-        A = np.einsum("ki,kj->ij", self.P, self.P)
-        ends = np.r_[self.starts[1:], len(self.seg)]
-        for a, b in zip(self.starts, ends, strict=True):
-            Xs, Ps = self.X[a:b], self.P[a:b]
-            Axx = np.einsum("ki,kj->ij", Xs, Xs)
-            Axp = np.einsum("ki,kj->ij", Xs, Ps)
-            A -= Axp.T @ np.linalg.lstsq(Axx, Axp, rcond=1e-12)[0]
-        return 0.5 * (A + A.T)
-
-
-def covariance(info: np.ndarray) -> np.ndarray:
-    """The inverse of an information matrix, with infinite variance where a direction is not determined.
-
-    Directions whose eigenvalue is below 1e-10 of the largest are unidentifiable from the data:
-    every parameter with a share in one gets an infinite variance (and its covariances NaN),
-    rather than the misleadingly small spread of a pseudo-inverse.
-    """
-    info = 0.5 * (info + info.T)
-    w, V = np.linalg.eigh(info)
-    top = max(float(w.max()), 1e-300) if w.size else 1.0
-    good = w > 1e-10 * top
-    cov = (V[:, good] / w[good]) @ V[:, good].T
-    bad = np.any(np.abs(V[:, ~good]) > 1e-3, axis=1) if (~good).any() else np.zeros(len(w), dtype=bool)
-    if bad.any():
-        cov[bad, :] = np.nan
-        cov[:, bad] = np.nan
-        cov[bad, bad] = np.inf
-    return cov
-
-
-def _jacobian(fun, z: np.ndarray, f0: np.ndarray, segs: list[_Segment], n: int, npar: int, upper) -> _Jac:
-    """Forward-difference Jacobian; the segments' state columns are perturbed together (block sparsity)."""
-    sizes = [s.q.size for s in segs]
-    rows = np.cumsum([0] + sizes)
-    P = np.empty((f0.size, npar))
-    X = np.empty((f0.size, 2 * n))
-    h0 = 1.5e-8
-    for c in range(npar):
-        h = h0 * max(1.0, abs(z[c]))
-        if z[c] + h > upper[c]:
-            h = -h
-        zz = z.copy()
-        zz[c] += h
-        P[:, c] = (fun(zz) - f0) / h
-    for i in range(2 * n):
-        cols = npar + 2 * n * np.arange(len(segs)) + i
-        h = h0 * np.maximum(1.0, np.abs(z[cols]))
-        zz = z.copy()
-        zz[cols] += h
-        X[:, i] = (fun(zz) - f0) / np.repeat(h, np.diff(rows))
-    return _Jac(P, X, sizes)
-
-
 # ---------------------------------------------------------------------------------------------
 # result
 
@@ -724,7 +634,7 @@ def identify(
         if "z" in jacs and np.array_equal(jacs["z"], z):
             return jacs["J"]
         f0 = last["f"] if "z" in last and np.array_equal(last["z"], z) else fun(z)
-        jacs["z"], jacs["J"] = z.copy(), _jacobian(fun, z, f0, segs, n, npar, upper)
+        jacs["z"], jacs["J"] = z.copy(), _jacobian(fun, z, f0, [s.q.size for s in segs], n, npar, upper)
         return jacs["J"]
 
     z0 = np.r_[np.clip(p0, pmap.lower + 1e-9, pmap.upper - 1e-9), X0.ravel()]
@@ -821,6 +731,6 @@ def _fisher(
 
     z = np.r_[pmap.vector(nominal), X0.ravel()]
     upper = np.r_[pmap.upper, np.full(X0.size, np.inf)]
-    J = _jacobian(fun, z, fun(z), segs, nominal.n, npar, upper)
+    J = _jacobian(fun, z, fun(z), [s.q.size for s in segs], nominal.n, npar, upper)
     info = J.reduced() / np.outer(pmap.scale, pmap.scale)
     return list(pmap.names), pmap.vector(nominal) * pmap.scale, info
