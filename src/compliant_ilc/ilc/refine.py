@@ -1,9 +1,11 @@
 """Model refinement between trials: refit the learner's nominal model on the trials recorded so far.
 
 :class:`ModelRefiner` keeps the most recent plant records, refits the identifiable parameters
-(:func:`compliant_ilc.analysis.identification.identify`, warm-started from the current estimate) and
-keeps a fit only when it explains those records better than the current model does; otherwise
-the previous model stays. The norm-optimal learner (``refine`` of
+(:func:`compliant_ilc.analysis.identification.identify`, warm-started from the current estimate and
+from the segment states the previous fit left for the records it shared) and keeps a fit only
+when it explains those records better than the current model does; otherwise the previous
+model stays. A fit stops before its joint optimization when the current model already explains
+the records to round-off (:data:`EXACT_RMS`). The norm-optimal learner (``refine`` of
 :class:`~compliant_ilc.ilc.norm_optimal.NormOptimalOptions`) linearizes along its trials with
 whatever model this holds.
 """
@@ -70,6 +72,8 @@ class ModelRefiner:
         self._start = self._values(nominal)
         self._std = np.full(len(self.names), np.nan)
         self._records: deque[Record] = deque(maxlen=int(records))
+        # per kept record, its segment states fitted for the current estimate (None: not yet)
+        self._states: deque[np.ndarray | None] = deque(maxlen=int(records))
         self.estimates: list[dict] = []
 
     def _values(self, arm: ArmParams) -> list[float]:
@@ -82,6 +86,7 @@ class ModelRefiner:
     def add(self, record: Record) -> None:
         """Keep ``record`` (a completed trial) for the next fits."""
         self._records.append(record)
+        self._states.append(None)
 
     def refit(self, trial: int) -> bool:
         """Refit on the kept records from the current estimate; True when the model changed."""
@@ -97,6 +102,8 @@ class ModelRefiner:
                 segment=self.segment,
                 start=self.arm,
                 max_nfev=self.max_nfev,
+                states=list(self._states),
+                stop_rms=EXACT_RMS,
             )
         except (ValueError, np.linalg.LinAlgError) as exc:
             fit, reason = None, f"the fit failed: {exc}"
@@ -113,6 +120,9 @@ class ModelRefiner:
         if fit is not None and accepted:
             self.arm = fit.arm
             self._std = fit.std
+        if fit is not None:
+            # the states that fit the model now in use: the solution's, or the start's when it stays
+            self._states = deque(fit.states if accepted else fit.start_states, maxlen=self._states.maxlen)
         entry.update(
             values=self._values(self.arm),
             std=[float(x) for x in self._std],
@@ -138,6 +148,7 @@ class ModelRefiner:
         arrays = dict(std=self._std)
         for i, (_, arr) in enumerate(records):
             arrays.update(_state.prefixed(arr, f"record{i}"))
+        arrays.update({f"states{i}": x for i, x in enumerate(self._states) if x is not None})
         return scalars, arrays
 
     def restore(self, scalars: dict, arrays: dict) -> None:
@@ -152,7 +163,8 @@ class ModelRefiner:
         if not isinstance(records, list) or len(records) > (self._records.maxlen or 0):
             raise ValueError(f"{owner}: records must be a list of at most {self._records.maxlen} trials")
         prefixes = tuple(f"record{i}." for i in range(len(records)))
-        extra = sorted(k for k in arrays if k != "std" and not k.startswith(prefixes))
+        known = {"std"} | {f"states{i}" for i in range(len(records))}
+        extra = sorted(k for k in arrays if k not in known and not k.startswith(prefixes))
         if extra:
             raise ValueError(f"{owner}: unexpected array {extra[0]!r}")
         kept = [
@@ -163,9 +175,16 @@ class ModelRefiner:
             )
             for i, sc in enumerate(records)
         ]
+        n2 = 2 * self.nominal.n
+        states = [
+            _state.array(owner, arrays, f"states{i}", (None, n2)).copy() if f"states{i}" in arrays else None
+            for i in range(len(kept))
+        ]
         self.arm, self._std = arm, std.copy()
         self._records.clear()
         self._records.extend(kept)
+        self._states.clear()
+        self._states.extend(states)
         self.estimates = _state.scalar_dicts(f"{owner}: estimates", scalars["estimates"])
 
 

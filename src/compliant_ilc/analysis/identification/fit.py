@@ -38,7 +38,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -324,19 +324,32 @@ def _shoot(arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float) -> tuple[np
     last = np.zeros(B, dtype=np.int64)
     zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
     inputs = _g.trial_inputs(q0, qd0, z0, w0, U, setup.yd, *zeros, setup.qmax, setup.qdmax)
-    stacked = _stacked(pack(arm), B)
+    stacked = _stacked(arm, B)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
     return outs.q, last + 1
 
 
-def _stacked(pk: PackedArm, B: int) -> PackedArm:
-    """B copies of a packed model stacked as :func:`~compliant_ilc.model.kernels.pack_batch` stacks arms."""
+_STACKED: list[tuple[ArmParams, int, PackedArm]] = []
+
+
+def _stacked(arm: ArmParams, B: int) -> PackedArm:
+    """B copies of ``arm`` packed and stacked as :func:`~compliant_ilc.model.kernels.pack_batch` stacks arms.
+
+    The last one is kept: a fit for fixed parameters (the segment states alone) shoots one
+    model many times.
+    """
+    hit = _STACKED[0] if _STACKED else None  # one read: another thread may replace it
+    if hit is not None and hit[1] == B and hit[0] == arm:
+        return hit[2]
+    pk = pack(arm)
     out = [np.ascontiguousarray(np.broadcast_to(a, (B,) + np.shape(a))) for a in pk[:6]]
     for a in out:
         a.flags.writeable = False  # the array type the batch kernel is compiled for
-    return PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
+    stacked = PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
+    _STACKED[:] = [(arm, B, stacked)]
+    return stacked
 
 
 _SETUPS: dict[tuple, Any] = {}
@@ -423,6 +436,11 @@ class IdentificationResult(Summarized):
         The optimizer's convergence flag.
     message : str
         The optimizer's message.
+    states : list of ndarray
+        Per record, its segments' initial states (S_r, 2n) at the solution.
+    start_states : list of ndarray
+        Per record, its segments' initial states fitted for the starting model (the states
+        ``initial_rms`` is taken at).
     """
 
     arm: ArmParams
@@ -439,6 +457,8 @@ class IdentificationResult(Summarized):
     nfev: int
     success: bool
     message: str = ""
+    states: list[np.ndarray] = field(default_factory=list, repr=False)
+    start_states: list[np.ndarray] = field(default_factory=list, repr=False)
 
     @property
     def std(self) -> np.ndarray:
@@ -502,15 +522,15 @@ class IdentificationResult(Summarized):
 # the fit
 
 
-def _states_only(arm: ArmParams, segs: list[_Segment], X0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, float]:
-    """Best segment initial states for a fixed model (one small fit per segment), and the residual RMS."""
+def _states_only(arm: ArmParams, segs: list[_Segment], X0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best segment initial states for a fixed model (one small fit per segment), and each segment's sum of squares."""
     out = np.empty_like(X0)
-    sq = 0.0
+    sq = np.zeros(len(segs))
     for j, (s, x0) in enumerate(zip(segs, X0, strict=True)):
         sol = least_squares(lambda x, s=s: _residuals(arm, [s], x[None, :]), x0, method="trf", max_nfev=max_nfev)
         out[j] = sol.x
-        sq += float(sol.fun @ sol.fun)
-    return out, math.sqrt(sq / sum(s.q.size for s in segs))
+        sq[j] = float(sol.fun @ sol.fun)
+    return out, sq
 
 
 def model_rms(arm: ArmParams, records, *, segment: float = 0.5, max_nfev: int = 20) -> float:
@@ -520,7 +540,51 @@ def model_rms(arm: ArmParams, records, *, segment: float = 0.5, max_nfev: int = 
     """
     logs = as_logs(records, arm)
     segs = _segments(logs, finite_float("segment", segment, positive=True), [f"record {i}" for i in range(len(logs))])
-    return _states_only(arm, segs, _initial_states(logs, segs), max_nfev)[1]
+    sq = _states_only(arm, segs, _initial_states(logs, segs), max_nfev)[1]
+    return math.sqrt(float(sq.sum()) / sum(s.q.size for s in segs))
+
+
+class _Start(NamedTuple):
+    """The segments' initial states fitted for the starting model, and each segment's sum of squares."""
+
+    states: np.ndarray  # (S, 2n)
+    sq: np.ndarray  # (S,)
+
+
+def _start_states(start: ArmParams, logs: list[Record], segs: list[_Segment], states) -> _Start:
+    """The segment states for ``start``: those of ``states`` as given, the others fitted (:func:`_states_only`)."""
+    X = _initial_states(logs, segs)
+    given = np.zeros(len(segs), dtype=bool)
+    if states is not None:
+        if len(states) != len(logs):
+            raise ValueError(f"states must have one entry per record ({len(logs)}), got {len(states)}")
+        for r, x in enumerate(states):
+            if x is None:
+                continue
+            idx = [j for j, s in enumerate(segs) if s.rec == r]
+            x = np.asarray(x, dtype=float)
+            if x.shape != (len(idx), X.shape[1]) or not np.all(np.isfinite(x)):
+                raise ValueError(f"states[{r}] must be finite, of shape ({len(idx)}, {X.shape[1]}), got {x.shape}")
+            X[idx], given[idx] = x, True
+    sq = np.zeros(len(segs))
+    free, kept = np.flatnonzero(~given), np.flatnonzero(given)
+    if free.size:
+        X[free], sq[free] = _states_only(start, [segs[j] for j in free], X[free], 15)
+    if kept.size:
+        sq[kept] = _segment_squares(_residuals(start, [segs[j] for j in kept], X[kept]), [segs[j] for j in kept])
+    return _Start(X, sq)
+
+
+def _segment_squares(r: np.ndarray, segs: list[_Segment]) -> np.ndarray:
+    """Each segment's sum of squared residuals from the flattened residual ``r``."""
+    starts = np.cumsum([0] + [s.q.size for s in segs[:-1]])
+    return np.add.reduceat(r**2, starts) if segs else np.zeros(0)
+
+
+def _by_record(values: np.ndarray, segs: list[_Segment], records: int) -> list[np.ndarray]:
+    """Rows of ``values`` (one per segment) grouped by record."""
+    rec = np.array([s.rec for s in segs])
+    return [values[rec == r].copy() for r in range(records)]
 
 
 def identify(
@@ -534,6 +598,8 @@ def identify(
     max_nfev: int = 60,
     ftol: float = 1e-5,
     names: Sequence[str] | None = None,
+    states: Sequence[np.ndarray | None] | None = None,
+    stop_rms: float = 0.0,
 ) -> IdentificationResult:
     """Fit the arm's identifiable physical parameters to recorded trials (output error, multiple shooting).
 
@@ -570,6 +636,15 @@ def identify(
         states anyway.
     names : sequence of str, optional
         How errors name the records (e.g. file names).
+    states : sequence, optional
+        One entry per record: None, or the initial states (S_r, 2n) of its segments already
+        fitted for ``start`` (a previous fit's :attr:`IdentificationResult.start_states`, or its
+        ``states`` when ``start`` is that fit's model), used as they are instead of being
+        fitted again. Default: every record's segment states fitted for ``start``.
+    stop_rms : float
+        When the starting model, its segment states fitted, explains the records to this RMS
+        [rad] or better, the joint fit is skipped: the result holds the starting values,
+        ``nfev`` 0 and a NaN covariance (not computed). Default 0: always fit.
 
     Returns
     -------
@@ -593,6 +668,7 @@ def identify(
     segment = finite_float("segment", segment, positive=True)
     max_nfev = positive_int("max_nfev", max_nfev)
     ftol = finite_float("ftol", ftol, positive=True)
+    stop_rms = finite_float("stop_rms", stop_rms, nonnegative=True)
     if not isinstance(nominal, ArmParams):
         raise ValueError(f"nominal must be an ArmParams, got {type(nominal).__name__}")
     logs = as_logs(records, nominal, names=names)
@@ -611,9 +687,34 @@ def identify(
     unknowns = npar + 2 * n * len(segs)
     if N <= unknowns:
         raise ValueError(f"records: {N} residuals are too few for {unknowns} unknowns; record longer trials")
-    X0, rms0 = _states_only(start, segs, _initial_states(logs, segs), 15)
+    st = _start_states(start, logs, segs, states)
     p0 = np.clip(pmap.vector(start), pmap.lower, pmap.upper)
+    summary = _Summary(pmap, nominal, start, segs, len(logs), st)
+    if math.sqrt(float(st.sq.sum()) / N) <= stop_rms:
+        message = f"the starting model explains the records to {stop_rms:g} rad: not fitted"
+        return summary.result(p0, st.states, st.sq, np.full((npar, npar), np.nan), 0, True, message)
+    sol, Jb = _joint_fit(pmap, segs, _Fit(p0, st.states, N, max_nfev, ftol))
+    X = sol.x[npar:].reshape(st.states.shape)
+    dof = max(N - unknowns, 1)
+    cov = float(sol.fun @ sol.fun) / dof * covariance(Jb.reduced()) * np.outer(pmap.scale, pmap.scale)
+    sq = _segment_squares(sol.fun, segs)
+    return summary.result(sol.x[:npar], X, sq, cov, int(sol.nfev), bool(sol.success), str(sol.message))
 
+
+class _Fit(NamedTuple):
+    """Where the joint fit starts and when it stops."""
+
+    p0: np.ndarray  # scaled parameters
+    X0: np.ndarray  # segment states (S, 2n)
+    N: int  # residuals
+    max_nfev: int
+    ftol: float
+
+
+def _joint_fit(pmap: _Map, segs: list[_Segment], fit: _Fit):
+    """``least_squares`` over the parameters and every segment's state; the solution and its block Jacobian."""
+    npar, X0, N = len(pmap.names), fit.X0, fit.N
+    n = X0.shape[1] // 2
     last: dict[str, np.ndarray] = {}
 
     def fun(z):
@@ -627,7 +728,6 @@ def identify(
 
     lower = np.r_[pmap.lower, np.full(X0.size, -np.inf)]
     upper = np.r_[pmap.upper, np.full(X0.size, np.inf)]
-
     jacs: dict[str, Any] = {}
 
     def block_jac(z):
@@ -637,7 +737,7 @@ def identify(
         jacs["z"], jacs["J"] = z.copy(), _jacobian(fun, z, f0, [s.q.size for s in segs], n, npar, upper)
         return jacs["J"]
 
-    z0 = np.r_[np.clip(p0, pmap.lower + 1e-9, pmap.upper - 1e-9), X0.ravel()]
+    z0 = np.r_[np.clip(fit.p0, pmap.lower + 1e-9, pmap.upper - 1e-9), X0.ravel()]
     norms = block_jac(z0).column_norms()
     # lsmr on the block operator: the few physical columns and the many block-sparse state
     # columns, solved iteratively (a dense SVD of J costs seconds per iteration)
@@ -649,41 +749,46 @@ def identify(
         method="trf",
         x_scale=1.0 / np.maximum(norms, 1e-12 * max(float(norms.max()), 1e-300)),
         tr_solver="lsmr",
-        max_nfev=max_nfev,
-        ftol=ftol,
+        max_nfev=fit.max_nfev,
+        ftol=fit.ftol,
     )
-    p = sol.x[:npar]
-    arm = pmap.arm(p)
-    r = sol.fun
-    dof = max(N - unknowns, 1)
-    s2 = float(r @ r) / dof
-    Jb = block_jac(sol.x)
-    cov = s2 * covariance(Jb.reduced()) * np.outer(pmap.scale, pmap.scale)
-    per = []
-    r0 = 0
-    sq = np.zeros(len(logs))
-    cnt = np.zeros(len(logs))
-    for s in segs:
-        sq[s.rec] += float(np.sum(r[r0 : r0 + s.q.size] ** 2))
-        cnt[s.rec] += s.q.size
-        r0 += s.q.size
-    per = [float(math.sqrt(a / b)) for a, b in zip(sq, cnt, strict=True)]
-    return IdentificationResult(
-        arm=arm,
-        nominal=nominal,
-        names=list(pmap.names),
-        values=p * pmap.scale,
-        initial=pmap.vector(start) * pmap.scale,
-        covariance=cov,
-        residual_rms=float(np.sqrt(np.mean(r**2))),
-        initial_rms=rms0,
-        record_rms=per,
-        samples=N,
-        segments=len(segs),
-        nfev=int(sol.nfev),
-        success=bool(sol.success),
-        message=str(sol.message),
-    )
+    return sol, block_jac(sol.x)
+
+
+class _Summary(NamedTuple):
+    """What the result of :func:`identify` states besides the solution."""
+
+    pmap: _Map
+    nominal: ArmParams
+    start: ArmParams
+    segs: list[_Segment]
+    records: int
+    st: _Start
+
+    def result(self, p, X, sq, cov, nfev: int, success: bool, message: str) -> IdentificationResult:
+        """The :class:`IdentificationResult` of scaled parameters ``p``, states ``X`` and segment squares ``sq``."""
+        segs, R, pmap = self.segs, self.records, self.pmap
+        size = np.array([s.q.size for s in segs], dtype=float)
+        rec = np.array([s.rec for s in segs])
+        per = [math.sqrt(float(sq[rec == r].sum() / size[rec == r].sum())) for r in range(R)]
+        return IdentificationResult(
+            arm=pmap.arm(p),
+            nominal=self.nominal,
+            names=list(pmap.names),
+            values=np.asarray(p) * pmap.scale,
+            initial=pmap.vector(self.start) * pmap.scale,
+            covariance=cov,
+            residual_rms=math.sqrt(float(sq.sum() / size.sum())),
+            initial_rms=math.sqrt(float(self.st.sq.sum() / size.sum())),
+            record_rms=per,
+            samples=int(size.sum()),
+            segments=len(segs),
+            nfev=nfev,
+            success=success,
+            message=message,
+            states=_by_record(X, segs, R),
+            start_states=_by_record(self.st.states, segs, R),
+        )
 
 
 def prediction_error(arm: ArmParams, record, *, truth=None) -> float:
