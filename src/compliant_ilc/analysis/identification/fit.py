@@ -288,18 +288,26 @@ def _segments(logs: list[Record], segment: float, names: Sequence[str], stride: 
     return segs
 
 
-def _initial_states(logs: list[Record], segs: list[_Segment]) -> np.ndarray:
-    """Segment start states (q, qd) from a Savitzky-Golay fit of the measured angles, shape (S, 2n)."""
-    smooth = []
-    for rec in logs:
+def _initial_states(logs: list[Record], segs: list[_Segment], skip=()) -> np.ndarray:
+    """Segment start states (q, qd) from a Savitzky-Golay fit of the measured angles, shape (S, 2n).
+
+    The records numbered in ``skip`` are not smoothed: their segments' rows are left zero.
+    """
+    smooth = {}
+    for r, rec in enumerate(logs):
+        if r in skip:
+            continue
         w = min(31, rec.steps - (1 - rec.steps % 2))
         if w < 5:
             qs, qds = rec.q, np.gradient(rec.q, rec.dt, axis=0)
         else:
             qs = savgol_filter(rec.q, w, 3, axis=0)
             qds = savgol_filter(rec.q, w, 3, deriv=1, delta=rec.dt, axis=0)
-        smooth.append((qs, qds))
-    return np.array([np.r_[smooth[s.rec][0][s.k0], smooth[s.rec][1][s.k0]] for s in segs])
+        smooth[r] = (qs, qds)
+    n2 = 2 * logs[0].n
+    return np.array(
+        [np.r_[smooth[s.rec][0][s.k0], smooth[s.rec][1][s.k0]] if s.rec in smooth else np.zeros(n2) for s in segs]
+    )
 
 
 def _shoot(arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -527,10 +535,38 @@ def _states_only(arm: ArmParams, segs: list[_Segment], X0: np.ndarray, max_nfev:
     out = np.empty_like(X0)
     sq = np.zeros(len(segs))
     for j, (s, x0) in enumerate(zip(segs, X0, strict=True)):
-        sol = least_squares(lambda x, s=s: _residuals(arm, [s], x[None, :]), x0, method="trf", max_nfev=max_nfev)
+        shot = _SegmentShot(arm, s)
+        sol = least_squares(shot.residual, x0, jac=shot.jacobian, method="trf", max_nfev=max_nfev)
         out[j] = sol.x
         sq[j] = float(sol.fun @ sol.fun)
     return out, sq
+
+
+class _SegmentShot:
+    """One segment's residual as a function of its initial state, and its forward-difference Jacobian.
+
+    The Jacobian takes the steps of scipy's 2-point rule (``least_squares``' default, so the
+    fit is the same) and shoots the 2n perturbed states as one batch (:func:`_shoot`) instead
+    of one trial after another.
+    """
+
+    def __init__(self, arm: ArmParams, seg: _Segment):
+        self.arm, self.seg = arm, seg
+        self.last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        f = _residuals(self.arm, [self.seg], x[None, :])
+        self.last = (x.copy(), f)
+        return f
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        f0 = self.last[1] if self.last is not None and np.array_equal(self.last[0], x) else self.residual(x)
+        h = math.sqrt(np.finfo(float).eps) * np.where(x >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(x))
+        Xp = np.repeat(x[None, :], x.size, axis=0)
+        Xp[np.diag_indices(x.size)] += h
+        dx = np.diag(Xp) - x
+        F = _residuals(self.arm, [self.seg] * x.size, Xp).reshape(x.size, -1)
+        return ((F - f0) / dx[:, None]).T
 
 
 def model_rms(arm: ArmParams, records, *, segment: float = 0.5, max_nfev: int = 20) -> float:
@@ -553,11 +589,11 @@ class _Start(NamedTuple):
 
 def _start_states(start: ArmParams, logs: list[Record], segs: list[_Segment], states) -> _Start:
     """The segment states for ``start``: those of ``states`` as given, the others fitted (:func:`_states_only`)."""
-    X = _initial_states(logs, segs)
+    if states is not None and len(states) != len(logs):
+        raise ValueError(f"states must have one entry per record ({len(logs)}), got {len(states)}")
+    X = _initial_states(logs, segs, skip={r for r, x in enumerate(states or ()) if x is not None})
     given = np.zeros(len(segs), dtype=bool)
     if states is not None:
-        if len(states) != len(logs):
-            raise ValueError(f"states must have one entry per record ({len(logs)}), got {len(states)}")
         for r, x in enumerate(states):
             if x is None:
                 continue
