@@ -73,27 +73,30 @@ def covariance(info: np.ndarray) -> np.ndarray:
     return cov
 
 
-def _jacobian(fun, z: np.ndarray, f0: np.ndarray, sizes: list[int], n: int, npar: int, upper) -> _Jac:
+def _jacobian(funs, z: np.ndarray, f0: np.ndarray, sizes: list[int], n: int, npar: int, upper) -> _Jac:
     """Forward-difference Jacobian; the segments' state columns are perturbed together (block sparsity).
 
-    ``sizes`` holds the residuals of each segment, in order; ``z`` is the parameters (npar)
-    followed by every segment's initial state (2n).
+    ``funs`` maps a list of points to the list of their residuals (all the perturbed points
+    are evaluated in one call, one batch of shootings); ``sizes`` holds the residuals of each
+    segment, in order; ``z`` is the parameters (npar) followed by every segment's initial
+    state (2n).
     """
     rows = np.cumsum([0] + sizes)
-    P = np.empty((f0.size, npar))
-    X = np.empty((f0.size, 2 * n))
-    h0 = 1.5e-8
+    points, steps = [], []
     for c in range(npar):
-        h = h0 * max(1.0, abs(z[c]))
+        h = 1.5e-8 * max(1.0, abs(z[c]))
         if z[c] + h > upper[c]:
             h = -h
         zz = z.copy()
         zz[c] += h
-        P[:, c] = (fun(zz) - f0) / h
+        points.append(zz)
+        steps.append(h)
     for i in range(2 * n):
         cols = npar + 2 * n * np.arange(len(sizes)) + i
-        h = h0 * np.maximum(1.0, np.abs(z[cols]))
+        h = 1.5e-8 * np.maximum(1.0, np.abs(z[cols]))
         zz = z.copy()
         zz[cols] += h
-        X[:, i] = (fun(zz) - f0) / np.repeat(h, np.diff(rows))
-    return _Jac(P, X, sizes)
+        points.append(zz)
+        steps.append(np.repeat(h, np.diff(rows)))
+    D = np.stack([(f - f0) / h for f, h in zip(funs(points), steps, strict=True)], axis=1)
+    return _Jac(np.ascontiguousarray(D[:, :npar]), np.ascontiguousarray(D[:, npar:]), sizes)

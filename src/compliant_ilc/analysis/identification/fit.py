@@ -46,7 +46,7 @@ from scipy.signal import savgol_filter
 
 from ... import plots
 from ..._checks import finite_float, positive_int
-from ...model.kernels import PackedArm, pack
+from ...model.kernels import PackedArm, pack, pack_batch
 from ...model.params import THETA_S_RANGE, ArmParams
 from ...simulate import _groups as _g
 from ...simulate import _lab
@@ -310,13 +310,18 @@ def _initial_states(logs: list[Record], segs: list[_Segment], skip=()) -> np.nda
     )
 
 
-def _shoot(arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _shoot(
+    arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float, models: PackedArm | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop trials of ``arm`` under ``U`` (B, L, m) from the states ``X0`` (B, 2n), in one compiled batch.
 
     The trials of :func:`~compliant_ilc.simulate.trial.simulate` (RK4, the input held over each
     sample, stopped beyond 50 rad or 500 rad/s), run by the batch kernel
     (:func:`compliant_ilc.simulate.kernels.run_batch`, numba's threads) without a Python-side
-    call per trial. Returns the joint angles (B, L, n) and the samples each trial completed (B,).
+    call per trial. ``models``: one packed model per trial (stacked as
+    :func:`~compliant_ilc.model.kernels.pack_batch` stacks them) of arms like ``arm`` (default
+    ``arm`` for every trial). Returns the joint angles (B, L, n) and the samples each trial
+    completed (B,).
     """
     B, L, m = U.shape
     n = arm.n
@@ -332,7 +337,7 @@ def _shoot(arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float) -> tuple[np
     last = np.zeros(B, dtype=np.int64)
     zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
     inputs = _g.trial_inputs(q0, qd0, z0, w0, U, setup.yd, *zeros, setup.qmax, setup.qdmax)
-    stacked = _stacked(arm, B)
+    stacked = _stacked(arm, B) if models is None else models
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
@@ -385,23 +390,47 @@ def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarr
 
     The segments of one length and sample time run as one batch (:func:`_shoot`).
     """
+    return _residuals_many([arm], segs, [X0])[0]
+
+
+def _residuals_many(arms: list[ArmParams], segs: list[_Segment], states: list[np.ndarray]) -> list[np.ndarray]:
+    """:func:`_residuals` of every model ``arms[i]`` from its segment states ``states[i]`` (S, 2n), in one batch.
+
+    The segments of one length and sample time of all the models run as one batch of
+    :func:`_shoot` (a finite-difference Jacobian's columns in one call of the kernel).
+    """
     groups: dict[tuple[int, float], list[int]] = {}
     for j, s in enumerate(segs):
         groups.setdefault((s.u.shape[0], s.dt), []).append(j)
-    out: list[np.ndarray] = [np.empty(0)] * len(segs)
-    X0 = np.asarray(X0, dtype=float)
+    out = [[np.empty(0)] * len(segs) for _ in arms]
+    X = [np.asarray(x, dtype=float) for x in states]
     for (_, dt), idx in groups.items():
-        Q, done = _shoot(arm, np.stack([segs[j].u for j in idx]), X0[idx], dt)
-        for b, j in enumerate(idx):
-            s = segs[j]
-            e = np.full(s.q.shape, _BLOWN)
-            qs = Q[b, : done[b] : s.stride]
-            k = qs.shape[0]
-            e[:k] = qs - s.q[:k]
-            if not np.all(np.isfinite(e)):
-                e[~np.isfinite(e)] = _BLOWN
-            out[j] = e.ravel()
-    return np.concatenate(out)
+        U = np.stack([segs[j].u for j in idx])
+        models = None if len(arms) == 1 else _members(arms, len(idx))
+        Q, done = _shoot(arms[0], np.concatenate([U] * len(arms)), np.concatenate([x[idx] for x in X]), dt, models)
+        for a in range(len(arms)):
+            for b, j in enumerate(idx):
+                out[a][j] = _error(segs[j], Q[a * len(idx) + b], done[a * len(idx) + b])
+    return [np.concatenate(o) for o in out]
+
+
+def _members(arms: list[ArmParams], per: int) -> PackedArm:
+    """The packed models of ``arms`` stacked, each repeated ``per`` times (read-only, as :func:`_shoot` takes them)."""
+    out = [np.ascontiguousarray(np.repeat(a, per, axis=0)) for a in pack_batch(arms)]
+    for a in out[:6]:
+        a.flags.writeable = False
+    return PackedArm._make(out)
+
+
+def _error(s: _Segment, Q: np.ndarray, done: int) -> np.ndarray:
+    """One segment's simulated minus measured angles at its residual's samples, flattened (_BLOWN once blown up)."""
+    e = np.full(s.q.shape, _BLOWN)
+    qs = Q[: done : s.stride]
+    k = qs.shape[0]
+    e[:k] = qs - s.q[:k]
+    if not np.all(np.isfinite(e)):
+        e[~np.isfinite(e)] = _BLOWN
+    return e.ravel()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -752,13 +781,10 @@ def _joint_fit(pmap: _Map, segs: list[_Segment], fit: _Fit):
     npar, X0, N = len(pmap.names), fit.X0, fit.N
     n = X0.shape[1] // 2
     last: dict[str, np.ndarray] = {}
+    funs = _Evaluate(pmap, segs, X0.shape, N)
 
     def fun(z):
-        try:
-            arm = pmap.arm(z[:npar])
-        except ValueError:
-            return np.full(N, _BLOWN)
-        f = _residuals(arm, segs, z[npar:].reshape(X0.shape))
+        f = funs([z])[0]
         last["z"], last["f"] = z.copy(), f
         return f
 
@@ -770,7 +796,7 @@ def _joint_fit(pmap: _Map, segs: list[_Segment], fit: _Fit):
         if "z" in jacs and np.array_equal(jacs["z"], z):
             return jacs["J"]
         f0 = last["f"] if "z" in last and np.array_equal(last["z"], z) else fun(z)
-        jacs["z"], jacs["J"] = z.copy(), _jacobian(fun, z, f0, [s.q.size for s in segs], n, npar, upper)
+        jacs["z"], jacs["J"] = z.copy(), _jacobian(funs, z, f0, [s.q.size for s in segs], n, npar, upper)
         return jacs["J"]
 
     z0 = np.r_[np.clip(fit.p0, pmap.lower + 1e-9, pmap.upper - 1e-9), X0.ravel()]
@@ -789,6 +815,32 @@ def _joint_fit(pmap: _Map, segs: list[_Segment], fit: _Fit):
         ftol=fit.ftol,
     )
     return sol, block_jac(sol.x)
+
+
+class _Evaluate(NamedTuple):
+    """The fit's residuals at a list of points (scaled parameters, then the segment states), in one batch."""
+
+    pmap: _Map
+    segs: list[_Segment]
+    shape: tuple[int, int]  # of the segment states (S, 2n)
+    N: int  # residuals
+
+    def __call__(self, points: list[np.ndarray]) -> list[np.ndarray]:
+        npar = len(self.pmap.names)
+        arms: list[ArmParams | None] = []
+        for z in points:
+            try:
+                arms.append(self.pmap.arm(z[:npar]))
+            except ValueError:  # outside the model's domain: every residual "blown"
+                arms.append(None)
+        good = [i for i, a in enumerate(arms) if a is not None]
+        out = [np.full(self.N, _BLOWN) for _ in points]
+        if good:
+            states = [points[i][npar:].reshape(self.shape) for i in good]
+            fs = _residuals_many([a for a in arms if a is not None], self.segs, states)
+            for i, f in zip(good, fs, strict=True):
+                out[i] = f
+        return out
 
 
 class _Summary(NamedTuple):
@@ -867,11 +919,9 @@ def _fisher(
         X0 = _states_only(nominal, segs, X0, 15)[0]
     npar = len(pmap.names)
 
-    def fun(z):
-        return _residuals(pmap.arm(z[:npar]), segs, z[npar:].reshape(X0.shape))
-
+    funs = _Evaluate(pmap, segs, X0.shape, sum(s.q.size for s in segs))
     z = np.r_[pmap.vector(nominal), X0.ravel()]
     upper = np.r_[pmap.upper, np.full(X0.size, np.inf)]
-    J = _jacobian(fun, z, fun(z), [s.q.size for s in segs], nominal.n, npar, upper)
+    J = _jacobian(funs, z, funs([z])[0], [s.q.size for s in segs], nominal.n, npar, upper)
     info = J.reduced() / np.outer(pmap.scale, pmap.scale)
     return list(pmap.names), pmap.vector(nominal) * pmap.scale, info
