@@ -10,8 +10,8 @@ from scipy.optimize import least_squares
 
 import compliant_ilc as ci
 from compliant_ilc.analysis.design.excitation import design_excitation
+from compliant_ilc.analysis.identification import _shooting, identify
 from compliant_ilc.analysis.identification import fit as fit_mod
-from compliant_ilc.analysis.identification import identify
 from compliant_ilc.ilc.refine import EXACT_RMS, ModelRefiner
 
 PLANT = ci.ArmParams.paper(1)
@@ -32,7 +32,7 @@ def _segments(rec, arm=START):
 def test_batched_state_jacobian_matches_a_central_difference():
     """The 2n state columns shot as one batch against a central difference, to 1e-5 of the largest entry."""
     segs, X0 = _segments(_record(noise=1e-3))
-    shot = fit_mod._SegmentShot(START, segs[1])
+    shot = _shooting._SegmentShot(START, segs[1])
     x = X0[1]
     J = shot.jacobian(x)
     h = 1e-6 * np.maximum(1.0, np.abs(x))
@@ -46,7 +46,7 @@ def test_batched_state_jacobian_keeps_the_fit_to_the_bit():
     """The batched columns are scipy's own 2-point differences: the state fit ends at the same states."""
     segs, X0 = _segments(_record(noise=1e-3))
     for s, x0 in zip(segs, X0, strict=True):
-        shot = fit_mod._SegmentShot(START, s)
+        shot = _shooting._SegmentShot(START, s)
         ours = least_squares(shot.residual, x0, jac=shot.jacobian, method="trf", max_nfev=15)
         scipys = least_squares(shot.residual, x0, method="trf", max_nfev=15)
         np.testing.assert_array_equal(ours.x, scipys.x)

@@ -1,0 +1,241 @@
+"""The multiple-shooting residuals of the fit: segments of the records, their compiled shootings, state fits.
+
+Each record is cut into segments; a segment is simulated open loop from its own initial state
+under the recorded input (:func:`_shoot`, the batch kernel), and its residual is the
+simulated minus the measured joint angles at every ``stride``-th sample.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import savgol_filter
+
+from ...model.kernels import PackedArm, pack, pack_batch
+from ...model.params import ArmParams
+from ...simulate import _groups as _g
+from ...simulate import _lab
+from ...simulate import kernels as _k
+from ...simulate.record import Record
+from ...simulate.trial import _outputs, trial_setup
+
+_BLOWN = 10.0  # residual [rad] of a sample after a segment's simulation left its bounds
+
+
+@dataclass
+class _Segment:
+    rec: int
+    k0: int
+    k1: int  # inclusive end sample
+    dt: float
+    u: np.ndarray
+    q: np.ndarray  # the measured angles at the residual's samples (every stride-th)
+    stride: int
+
+
+def _segments(logs: list[Record], segment: float, names: Sequence[str], stride: int = 1) -> list[_Segment]:
+    segs = []
+    for r, rec in enumerate(logs):
+        L = max(int(round(segment / rec.dt)), 2)
+        K = rec.steps
+        if K < L + 1:
+            raise ValueError(
+                f"{names[r]}: t spans {K} samples ({rec.t[-1] - rec.t[0]:.3g} s); at least one segment of "
+                f"{segment:g} s ({L + 1} samples) is needed"
+            )
+        starts = list(range(0, K - L, L))
+        for j, k0 in enumerate(starts):
+            k1 = K - 1 if j == len(starts) - 1 else k0 + L
+            u = np.ascontiguousarray(rec.applied[k0 : k1 + 1])  # the input that acted on the joints
+            segs.append(_Segment(r, k0, k1, rec.dt, u, rec.q[k0 : k1 + 1 : stride], stride))
+    return segs
+
+
+def _initial_states(logs: list[Record], segs: list[_Segment], skip=()) -> np.ndarray:
+    """Segment start states (q, qd) from a Savitzky-Golay fit of the measured angles, shape (S, 2n).
+
+    The records numbered in ``skip`` are not smoothed: their segments' rows are left zero.
+    """
+    smooth = {}
+    for r, rec in enumerate(logs):
+        if r in skip:
+            continue
+        w = min(31, rec.steps - (1 - rec.steps % 2))
+        if w < 5:
+            qs, qds = rec.q, np.gradient(rec.q, rec.dt, axis=0)
+        else:
+            qs = savgol_filter(rec.q, w, 3, axis=0)
+            qds = savgol_filter(rec.q, w, 3, deriv=1, delta=rec.dt, axis=0)
+        smooth[r] = (qs, qds)
+    n2 = 2 * logs[0].n
+    return np.array(
+        [np.r_[smooth[s.rec][0][s.k0], smooth[s.rec][1][s.k0]] if s.rec in smooth else np.zeros(n2) for s in segs]
+    )
+
+
+def _shoot(
+    arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float, models: PackedArm | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop trials of ``arm`` under ``U`` (B, L, m) from the states ``X0`` (B, 2n), in one compiled batch.
+
+    The trials of :func:`~compliant_ilc.simulate.trial.simulate` (RK4, the input held over each
+    sample, stopped beyond 50 rad or 500 rad/s), run by the batch kernel
+    (:func:`compliant_ilc.simulate.kernels.run_batch`, numba's threads) without a Python-side
+    call per trial. ``models``: one packed model per trial (stacked as
+    :func:`~compliant_ilc.model.kernels.pack_batch` stacks them) of arms like ``arm`` (default
+    ``arm`` for every trial). Returns the joint angles (B, L, n) and the samples each trial
+    completed (B,).
+    """
+    B, L, m = U.shape
+    n = arm.n
+    setup = _setup(arm, L, dt)
+    q0 = np.ascontiguousarray(X0[:, :n])
+    qd0 = np.ascontiguousarray(X0[:, n:])
+    z0 = np.zeros((B, 3, m))
+    z0[:, 0] = q0 @ setup.C.T
+    z0[:, 1] = qd0 @ setup.C.T
+    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
+    outs = _outputs((B,), L, n, m, w0.shape[1])
+    status = np.zeros(B, dtype=np.int64)
+    last = np.zeros(B, dtype=np.int64)
+    zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
+    inputs = _g.trial_inputs(q0, qd0, z0, w0, U, setup.yd, *zeros, setup.qmax, setup.qdmax)
+    stacked = _stacked(arm, B) if models is None else models
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
+    return outs.q, last + 1
+
+
+_STACKED: list[tuple[ArmParams, int, PackedArm]] = []
+
+
+def _stacked(arm: ArmParams, B: int) -> PackedArm:
+    """B copies of ``arm`` packed and stacked as :func:`~compliant_ilc.model.kernels.pack_batch` stacks arms.
+
+    The last one is kept: a fit for fixed parameters (the segment states alone) shoots one
+    model many times.
+    """
+    hit = _STACKED[0] if _STACKED else None  # one read: another thread may replace it
+    if hit is not None and hit[1] == B and hit[0] == arm:
+        return hit[2]
+    pk = pack(arm)
+    out = [np.ascontiguousarray(np.broadcast_to(a, (B,) + np.shape(a))) for a in pk[:6]]
+    for a in out:
+        a.flags.writeable = False  # the array type the batch kernel is compiled for
+    stacked = PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
+    _STACKED[:] = [(arm, B, stacked)]
+    return stacked
+
+
+_SETUPS: dict[tuple, Any] = {}
+
+
+def _setup(arm: ArmParams, L: int, dt: float):
+    """The open-loop :class:`~compliant_ilc.simulate.trial.TrialSetup` of L samples (output ``"tip"``, no feedback).
+
+    Kept per joints, inputs, input kind, length and sample time, the only properties of the
+    arm it depends on (a fit shoots the same segments hundreds of times).
+    """
+    key = (arm.n, arm.m, arm.input, int(L), float(dt))
+    setup = _SETUPS.get(key)
+    if setup is None:
+        if len(_SETUPS) >= 64:
+            _SETUPS.clear()
+        setup = _SETUPS[key] = trial_setup(
+            arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
+        )
+    return setup
+
+
+def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarray:
+    """Simulated minus measured joint angles over every segment [rad], flattened.
+
+    The segments of one length and sample time run as one batch (:func:`_shoot`).
+    """
+    return _residuals_many([arm], segs, [X0])[0]
+
+
+def _residuals_many(arms: list[ArmParams], segs: list[_Segment], states: list[np.ndarray]) -> list[np.ndarray]:
+    """:func:`_residuals` of every model ``arms[i]`` from its segment states ``states[i]`` (S, 2n), in one batch.
+
+    The segments of one length and sample time of all the models run as one batch of
+    :func:`_shoot` (a finite-difference Jacobian's columns in one call of the kernel).
+    """
+    groups: dict[tuple[int, float], list[int]] = {}
+    for j, s in enumerate(segs):
+        groups.setdefault((s.u.shape[0], s.dt), []).append(j)
+    out = [[np.empty(0)] * len(segs) for _ in arms]
+    X = [np.asarray(x, dtype=float) for x in states]
+    for (_, dt), idx in groups.items():
+        U = np.stack([segs[j].u for j in idx])
+        models = None if len(arms) == 1 else _members(arms, len(idx))
+        Q, done = _shoot(arms[0], np.concatenate([U] * len(arms)), np.concatenate([x[idx] for x in X]), dt, models)
+        for a in range(len(arms)):
+            for b, j in enumerate(idx):
+                out[a][j] = _error(segs[j], Q[a * len(idx) + b], done[a * len(idx) + b])
+    return [np.concatenate(o) for o in out]
+
+
+def _members(arms: list[ArmParams], per: int) -> PackedArm:
+    """The packed models of ``arms`` stacked, each repeated ``per`` times (read-only, as :func:`_shoot` takes them)."""
+    out = [np.ascontiguousarray(np.repeat(a, per, axis=0)) for a in pack_batch(arms)]
+    for a in out[:6]:
+        a.flags.writeable = False
+    return PackedArm._make(out)
+
+
+def _error(s: _Segment, Q: np.ndarray, done: int) -> np.ndarray:
+    """One segment's simulated minus measured angles at its residual's samples, flattened (_BLOWN once blown up)."""
+    e = np.full(s.q.shape, _BLOWN)
+    qs = Q[: done : s.stride]
+    k = qs.shape[0]
+    e[:k] = qs - s.q[:k]
+    if not np.all(np.isfinite(e)):
+        e[~np.isfinite(e)] = _BLOWN
+    return e.ravel()
+
+
+def _states_only(arm: ArmParams, segs: list[_Segment], X0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best segment initial states for a fixed model (one small fit per segment), and each segment's sum of squares."""
+    out = np.empty_like(X0)
+    sq = np.zeros(len(segs))
+    for j, (s, x0) in enumerate(zip(segs, X0, strict=True)):
+        shot = _SegmentShot(arm, s)
+        sol = least_squares(shot.residual, x0, jac=shot.jacobian, method="trf", max_nfev=max_nfev)
+        out[j] = sol.x
+        sq[j] = float(sol.fun @ sol.fun)
+    return out, sq
+
+
+class _SegmentShot:
+    """One segment's residual as a function of its initial state, and its forward-difference Jacobian.
+
+    The Jacobian takes the steps of scipy's 2-point rule (``least_squares``' default, so the
+    fit is the same) and shoots the 2n perturbed states as one batch (:func:`_shoot`) instead
+    of one trial after another.
+    """
+
+    def __init__(self, arm: ArmParams, seg: _Segment):
+        self.arm, self.seg = arm, seg
+        self.last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        f = _residuals(self.arm, [self.seg], x[None, :])
+        self.last = (x.copy(), f)
+        return f
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        f0 = self.last[1] if self.last is not None and np.array_equal(self.last[0], x) else self.residual(x)
+        h = math.sqrt(np.finfo(float).eps) * np.where(x >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(x))
+        Xp = np.repeat(x[None, :], x.size, axis=0)
+        Xp[np.diag_indices(x.size)] += h
+        dx = np.diag(Xp) - x
+        F = _residuals(self.arm, [self.seg] * x.size, Xp).reshape(x.size, -1)
+        return ((F - f0) / dx[:, None]).T
