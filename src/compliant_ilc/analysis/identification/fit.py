@@ -35,26 +35,21 @@ separate through the nonlinearity of large swings (the information of an input i
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import savgol_filter
-from scipy.sparse.linalg import LinearOperator
 
 from ... import plots
 from ..._checks import finite_float, positive_int
-from ...model.kernels import PackedArm, pack
 from ...model.params import THETA_S_RANGE, ArmParams
-from ...simulate import _groups as _g
-from ...simulate import _lab
-from ...simulate import kernels as _k
 from ...simulate.record import Record
-from ...simulate.trial import _outputs, simulate, trial_setup
+from ...simulate.trial import simulate
 from .._results import Summarized, _floats, _num
+from ._jacobian import _jacobian, covariance
+from ._shooting import _BLOWN, _initial_states, _residuals, _residuals_many, _Segment, _segments, _states_only
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -76,7 +71,6 @@ MAX_ANGLE = 100.0
 PARAMETER_GROUPS = ("com", "inertias", "lengths", "damping", "stiffness")
 _UNITS = dict(com="m", inertias="kg m^2", lengths="m", damping="N m s/rad", stiffness="N m/rad", theta_s="rad")
 _FLOOR = dict(com=0.01, inertias=1e-3, lengths=0.05, damping=0.01, stiffness=0.1, theta_s=0.1)
-_BLOWN = 10.0  # residual [rad] of a sample after a segment's simulation left its bounds
 
 
 # ---------------------------------------------------------------------------------------------
@@ -256,211 +250,6 @@ def base_parameters(arm: ArmParams) -> dict[str, list[float]]:
 
 
 # ---------------------------------------------------------------------------------------------
-# segments
-
-
-@dataclass
-class _Segment:
-    rec: int
-    k0: int
-    k1: int  # inclusive end sample
-    dt: float
-    u: np.ndarray
-    q: np.ndarray  # the measured angles at the residual's samples (every stride-th)
-    stride: int
-
-
-def _segments(logs: list[Record], segment: float, names: Sequence[str], stride: int = 1) -> list[_Segment]:
-    segs = []
-    for r, rec in enumerate(logs):
-        L = max(int(round(segment / rec.dt)), 2)
-        K = rec.steps
-        if K < L + 1:
-            raise ValueError(
-                f"{names[r]}: t spans {K} samples ({rec.t[-1] - rec.t[0]:.3g} s); at least one segment of "
-                f"{segment:g} s ({L + 1} samples) is needed"
-            )
-        starts = list(range(0, K - L, L))
-        for j, k0 in enumerate(starts):
-            k1 = K - 1 if j == len(starts) - 1 else k0 + L
-            u = np.ascontiguousarray(rec.applied[k0 : k1 + 1])  # the input that acted on the joints
-            segs.append(_Segment(r, k0, k1, rec.dt, u, rec.q[k0 : k1 + 1 : stride], stride))
-    return segs
-
-
-def _initial_states(logs: list[Record], segs: list[_Segment]) -> np.ndarray:
-    """Segment start states (q, qd) from a Savitzky-Golay fit of the measured angles, shape (S, 2n)."""
-    smooth = []
-    for rec in logs:
-        w = min(31, rec.steps - (1 - rec.steps % 2))
-        if w < 5:
-            qs, qds = rec.q, np.gradient(rec.q, rec.dt, axis=0)
-        else:
-            qs = savgol_filter(rec.q, w, 3, axis=0)
-            qds = savgol_filter(rec.q, w, 3, deriv=1, delta=rec.dt, axis=0)
-        smooth.append((qs, qds))
-    return np.array([np.r_[smooth[s.rec][0][s.k0], smooth[s.rec][1][s.k0]] for s in segs])
-
-
-def _shoot(arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Open-loop trials of ``arm`` under ``U`` (B, L, m) from the states ``X0`` (B, 2n), in one compiled batch.
-
-    The trials of :func:`~compliant_ilc.simulate.trial.simulate` (RK4, the input held over each
-    sample, stopped beyond 50 rad or 500 rad/s), run by the batch kernel
-    (:func:`compliant_ilc.simulate.kernels.run_batch`, numba's threads) without a Python-side
-    call per trial. Returns the joint angles (B, L, n) and the samples each trial completed (B,).
-    """
-    B, L, m = U.shape
-    n = arm.n
-    setup = _setup(arm, L, dt)
-    q0 = np.ascontiguousarray(X0[:, :n])
-    qd0 = np.ascontiguousarray(X0[:, n:])
-    z0 = np.zeros((B, 3, m))
-    z0[:, 0] = q0 @ setup.C.T
-    z0[:, 1] = qd0 @ setup.C.T
-    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
-    outs = _outputs((B,), L, n, m, w0.shape[1])
-    status = np.zeros(B, dtype=np.int64)
-    last = np.zeros(B, dtype=np.int64)
-    zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
-    inputs = _g.trial_inputs(q0, qd0, z0, w0, U, setup.yd, *zeros, setup.qmax, setup.qdmax)
-    stacked = _stacked(pack(arm), B)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
-    return outs.q, last + 1
-
-
-def _stacked(pk: PackedArm, B: int) -> PackedArm:
-    """B copies of a packed model stacked as :func:`~compliant_ilc.model.kernels.pack_batch` stacks arms."""
-    out = [np.ascontiguousarray(np.broadcast_to(a, (B,) + np.shape(a))) for a in pk[:6]]
-    for a in out:
-        a.flags.writeable = False  # the array type the batch kernel is compiled for
-    return PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
-
-
-def _setup(arm: ArmParams, L: int, dt: float):
-    """The open-loop :class:`~compliant_ilc.simulate.trial.TrialSetup` of L samples (output ``"tip"``, no feedback)."""
-    return trial_setup(
-        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
-    )
-
-
-def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarray:
-    """Simulated minus measured joint angles over every segment [rad], flattened.
-
-    The segments of one length and sample time run as one batch (:func:`_shoot`).
-    """
-    groups: dict[tuple[int, float], list[int]] = {}
-    for j, s in enumerate(segs):
-        groups.setdefault((s.u.shape[0], s.dt), []).append(j)
-    out: list[np.ndarray] = [np.empty(0)] * len(segs)
-    X0 = np.asarray(X0, dtype=float)
-    for (_, dt), idx in groups.items():
-        Q, done = _shoot(arm, np.stack([segs[j].u for j in idx]), X0[idx], dt)
-        for b, j in enumerate(idx):
-            s = segs[j]
-            e = np.full(s.q.shape, _BLOWN)
-            qs = Q[b, : done[b] : s.stride]
-            k = qs.shape[0]
-            e[:k] = qs - s.q[:k]
-            if not np.all(np.isfinite(e)):
-                e[~np.isfinite(e)] = _BLOWN
-            out[j] = e.ravel()
-    return np.concatenate(out)
-
-
-class _Jac:
-    """The fit's Jacobian in its block form: dense physical columns, one (rows_s, 2n) block per segment.
-
-    Products are formed with :func:`numpy.einsum` (its own loops, not a threaded BLAS call:
-    on a loaded machine a threaded matrix-vector product of this size costs tens of times
-    more than the loop), and the segments' states are eliminated by their small blocks.
-    """
-
-    def __init__(self, P: np.ndarray, X: np.ndarray, sizes: list[int]):
-        self.P, self.X = P, X
-        self.starts = np.cumsum([0] + sizes[:-1]).astype(np.intp)
-        self.seg = np.repeat(np.arange(len(sizes)), sizes)
-        self.S = len(sizes)
-        self.p = P.shape[1]
-        self.shape = (P.shape[0], self.p + X.shape[1] * self.S)
-
-    def matvec(self, v):
-        v = np.ravel(v)
-        V = v[self.p :].reshape(self.S, -1)
-        return np.einsum("ij,j->i", self.P, v[: self.p]) + np.einsum("ij,ij->i", self.X, V[self.seg])
-
-    def rmatvec(self, w):
-        w = np.ravel(w)
-        top = np.einsum("ij,i->j", self.P, w)
-        blocks = np.add.reduceat(self.X * w[:, None], self.starts, axis=0)
-        return np.r_[top, blocks.ravel()]
-
-    def operator(self) -> LinearOperator:
-        return LinearOperator(self.shape, matvec=self.matvec, rmatvec=self.rmatvec, dtype=float)
-
-    def column_norms(self) -> np.ndarray:
-        top = np.sqrt(np.einsum("ij,ij->j", self.P, self.P))
-        blocks = np.sqrt(np.add.reduceat(self.X**2, self.starts, axis=0))
-        return np.r_[top, blocks.ravel()]
-
-    def reduced(self) -> np.ndarray:
-        """J^T J of the physical columns with the segments' states eliminated (Schur complement), (p, p)."""
-        A = np.einsum("ki,kj->ij", self.P, self.P)
-        ends = np.r_[self.starts[1:], len(self.seg)]
-        for a, b in zip(self.starts, ends, strict=True):
-            Xs, Ps = self.X[a:b], self.P[a:b]
-            Axx = np.einsum("ki,kj->ij", Xs, Xs)
-            Axp = np.einsum("ki,kj->ij", Xs, Ps)
-            A -= Axp.T @ np.linalg.lstsq(Axx, Axp, rcond=1e-12)[0]
-        return 0.5 * (A + A.T)
-
-
-def covariance(info: np.ndarray) -> np.ndarray:
-    """The inverse of an information matrix, with infinite variance where a direction is not determined.
-
-    Directions whose eigenvalue is below 1e-10 of the largest are unidentifiable from the data:
-    every parameter with a share in one gets an infinite variance (and its covariances NaN),
-    rather than the misleadingly small spread of a pseudo-inverse.
-    """
-    info = 0.5 * (info + info.T)
-    w, V = np.linalg.eigh(info)
-    top = max(float(w.max()), 1e-300) if w.size else 1.0
-    good = w > 1e-10 * top
-    cov = (V[:, good] / w[good]) @ V[:, good].T
-    bad = np.any(np.abs(V[:, ~good]) > 1e-3, axis=1) if (~good).any() else np.zeros(len(w), dtype=bool)
-    if bad.any():
-        cov[bad, :] = np.nan
-        cov[:, bad] = np.nan
-        cov[bad, bad] = np.inf
-    return cov
-
-
-def _jacobian(fun, z: np.ndarray, f0: np.ndarray, segs: list[_Segment], n: int, npar: int, upper) -> _Jac:
-    """Forward-difference Jacobian; the segments' state columns are perturbed together (block sparsity)."""
-    sizes = [s.q.size for s in segs]
-    rows = np.cumsum([0] + sizes)
-    P = np.empty((f0.size, npar))
-    X = np.empty((f0.size, 2 * n))
-    h0 = 1.5e-8
-    for c in range(npar):
-        h = h0 * max(1.0, abs(z[c]))
-        if z[c] + h > upper[c]:
-            h = -h
-        zz = z.copy()
-        zz[c] += h
-        P[:, c] = (fun(zz) - f0) / h
-    for i in range(2 * n):
-        cols = npar + 2 * n * np.arange(len(segs)) + i
-        h = h0 * np.maximum(1.0, np.abs(z[cols]))
-        zz = z.copy()
-        zz[cols] += h
-        X[:, i] = (fun(zz) - f0) / np.repeat(h, np.diff(rows))
-    return _Jac(P, X, sizes)
-
-
-# ---------------------------------------------------------------------------------------------
 # result
 
 
@@ -500,6 +289,11 @@ class IdentificationResult(Summarized):
         The optimizer's convergence flag.
     message : str
         The optimizer's message.
+    states : list of ndarray
+        Per record, its segments' initial states (S_r, 2n) at the solution.
+    start_states : list of ndarray
+        Per record, its segments' initial states fitted for the starting model (the states
+        ``initial_rms`` is taken at).
     """
 
     arm: ArmParams
@@ -516,6 +310,8 @@ class IdentificationResult(Summarized):
     nfev: int
     success: bool
     message: str = ""
+    states: list[np.ndarray] = field(default_factory=list, repr=False)
+    start_states: list[np.ndarray] = field(default_factory=list, repr=False)
 
     @property
     def std(self) -> np.ndarray:
@@ -579,17 +375,6 @@ class IdentificationResult(Summarized):
 # the fit
 
 
-def _states_only(arm: ArmParams, segs: list[_Segment], X0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, float]:
-    """Best segment initial states for a fixed model (one small fit per segment), and the residual RMS."""
-    out = np.empty_like(X0)
-    sq = 0.0
-    for j, (s, x0) in enumerate(zip(segs, X0, strict=True)):
-        sol = least_squares(lambda x, s=s: _residuals(arm, [s], x[None, :]), x0, method="trf", max_nfev=max_nfev)
-        out[j] = sol.x
-        sq += float(sol.fun @ sol.fun)
-    return out, math.sqrt(sq / sum(s.q.size for s in segs))
-
-
 def model_rms(arm: ArmParams, records, *, segment: float = 0.5, max_nfev: int = 20) -> float:
     """RMS [rad] of the multiple-shooting residual of ``arm`` on ``records``, its segment states fitted.
 
@@ -597,7 +382,51 @@ def model_rms(arm: ArmParams, records, *, segment: float = 0.5, max_nfev: int = 
     """
     logs = as_logs(records, arm)
     segs = _segments(logs, finite_float("segment", segment, positive=True), [f"record {i}" for i in range(len(logs))])
-    return _states_only(arm, segs, _initial_states(logs, segs), max_nfev)[1]
+    sq = _states_only(arm, segs, _initial_states(logs, segs), max_nfev)[1]
+    return math.sqrt(float(sq.sum()) / sum(s.q.size for s in segs))
+
+
+class _Start(NamedTuple):
+    """The segments' initial states fitted for the starting model, and each segment's sum of squares."""
+
+    states: np.ndarray  # (S, 2n)
+    sq: np.ndarray  # (S,)
+
+
+def _start_states(start: ArmParams, logs: list[Record], segs: list[_Segment], states) -> _Start:
+    """The segment states for ``start``: those of ``states`` as given, the others fitted (:func:`_states_only`)."""
+    if states is not None and len(states) != len(logs):
+        raise ValueError(f"states must have one entry per record ({len(logs)}), got {len(states)}")
+    X = _initial_states(logs, segs, skip={r for r, x in enumerate(states or ()) if x is not None})
+    given = np.zeros(len(segs), dtype=bool)
+    if states is not None:
+        for r, x in enumerate(states):
+            if x is None:
+                continue
+            idx = [j for j, s in enumerate(segs) if s.rec == r]
+            x = np.asarray(x, dtype=float)
+            if x.shape != (len(idx), X.shape[1]) or not np.all(np.isfinite(x)):
+                raise ValueError(f"states[{r}] must be finite, of shape ({len(idx)}, {X.shape[1]}), got {x.shape}")
+            X[idx], given[idx] = x, True
+    sq = np.zeros(len(segs))
+    free, kept = np.flatnonzero(~given), np.flatnonzero(given)
+    if free.size:
+        X[free], sq[free] = _states_only(start, [segs[j] for j in free], X[free], 15)
+    if kept.size:
+        sq[kept] = _segment_squares(_residuals(start, [segs[j] for j in kept], X[kept]), [segs[j] for j in kept])
+    return _Start(X, sq)
+
+
+def _segment_squares(r: np.ndarray, segs: list[_Segment]) -> np.ndarray:
+    """Each segment's sum of squared residuals from the flattened residual ``r``."""
+    starts = np.cumsum([0] + [s.q.size for s in segs[:-1]])
+    return np.add.reduceat(r**2, starts) if segs else np.zeros(0)
+
+
+def _by_record(values: np.ndarray, segs: list[_Segment], records: int) -> list[np.ndarray]:
+    """Rows of ``values`` (one per segment) grouped by record."""
+    rec = np.array([s.rec for s in segs])
+    return [values[rec == r].copy() for r in range(records)]
 
 
 def identify(
@@ -611,6 +440,8 @@ def identify(
     max_nfev: int = 60,
     ftol: float = 1e-5,
     names: Sequence[str] | None = None,
+    states: Sequence[np.ndarray | None] | None = None,
+    stop_rms: float = 0.0,
 ) -> IdentificationResult:
     """Fit the arm's identifiable physical parameters to recorded trials (output error, multiple shooting).
 
@@ -647,6 +478,15 @@ def identify(
         states anyway.
     names : sequence of str, optional
         How errors name the records (e.g. file names).
+    states : sequence, optional
+        One entry per record: None, or the initial states (S_r, 2n) of its segments already
+        fitted for ``start`` (a previous fit's :attr:`IdentificationResult.start_states`, or its
+        ``states`` when ``start`` is that fit's model), used as they are instead of being
+        fitted again. Default: every record's segment states fitted for ``start``.
+    stop_rms : float
+        When the starting model, its segment states fitted, explains the records to this RMS
+        [rad] or better, the joint fit is skipped: the result holds the starting values,
+        ``nfev`` 0 and a NaN covariance (not computed). Default 0: always fit.
 
     Returns
     -------
@@ -670,6 +510,7 @@ def identify(
     segment = finite_float("segment", segment, positive=True)
     max_nfev = positive_int("max_nfev", max_nfev)
     ftol = finite_float("ftol", ftol, positive=True)
+    stop_rms = finite_float("stop_rms", stop_rms, nonnegative=True)
     if not isinstance(nominal, ArmParams):
         raise ValueError(f"nominal must be an ArmParams, got {type(nominal).__name__}")
     logs = as_logs(records, nominal, names=names)
@@ -688,33 +529,54 @@ def identify(
     unknowns = npar + 2 * n * len(segs)
     if N <= unknowns:
         raise ValueError(f"records: {N} residuals are too few for {unknowns} unknowns; record longer trials")
-    X0, rms0 = _states_only(start, segs, _initial_states(logs, segs), 15)
+    st = _start_states(start, logs, segs, states)
     p0 = np.clip(pmap.vector(start), pmap.lower, pmap.upper)
+    summary = _Summary(pmap, nominal, start, segs, len(logs), st)
+    if math.sqrt(float(st.sq.sum()) / N) <= stop_rms:
+        message = f"the starting model explains the records to {stop_rms:g} rad: not fitted"
+        return summary.result(p0, st.states, st.sq, np.full((npar, npar), np.nan), 0, True, message)
+    sol, Jb = _joint_fit(pmap, segs, _Fit(p0, st.states, N, max_nfev, ftol))
+    X = sol.x[npar:].reshape(st.states.shape)
+    dof = max(N - unknowns, 1)
+    cov = float(sol.fun @ sol.fun) / dof * covariance(Jb.reduced()) * np.outer(pmap.scale, pmap.scale)
+    sq = _segment_squares(sol.fun, segs)
+    return summary.result(sol.x[:npar], X, sq, cov, int(sol.nfev), bool(sol.success), str(sol.message))
 
+
+class _Fit(NamedTuple):
+    """Where the joint fit starts and when it stops."""
+
+    p0: np.ndarray  # scaled parameters
+    X0: np.ndarray  # segment states (S, 2n)
+    N: int  # residuals
+    max_nfev: int
+    ftol: float
+
+
+def _joint_fit(pmap: _Map, segs: list[_Segment], fit: _Fit):
+    """``least_squares`` over the parameters and every segment's state; the solution and its block Jacobian."""
+    npar, X0, N = len(pmap.names), fit.X0, fit.N
+    n = X0.shape[1] // 2
     last: dict[str, np.ndarray] = {}
+    funs = _Evaluate(pmap, segs, X0.shape, N)
 
     def fun(z):
-        try:
-            arm = pmap.arm(z[:npar])
-        except ValueError:
-            return np.full(N, _BLOWN)
-        f = _residuals(arm, segs, z[npar:].reshape(X0.shape))
+        f = funs([z])[0]
         last["z"], last["f"] = z.copy(), f
         return f
 
     lower = np.r_[pmap.lower, np.full(X0.size, -np.inf)]
     upper = np.r_[pmap.upper, np.full(X0.size, np.inf)]
-
     jacs: dict[str, Any] = {}
 
     def block_jac(z):
         if "z" in jacs and np.array_equal(jacs["z"], z):
             return jacs["J"]
         f0 = last["f"] if "z" in last and np.array_equal(last["z"], z) else fun(z)
-        jacs["z"], jacs["J"] = z.copy(), _jacobian(fun, z, f0, segs, n, npar, upper)
+        jacs["z"], jacs["J"] = z.copy(), _jacobian(funs, z, f0, [s.q.size for s in segs], n, npar, upper)
         return jacs["J"]
 
-    z0 = np.r_[np.clip(p0, pmap.lower + 1e-9, pmap.upper - 1e-9), X0.ravel()]
+    z0 = np.r_[np.clip(fit.p0, pmap.lower + 1e-9, pmap.upper - 1e-9), X0.ravel()]
     norms = block_jac(z0).column_norms()
     # lsmr on the block operator: the few physical columns and the many block-sparse state
     # columns, solved iteratively (a dense SVD of J costs seconds per iteration)
@@ -726,41 +588,72 @@ def identify(
         method="trf",
         x_scale=1.0 / np.maximum(norms, 1e-12 * max(float(norms.max()), 1e-300)),
         tr_solver="lsmr",
-        max_nfev=max_nfev,
-        ftol=ftol,
+        max_nfev=fit.max_nfev,
+        ftol=fit.ftol,
     )
-    p = sol.x[:npar]
-    arm = pmap.arm(p)
-    r = sol.fun
-    dof = max(N - unknowns, 1)
-    s2 = float(r @ r) / dof
-    Jb = block_jac(sol.x)
-    cov = s2 * covariance(Jb.reduced()) * np.outer(pmap.scale, pmap.scale)
-    per = []
-    r0 = 0
-    sq = np.zeros(len(logs))
-    cnt = np.zeros(len(logs))
-    for s in segs:
-        sq[s.rec] += float(np.sum(r[r0 : r0 + s.q.size] ** 2))
-        cnt[s.rec] += s.q.size
-        r0 += s.q.size
-    per = [float(math.sqrt(a / b)) for a, b in zip(sq, cnt, strict=True)]
-    return IdentificationResult(
-        arm=arm,
-        nominal=nominal,
-        names=list(pmap.names),
-        values=p * pmap.scale,
-        initial=pmap.vector(start) * pmap.scale,
-        covariance=cov,
-        residual_rms=float(np.sqrt(np.mean(r**2))),
-        initial_rms=rms0,
-        record_rms=per,
-        samples=N,
-        segments=len(segs),
-        nfev=int(sol.nfev),
-        success=bool(sol.success),
-        message=str(sol.message),
-    )
+    return sol, block_jac(sol.x)
+
+
+class _Evaluate(NamedTuple):
+    """The fit's residuals at a list of points (scaled parameters, then the segment states), in one batch."""
+
+    pmap: _Map
+    segs: list[_Segment]
+    shape: tuple[int, int]  # of the segment states (S, 2n)
+    N: int  # residuals
+
+    def __call__(self, points: list[np.ndarray]) -> list[np.ndarray]:
+        npar = len(self.pmap.names)
+        arms: list[ArmParams | None] = []
+        for z in points:
+            try:
+                arms.append(self.pmap.arm(z[:npar]))
+            except ValueError:  # outside the model's domain: every residual "blown"
+                arms.append(None)
+        good = [i for i, a in enumerate(arms) if a is not None]
+        out = [np.full(self.N, _BLOWN) for _ in points]
+        if good:
+            states = [points[i][npar:].reshape(self.shape) for i in good]
+            fs = _residuals_many([a for a in arms if a is not None], self.segs, states)
+            for i, f in zip(good, fs, strict=True):
+                out[i] = f
+        return out
+
+
+class _Summary(NamedTuple):
+    """What the result of :func:`identify` states besides the solution."""
+
+    pmap: _Map
+    nominal: ArmParams
+    start: ArmParams
+    segs: list[_Segment]
+    records: int
+    st: _Start
+
+    def result(self, p, X, sq, cov, nfev: int, success: bool, message: str) -> IdentificationResult:
+        """The :class:`IdentificationResult` of scaled parameters ``p``, states ``X`` and segment squares ``sq``."""
+        segs, R, pmap = self.segs, self.records, self.pmap
+        size = np.array([s.q.size for s in segs], dtype=float)
+        rec = np.array([s.rec for s in segs])
+        per = [math.sqrt(float(sq[rec == r].sum() / size[rec == r].sum())) for r in range(R)]
+        return IdentificationResult(
+            arm=pmap.arm(p),
+            nominal=self.nominal,
+            names=list(pmap.names),
+            values=np.asarray(p) * pmap.scale,
+            initial=pmap.vector(self.start) * pmap.scale,
+            covariance=cov,
+            residual_rms=math.sqrt(float(sq.sum() / size.sum())),
+            initial_rms=math.sqrt(float(self.st.sq.sum() / size.sum())),
+            record_rms=per,
+            samples=int(size.sum()),
+            segments=len(segs),
+            nfev=nfev,
+            success=success,
+            message=message,
+            states=_by_record(X, segs, R),
+            start_states=_by_record(self.st.states, segs, R),
+        )
 
 
 def prediction_error(arm: ArmParams, record, *, truth=None) -> float:
@@ -803,11 +696,9 @@ def _fisher(
         X0 = _states_only(nominal, segs, X0, 15)[0]
     npar = len(pmap.names)
 
-    def fun(z):
-        return _residuals(pmap.arm(z[:npar]), segs, z[npar:].reshape(X0.shape))
-
+    funs = _Evaluate(pmap, segs, X0.shape, sum(s.q.size for s in segs))
     z = np.r_[pmap.vector(nominal), X0.ravel()]
     upper = np.r_[pmap.upper, np.full(X0.size, np.inf)]
-    J = _jacobian(fun, z, fun(z), segs, nominal.n, npar, upper)
+    J = _jacobian(funs, z, funs([z])[0], [s.q.size for s in segs], nominal.n, npar, upper)
     info = J.reduced() / np.outer(pmap.scale, pmap.scale)
     return list(pmap.names), pmap.vector(nominal) * pmap.scale, info
