@@ -30,8 +30,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import math
-import os
-import platform
 import time
 
 import _figures
@@ -351,20 +349,10 @@ def best_time(fn, repeats):
 
 
 def machine():
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    m = _figures.machine()
     return (
-        f"machine: {os.cpu_count()} logical CPUs ({len(os.sched_getaffinity(0))} usable), {cpu}; "
-        f"{platform.system()} {platform.machine()}\n"
-        f"python {platform.python_version()}, numpy {np.__version__}, numba {nb.__version__} "
-        f"({nb.get_num_threads()} threads)"
+        f"machine: {m['cores']} logical CPUs ({m['usable']} usable), {m['cpu']}; {m['system']}\n"
+        f"python {m['python']}, numpy {m['numpy']}, numba {m['numba']} ({nb.get_num_threads()} threads)"
     )
 
 
