@@ -10,7 +10,8 @@ where a single-run time is the ``elapsed`` of its row (measured in the worker ar
 target is <= 1.3. The first run of each worker loads the compiled kernels from the cache (run
 any swing-up once before, so that nothing compiles inside the timed campaign).
 
-Run: ``python benchmarks/bench_campaign.py [--methods paper,p-type] [--draws 2] [--jobs 2]``. Not a test.
+Run: ``python benchmarks/bench_campaign.py [--methods paper,p-type] [--draws 2] [--jobs 2] [--cases N]``.
+Not a test.
 """
 
 from __future__ import annotations
@@ -33,11 +34,13 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=2)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--study", default="robustness")
+    ap.add_argument("--cases", type=int, default=None, help="only the study's first N cases (default all)")
     _figures.add_option(ap)
     args = ap.parse_args()
     methods = args.methods.split(",")
     base = ci.get_study(args.study)
-    study = Study(base.name, base.cases, methods=tuple(methods), draws=args.draws, settings=base.settings)
+    cases = base.cases if args.cases is None else base.cases[: args.cases]
+    study = Study(base.name, cases, methods=tuple(methods), draws=args.draws, settings=base.settings)
     # compile or load the kernels in this process first (the workers then load them from the cache)
     ci.swing_up(2, iterations=1, tf=0.5, settle=0.0)
     with tempfile.TemporaryDirectory() as out:
@@ -49,7 +52,7 @@ def main() -> None:
     ideal = single / workers
     machine = platform.processor() or platform.machine()
     print(f"machine: {machine}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    what = f"{args.study}, methods {', '.join(methods)}, {args.draws} draws"
+    what = f"{args.study} ({len(cases)} cases), methods {', '.join(methods)}, {args.draws} draws"
     print(f"campaign: {what}: {len(res.rows)} runs, {workers} workers")
     print(f"sum of single-run times {single:.1f} s; / workers {ideal:.1f} s; wall {wall:.1f} s")
     print(f"ratio wall / (sum / workers) = {wall / ideal:.3f}  (target <= 1.3)")

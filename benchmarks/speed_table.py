@@ -1,4 +1,4 @@
-"""Run the benchmarks' quick forms and write their headline figures as the speed table of the docs.
+"""Run the benchmarks and write their headline figures as the speed table of the docs.
 
 Usage::
 
@@ -6,8 +6,9 @@ Usage::
     python benchmarks/speed_table.py --print      # run them and print the table only
     python benchmarks/speed_table.py --from DIR   # the table of figures written before (DIR/*.json)
 
-Each benchmark runs as its own process with ``--json``; the figures it writes (``_figures.py``)
-become the rows of one table: what was timed, its time, what it is compared with, and the ratio.
+Each benchmark of :data:`RUNS` (with the arguments there: short forms where a full run takes long)
+runs as its own process with ``--json``; the figures it writes (``_figures.py``) become the rows
+of one table: what was timed, its time, what it is compared with, and the ratio.
 The table goes between the ``<!-- speed-table -->`` and ``<!-- /speed-table -->`` lines of
 ``README.md`` and ``docs/guide/speed.md``, headed by the date, the machine and its load while the
 benchmarks ran, so every figure there says where it comes from. Not a test: the times depend
@@ -31,12 +32,12 @@ START, END = "<!-- speed-table -->", "<!-- /speed-table -->"
 
 #: The benchmarks and the arguments of their quick forms, in the order of the table.
 RUNS = (
-    ("bench_simulator.py", ["--quick", "--repeats", "5"]),
-    ("bench_learning.py", ["--quick"]),
+    ("bench_simulator.py", ["--repeats", "5"]),
+    ("bench_learning.py", []),
     ("bench_sensitivity.py", ["--quick"]),
     ("bench_design.py", ["--repeats", "3"]),
     ("bench_startup.py", ["--runs", "5"]),
-    ("bench_campaign.py", ["--methods", "paper,p-type,norm-optimal", "--draws", "2"]),
+    ("bench_campaign.py", ["--methods", "paper,p-type", "--draws", "2", "--cases", "8"]),
 )
 
 
@@ -85,7 +86,10 @@ def table(docs: list[dict]) -> str:
                 lines.append(f"| {f['what']} | {_time(f['seconds'])} | | | |")
             else:
                 ratio = f["seconds"] / f["against_seconds"]
-                r = f"{ratio:.2f}x" if ratio < 10 else f"{ratio:.0f}x"
+                if ratio < 0.1:  # far faster than its floor: say how many times
+                    r = f"1/{1 / ratio:.0f}x"
+                else:
+                    r = f"{ratio:.2f}x" if ratio < 10 else f"{ratio:.0f}x"
                 lines.append(
                     f"| {f['what']} | {_time(f['seconds'])} | {f['against']} | {_time(f['against_seconds'])} | {r} |"
                 )
