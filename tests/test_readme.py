@@ -76,4 +76,4 @@ def test_the_speed_tables_are_one_benchmark_run_with_its_date_and_machine():
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert re.fullmatch(r"[\d.]+ (s|ms|µs)", cells[1]), row
         if cells[2]:  # compared with a floor: its time and the ratio
-            assert re.fullmatch(r"[\d.]+ (s|ms|µs)", cells[3]) and re.fullmatch(r"[\d.]+x", cells[4]), row
+            assert re.fullmatch(r"[\d.]+ (s|ms|µs)", cells[3]) and re.fullmatch(r"(1/)?[\d.]+x", cells[4]), row
