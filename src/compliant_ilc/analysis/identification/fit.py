@@ -480,7 +480,7 @@ def identify(
         How errors name the records (e.g. file names).
     states : sequence, optional
         One entry per record: None, or the initial states (S_r, 2n) of its segments already
-        fitted for ``start`` (a previous fit's :attr:`IdentificationResult.start_states`, or its
+        fitted for ``start`` (a previous fit's ``IdentificationResult.start_states``, or its
         ``states`` when ``start`` is that fit's model), used as they are instead of being
         fitted again. Default: every record's segment states fitted for ``start``.
     stop_rms : float
