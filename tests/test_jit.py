@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+from conftest import run_cli
 
 SRC = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "src")
 
@@ -147,8 +148,8 @@ def test_an_interrupt_swallowed_in_a_compilation_callback_ends_as_an_interrupt(t
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX signals")
 def test_ctrl_c_while_the_kernels_compile_ends_as_an_interrupt(tmp_path):
-    """SIGINT at several moments of a first run on an empty cache (the imports, then compiling)."""
-    for delay in (1.0, 2.0, 3.0, 4.5, 6.0, 8.0):
+    """SIGINT at several moments of a first run on an empty cache (the library's imports, then compiling)."""
+    for delay in (0.3, 0.6, 1.0, 2.0, 3.0, 4.5, 6.0, 8.0):
         env = dict(os.environ, PYTHONPATH=SRC, NUMBA_CACHE_DIR=str(tmp_path / f"cache{delay}"), MPLBACKEND="Agg")
         out = tmp_path / f"run{delay}"
         argv = [sys.executable, "-m", "compliant_ilc", *_swingup_argv(out)]
@@ -215,3 +216,28 @@ def test_the_swingup_progress_names_a_compiling_step_and_its_compile_time():
     _fresh_kernel()(1.0)
     progress.done()
     assert quiet.getvalue() == ""
+
+
+def test_an_interrupt_during_the_imports_is_held_until_they_are_done(tmp_path, monkeypatch):
+    """Ctrl-C inside an import of the commands' libraries: the import completes, then the interrupt."""
+    from compliant_ilc import cli
+
+    (tmp_path / "interrupted_import.py").write_text(
+        "import os, signal\nos.kill(os.getpid(), signal.SIGINT)\nDONE = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(cli, "_LIBRARIES", ("interrupted_import",))
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        cli._load_libraries()
+    assert sys.modules["interrupted_import"].DONE is True  # imported whole, not cut short
+    assert signal.getsignal(signal.SIGINT) is before
+    # through the command line: one line, status 130, no work done
+    monkeypatch.setattr(cli, "_LIBRARIES", ("interrupted_import_2",))
+    (tmp_path / "interrupted_import_2.py").write_text("import os, signal\nos.kill(os.getpid(), signal.SIGINT)\n")
+    code, _, err = run_cli(["swingup", "--tf", "1", "--iterations", "1", "--no-plots", "--out", str(tmp_path / "r")])
+    assert (
+        code == 130
+        and err.strip() == "compliant-ilc: interrupted"
+        and not os.path.exists(tmp_path / "r" / "summary.json")
+    )

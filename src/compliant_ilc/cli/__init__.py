@@ -10,6 +10,7 @@ heavy is imported before :func:`main` runs, so that Ctrl-C during the imports is
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
 import threading
@@ -68,6 +69,43 @@ def main(argv=None, *, out=None, err=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+#: The library's parts the commands use, imported by :func:`_load_libraries` before a command runs.
+_LIBRARIES = (
+    "compliant_ilc.ilc",
+    "compliant_ilc.simulate",
+    "compliant_ilc.analysis",
+    "compliant_ilc.experiments",
+    "compliant_ilc.plots",
+)
+
+
+def _load_libraries() -> None:
+    """Import :data:`_LIBRARIES` with Ctrl-C and SIGTERM held back until the imports are done.
+
+    A signal that arrives inside Python's import machinery can be lost (a callback of the
+    module locks swallows the KeyboardInterrupt, and the run goes on) or leave a C extension
+    half initialized (scipy's then fails with "ImportError: initialization failed"). Held back,
+    it ends the command as an interrupt once the imports are complete. In another thread than
+    the main one, or when SIGINT is ignored, the imports run as they are.
+    """
+    held: list[int] = []
+    signals = (signal.SIGINT, signal.SIGTERM)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in signals:
+            handler = signal.getsignal(sig)
+            if handler is not signal.SIG_IGN and handler is not None:
+                previous[sig] = signal.signal(sig, lambda signum, frame: held.append(signum))
+    try:
+        for name in _LIBRARIES:
+            importlib.import_module(name)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if held:
+        raise KeyboardInterrupt
+
+
 def _main(argv, out, err) -> int:
     try:
         parser = build_parser()
@@ -75,6 +113,7 @@ def _main(argv, out, err) -> int:
         if args.command is None:
             parser.print_help(out)
             return 0
+        _load_libraries()
         return int(args.func(args, out, err) or 0)
     except UsageError as exc:
         err.write(f"{PROG}: error: {exc}\n")
