@@ -556,17 +556,27 @@ def _decoupling_31(Q, U, C, arm, out):
     return _decoupling_run(Q, U, C, arm, out, 3, 1)
 
 
-_DECOUPLING_ENTRIES = {(2, 1): _decoupling_21, (3, 1): _decoupling_31}
+#: ``(n, m)`` pairs with size-specialized compiled loops (here and in ``simulate.kernels``): the
+#: paper's 2- and 3-link arms driven at one joint. Any other size runs the general loops. Each
+#: specialization is compiled (and cached) on first use.
+PINNED_SIZES = ((2, 1), (3, 1))
+
+
+def pinned_sizes(n, m):
+    """``(n, m)`` when that size has a specialized loop, else ``(0, 0)`` (the general loop)."""
+    return (int(n), int(m)) if (n, m) in PINNED_SIZES else (0, 0)
+
+
+_DECOUPLING_ENTRIES = {(0, 0): _decoupling_any, (2, 1): _decoupling_21, (3, 1): _decoupling_31}
 
 
 def decoupling_many(Q, U, C, arm, out):
     """Decoupling matrices along a trajectory: ``Q`` (K, n), ``U`` (K, m) into ``out`` (K, m, m).
 
-    The paper's arms driven at one joint (n, m) = (2, 1), (3, 1) run a loop compiled for
-    their size; the numbers are those of the general loop.
+    The sizes of :data:`PINNED_SIZES` run a loop compiled for their size; the numbers are
+    those of the general loop.
     """
-    entry = _DECOUPLING_ENTRIES.get((Q.shape[1], U.shape[1]), _decoupling_any)
-    return entry(Q, U, C, arm, out)
+    return _DECOUPLING_ENTRIES[pinned_sizes(Q.shape[1], U.shape[1])](Q, U, C, arm, out)
 
 
 def forward_dynamics(p, q, qd, u):

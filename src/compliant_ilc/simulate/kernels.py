@@ -81,6 +81,7 @@ from ..model.kernels import (
     link_speeds,
     mass_bias,
     net_force,
+    pinned_sizes,
     read_only,
     rk4_step_ws,
 )
@@ -394,17 +395,6 @@ def _pinned(work, n, m, npin, mpin):
         ):
             return False
     return True
-
-
-#: ``(n, m)`` pairs with size-specialized compiled loops: the paper's 2- and 3-link arms driven
-#: at one joint. Any other size runs the general loops. Each specialization is compiled (and
-#: cached) on first use.
-PINNED_SIZES = ((2, 1), (3, 1))
-
-
-def pinned_sizes(n, m):
-    """``(n, m)`` when that size has a specialized loop, else ``(0, 0)`` (the general loop)."""
-    return (int(n), int(m)) if (n, m) in PINNED_SIZES else (0, 0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
-from ...model.kernels import PackedArm, pack, pack_batch
+from ...model.kernels import PackedArm, pack_batch
 from ...model.params import ArmParams
 from ...simulate import _groups as _g
 from ...simulate import _lab
@@ -125,11 +125,7 @@ def _stacked(arm: ArmParams, B: int) -> PackedArm:
     hit = _STACKED[0] if _STACKED else None  # one read: another thread may replace it
     if hit is not None and hit[1] == B and hit[0] == arm:
         return hit[2]
-    pk = pack(arm)
-    out = [np.ascontiguousarray(np.broadcast_to(a, (B,) + np.shape(a))) for a in pk[:6]]
-    for a in out:
-        a.flags.writeable = False  # the array type the batch kernel is compiled for
-    stacked = PackedArm._make([*out, np.full(B, pk[6], dtype=np.int64)])
+    stacked = _members([arm], B)
     _STACKED[:] = [(arm, B, stacked)]
     return stacked
 
