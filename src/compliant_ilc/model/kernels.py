@@ -18,10 +18,19 @@ of :mod:`compliant_ilc.simulate.kernels` allocates it once per trial. Both paths
 floating-point operations in the same order, so they agree bit for bit.
 
 Allocation-free kernels are compiled without numba's reference-counting runtime
-(``_nrt=False``) and inlined into their callers (``inline="always"``). A call between
-compiled functions otherwise increments and decrements the reference count of every array
-argument (two atomic operations each) and passes each array as a seven-word struct; in the
-trial loop that overhead was several times the arithmetic.
+(``_nrt=False``) and inlined into their callers by LLVM (``forceinline=True``, LLVM's
+``alwaysinline``). A call between compiled functions otherwise increments and decrements the
+reference count of every array argument (two atomic operations each) and passes each array as
+a seven-word struct; in the trial loop that overhead was several times the arithmetic. numba's
+own inlining (``inline="always"``) gives the same code but copies the function's IR at every
+call site, at a cost that grows with the square of its size: with it the 2-DoF trial loop took
+92 s to compile on an empty cache, with LLVM's 17 s (2-core AMD EPYC, numba 0.68.1). A kernel
+that returns arrays (views) must keep the runtime: its caller owns what it returns, and frees it.
+
+Every compiled function called by another is compiled, optimized and translated to machine code
+on its own and again inside each caller, so the loops are called from Python, which allocates
+their scratch (:func:`decoupling_many`), with no compiled entry point above them: each level
+above the trial loop cost another 2 s of compiling.
 
 The loops over many states (:func:`accel_many`, :func:`decoupling_many`) run in functions
 of their own without reference counting, called with scratch allocated by the public entry:
@@ -54,7 +63,7 @@ import numpy as np
 from .._jit import cache_kernels
 
 _JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see the performance notes
+_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)  # allocation-free: see the performance notes
 # loops over many states: allocation-free, a function of their own (a reference-counted loop
 # would count every row view it takes)
 _LOOP: dict[str, Any] = dict(_JIT, _nrt=False)
@@ -511,12 +520,15 @@ def accel_many(Q, QD, U, arm, out):
 
 
 @nb.njit(**_LOOP)
-def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x, npin, mpin):
-    """The loop of :func:`decoupling_many`; ``npin``, ``mpin``: 0, or n and m as compile-time constants.
+def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x, pins):
+    """The loop of :func:`decoupling_many`; ``pins`` as :func:`size_pins` gives them.
 
-    After the size checks every loop bound taken from these shapes is that constant, which
-    lets the compiler unroll the small loops (the same operations, in the same order).
+    After the size checks every loop bound taken from these shapes is a constant of the
+    compiled code, which lets the compiler unroll the small loops (the same operations, in the
+    same order).
     """
+    npin = len(pins[0])
+    mpin = len(pins[1])
     if npin != 0 and (Q.shape[1] != npin or M.shape[0] != npin or M.shape[1] != npin or L.shape[0] != npin):
         return False
     if npin != 0 and (L.shape[1] != npin or c.shape[0] != npin or s.shape[0] != npin or x.shape[0] != npin):
@@ -527,33 +539,6 @@ def _decoupling_loop(Q, U, C, arm, out, M, L, c, s, x, npin, mpin):
     for k in range(Q.shape[0]):
         ok &= _decoupling_ws(Q[k], U[k], C, arm, out[k], M, L, c, s, x)
     return ok
-
-
-@nb.njit(**_JIT)
-def _decoupling_run(Q, U, C, arm, out, npin, mpin):
-    """:func:`decoupling_many` compiled for one pinned size (0, 0: any)."""
-    nb.literally(npin)
-    nb.literally(mpin)
-    n = Q.shape[1]
-    MM = np.empty((2, n, n))
-    V = np.empty((3, n))
-    return _decoupling_loop(Q, U, C, arm, out, MM[0], MM[1], V[0], V[1], V[2], npin, mpin)
-
-
-# one compiled entry per pinned size (as the trial loop's, compliant_ilc.simulate.kernels)
-@nb.njit(**_JIT)
-def _decoupling_any(Q, U, C, arm, out):
-    return _decoupling_run(Q, U, C, arm, out, 0, 0)
-
-
-@nb.njit(**_JIT)
-def _decoupling_21(Q, U, C, arm, out):
-    return _decoupling_run(Q, U, C, arm, out, 2, 1)
-
-
-@nb.njit(**_JIT)
-def _decoupling_31(Q, U, C, arm, out):
-    return _decoupling_run(Q, U, C, arm, out, 3, 1)
 
 
 #: ``(n, m)`` pairs with size-specialized compiled loops (here and in ``simulate.kernels``): the
@@ -567,7 +552,16 @@ def pinned_sizes(n, m):
     return (int(n), int(m)) if (n, m) in PINNED_SIZES else (0, 0)
 
 
-_DECOUPLING_ENTRIES = {(0, 0): _decoupling_any, (2, 1): _decoupling_21, (3, 1): _decoupling_31}
+def size_pins(n, m) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The sizes of :func:`pinned_sizes` as types: a tuple of ``n`` zeros and one of ``m`` zeros.
+
+    The compiled loops take this argument and read ``len`` of its two tuples, a constant of
+    each compilation (0 for the general loop, ``((), ())``): numba compiles a loop once per
+    type of its arguments, so each pinned size gets its own copy of the loop, chosen at the
+    call from Python as any other specialization, with no compiled entry point per size.
+    """
+    npin, mpin = pinned_sizes(n, m)
+    return ((0,) * npin, (0,) * mpin)
 
 
 def decoupling_many(Q, U, C, arm, out):
@@ -576,7 +570,10 @@ def decoupling_many(Q, U, C, arm, out):
     The sizes of :data:`PINNED_SIZES` run a loop compiled for their size; the numbers are
     those of the general loop.
     """
-    return _DECOUPLING_ENTRIES[pinned_sizes(Q.shape[1], U.shape[1])](Q, U, C, arm, out)
+    n = Q.shape[1]
+    MM = np.empty((2, n, n))
+    V = np.empty((3, n))
+    return _decoupling_loop(Q, U, C, arm, out, MM[0], MM[1], V[0], V[1], V[2], size_pins(n, U.shape[1]))
 
 
 def forward_dynamics(p, q, qd, u):

@@ -14,7 +14,7 @@ import numpy as np
 
 from .._jit import cache_kernels
 
-_LEAF: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy", _nrt=False, inline="always")
+_LEAF: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy", _nrt=False, forceinline=True)
 
 
 @nb.njit(**_LEAF)

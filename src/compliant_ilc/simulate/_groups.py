@@ -28,7 +28,7 @@ from ..system.feedback import Feedback, derivative_filter
 from ._lab import LabParams
 
 _JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see compliant_ilc.model.kernels
+_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)  # allocation-free: see compliant_ilc.model.kernels
 
 FB_NONE = 0
 FB_DINV = 1
@@ -273,37 +273,19 @@ def law_params(feedback: Feedback | None, C: np.ndarray, dt: float, period: int 
     )
 
 
-@nb.njit(**_LEAF)
-def _same_model(plant, nominal):
+def _same_model(plant: PackedArm, nominal: PackedArm) -> bool:
     """True when the nominal packed model equals the plant's (the controller knows the plant)."""
-    if plant.eq != nominal.eq:
-        return False
-    n = plant.gmu.shape[0]
-    for i in range(n):
-        if (
-            plant.gmu[i] != nominal.gmu[i]
-            or plant.damp[i] != nominal.damp[i]
-            or plant.coeff[i] != nominal.coeff[i]
-            or plant.kappa[i] != nominal.kappa[i]
-        ):
-            return False
-        for j in range(n):
-            if plant.h[i, j] != nominal.h[i, j]:
-                return False
-    return True
-
-
-@nb.njit(**_JIT)
-def compiled_loop_params(plant, nominal, law, lab, dt):
-    """:func:`loop_params` on arguments in their compiled form (also called per trial of a batch)."""
-    return LoopParams(plant, nominal, _same_model(plant, nominal), law, lab, dt)
+    return bool(plant.eq == nominal.eq) and all(
+        np.array_equal(getattr(plant, name), getattr(nominal, name)) for name in ("gmu", "damp", "coeff", "kappa", "h")
+    )
 
 
 def loop_params(plant: PackedArm, nominal: PackedArm, law: LawParams, lab: LabParams, dt: float) -> LoopParams:
     """The :class:`LoopParams` of a trial: packed plant and nominal models
     (:func:`compliant_ilc.model.kernels.pack`), the law (:func:`law_params`), the laboratory
     (:func:`._lab.lab_params`) and the sample time ``dt`` [s]."""
-    return compiled_loop_params(read_only(plant), read_only(nominal), law, lab, float(dt))
+    plant, nominal = read_only(plant), read_only(nominal)
+    return LoopParams(plant, nominal, _same_model(plant, nominal), law, lab, float(dt))
 
 
 def c_float(a) -> np.ndarray:
@@ -322,7 +304,6 @@ def trial_inputs(q0, qd0, z0, w0, uff, yd, encoder_noise, input_noise, qmax: flo
     )
 
 
-@nb.njit(**_JIT)
 def sample_work(n, m):
     """The :class:`SampleWork` of a sample of n joints and m inputs."""
     return SampleWork(

@@ -22,18 +22,7 @@ _NEWTON_ITERATIONS = 60
 _HALVINGS = 30
 
 
-def _into_drivers(expr, caller, callee) -> bool:
-    """Inline cost model of the sample's large pieces: into the drivers, not into the sample itself.
-
-    numba copies the IR of an inlined function block by block, each copy with the function's
-    whole scope, so inlining costs time quadratic in the inlined function's size: the sample with
-    these pieces inside took minutes to compile into each driver. Left as calls in the sample,
-    they are inlined into the driver one by one after it (the same code in the end).
-    """
-    return caller.func_id.func_name != "closed_loop_sample"
-
-
-_PIECE: dict[str, Any] = dict(_JIT, _nrt=False, inline=_into_drivers)
+_PIECE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)
 
 
 class ImplicitScratch(NamedTuple):

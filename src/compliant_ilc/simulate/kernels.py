@@ -81,9 +81,9 @@ from ..model.kernels import (
     link_speeds,
     mass_bias,
     net_force,
-    pinned_sizes,
     read_only,
     rk4_step_ws,
+    size_pins,
 )
 from ._dense import dinv_gain
 from ._groups import (
@@ -100,21 +100,20 @@ from ._groups import (
     LoopState,
     SampleInputs,
     SampleOutputs,
+    Trajectory,
     TrialInputs,
     TrialRecords,
-    compiled_loop_params,
     load_state,
+    loop_params,
     perturb_state,
     sample_work,
     state_component,
 )
-from ._implicit import ImplicitScratch, _into_drivers, implicit_feedback
+from ._implicit import ImplicitScratch, implicit_feedback
 from ._parallel import in_parallel
 
 _JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, inline="always")  # allocation-free: see compliant_ilc.model.kernels
-# the large pieces of the sample: inlined into the drivers, not into the sample (see _into_drivers)
-_PIECE: dict[str, Any] = dict(_JIT, _nrt=False, inline=_into_drivers)
+_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)  # allocation-free: see compliant_ilc.model.kernels
 # the loops of the drivers: allocation-free too, but functions of their own, not inlined into
 # the reference-counted functions that allocate their workspace (where every use of a
 # workspace view would be counted)
@@ -135,18 +134,6 @@ _STEP_FAILED = -4
 
 # ---------------------------------------------------------------------------------------------
 # the closed-loop sample
-
-
-@nb.njit(**_PIECE)
-def _gain(D, scale, G, W, e, x, r):
-    """:func:`._dense.dinv_gain`, a piece of the sample (:func:`._implicit._into_drivers`)."""
-    return dinv_gain(D, scale, G, W, e, x, r)
-
-
-@nb.njit(**_PIECE)
-def _rk4(q, qd, a1, u, dt, arm, fric, qn, qdn, ws):
-    """:func:`compliant_ilc.model.kernels.rk4_step_ws`, a piece of the sample (:func:`._implicit._into_drivers`)."""
-    return rk4_step_ws(q, qd, a1, u, dt, arm, fric, qn, qdn, ws)
 
 
 @nb.njit(**_LEAF)
@@ -174,8 +161,10 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin
     advance : bool
         Take the RK4 step (the input held over the sample).
     npin, mpin : int
-        0, or n and m as compile-time constants (:func:`pinned_sizes`): the sample is compiled
-        once per pinned size and shared by all drivers.
+        0, or n and m: the lengths of the tuples of
+        :func:`compliant_ilc.model.kernels.size_pins` in the drivers, constants of their
+        compiled code once the sample is inlined into them (it is compiled for the drivers,
+        which the compiler specializes per pinned size).
 
     Returns
     -------
@@ -259,7 +248,7 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin
         return 4
     if fb_mode == FB_DINV and tick:
         decoupling_from_factor(L if reuse else LN, qc, uffk, C, nominal, Dn, x)
-        if not _gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
+        if not dinv_gain(Dn, gamma_scale, G, Wm, e1, x1, r1):
             return 3
     elif fb_mode == FB_CONST:
         for i in range(m):
@@ -368,7 +357,7 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin
     if not advance:
         return 0
     # the first RK4 stage is qdd: same state, same input, same operations
-    if not _rk4(q, qd, qdd, u, dt, plant, fric, qn, qdn, DynamicsScratch(M, L, c, s, w2, fs, f, qt, Vs, As)):
+    if not rk4_step_ws(q, qd, qdd, u, dt, plant, fric, qn, qdn, DynamicsScratch(M, L, c, s, w2, fs, f, qt, Vs, As)):
         return _STEP_FAILED
     return 0
 
@@ -377,7 +366,8 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin
 def _pinned(work, n, m, npin, mpin):
     """False unless the workspace has the pinned sizes; its checks tell the compiler n and m.
 
-    ``npin``, ``mpin``: 0, or the sizes n and m as compile-time constants (:func:`pinned_sizes`).
+    ``npin``, ``mpin``: 0, or the sizes n and m as constants of the driver's compiled code
+    (:func:`compliant_ilc.model.kernels.size_pins`).
     After a True return every loop bound taken from these shapes is that constant, which
     lets the compiler unroll the small loops.
     """
@@ -412,66 +402,40 @@ def run_trial(loop: LoopParams, inputs: TrialInputs, outs: TrialRecords):
     a laboratory's servo, range or input noise ``u_applied`` equals ``u``). Returns the status
     code (:data:`STATUS_MESSAGES`) and the last valid sample.
 
-    The workspace is allocated once per trial; the time loop (:func:`_trial_loop`) allocates
-    nothing and calls :func:`closed_loop_sample` once per sample. The sizes in
-    :data:`PINNED_SIZES` (the paper's arms) run a copy of the loop compiled with n and m known.
+    The workspace is allocated here; the time loop (:func:`_trial_loop`) allocates nothing and
+    calls :func:`closed_loop_sample` once per sample. The sizes in :data:`PINNED_SIZES` (the
+    paper's arms) run a copy of the loop compiled with n and m known
+    (:func:`compliant_ilc.model.kernels.size_pins`).
     """
-    entry = _TRIAL_ENTRIES[pinned_sizes(inputs.q0.shape[0], inputs.uff.shape[1])]
-    return entry(loop, inputs, outs)
+    n, m = inputs.q0.shape[0], inputs.uff.shape[1]
+    status, last = _trial_loop(loop, inputs, outs, _trial_own(inputs), sample_work(n, m), size_pins(n, m))
+    return int(status), int(last)
 
 
-# One compiled entry point per pinned size, called from Python. Each passes its sizes as
-# constants, so that only the sizes actually used get compiled; a single entry taking the sizes
-# as arguments would make numba retype every call from Python to find the constants.
-@nb.njit(**_JIT)
-def _trial_any(loop, inputs, outs):
-    return _run_trial(loop, inputs, outs, 0, 0)
-
-
-@nb.njit(**_JIT)
-def _trial_21(loop, inputs, outs):
-    return _run_trial(loop, inputs, outs, 2, 1)
-
-
-@nb.njit(**_JIT)
-def _trial_31(loop, inputs, outs):
-    return _run_trial(loop, inputs, outs, 3, 1)
-
-
-_TRIAL_ENTRIES = {(0, 0): _trial_any, (2, 1): _trial_21, (3, 1): _trial_31}
-
-
-@nb.njit(**_JIT)
-def _run_trial(loop, inputs, outs, npin, mpin):
-    """:func:`run_trial` compiled for one pinned size: allocate the workspace, run :func:`_trial_loop`."""
-    nb.literally(npin)  # first, so that the attempt without constants stops before any work
-    nb.literally(mpin)
-    q0, qd0, z0, w0 = inputs.q0, inputs.qd0, inputs.z0, inputs.w0
-    n = q0.shape[0]
-    m = inputs.uff.shape[1]
+def _trial_own(inputs: TrialInputs):
+    """The state arrays of :func:`_trial_loop`, rows 0 holding the initial state."""
+    q0, z0, w0 = inputs.q0, inputs.z0, inputs.w0
+    n, m = q0.shape[0], inputs.uff.shape[1]
     V = np.empty((6, n))
-    for i in range(n):
-        V[0, i] = q0[i]
-        V[1, i] = qd0[i]
+    V[0] = q0
+    V[1] = inputs.qd0
     ZZ = np.empty((2, 3, m))
-    for a in range(3):
-        for r in range(m):
-            ZZ[0, a, r] = z0[a, r]
-    SO = np.empty((2, m))
+    ZZ[0] = z0
     WW = np.empty((2, w0.shape[0]))
-    for i in range(w0.shape[0]):
-        WW[0, i] = w0[i]
-    return _trial_loop(loop, inputs, outs, (V, ZZ, SO, WW), sample_work(n, m), npin, mpin)
+    WW[0] = w0
+    return V, ZZ, np.empty((2, m)), WW
 
 
 @nb.njit(**_LOOP)
-def _trial_loop(loop, inputs, outs, own, work, npin, mpin):
+def _trial_loop(loop, inputs, outs, own, work, pins):
     """The time loop of :func:`run_trial` on a preallocated workspace; returns ``(status, last)``.
 
     ``own = (V (6, n), ZZ (2, 3, m), SO (2, m), WW (2, nw))``: rows 0 and 1 of ``V``, ``ZZ[0]``
-    and ``WW[0]`` hold the initial state; ``work`` is the sample's scratch. ``npin``, ``mpin`` as
-    in :func:`_pinned`.
+    and ``WW[0]`` hold the initial state; ``work`` is the sample's scratch; ``pins``: the sizes
+    of :func:`compliant_ilc.model.kernels.size_pins`.
     """
+    npin = len(pins[0])
+    mpin = len(pins[1])
     qmax, qdmax = inputs.qmax, inputs.qdmax
     uff, yd, noise, vnoise = inputs.uff, inputs.yd, inputs.encoder_noise, inputs.input_noise
     Q, QD, QDD, Y, YM = outs.q, outs.qd, outs.qdd, outs.y, outs.y_measured
@@ -585,15 +549,14 @@ def run_batch(
     ``plants``, ``nominals``: stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`);
     ``law``, ``lab`` and ``dt`` as in :func:`loop_params`, shared; ``inputs`` and ``outs`` as in
     :func:`run_trial` with a leading axis B (but ``inputs.yd``, shared). The trials run in chunks
-    on the threads of :func:`in_parallel`; ``status`` and ``last`` (B,) receive what
-    :func:`run_trial` returns for each.
+    on the threads of :func:`in_parallel`, each the compiled loop of :func:`run_trial` (which
+    releases the GIL); ``status`` and ``last`` (B,) receive what :func:`run_trial` returns for each.
     """
-    entry = _BATCH_ENTRIES[pinned_sizes(inputs.q0.shape[1], inputs.uff.shape[2])]
     plants, nominals, dt = read_only(plants), read_only(nominals), float(dt)
     B = inputs.uff.shape[0]
     chunks = max(1, min(B, 2 * nb.get_num_threads()))
     in_parallel(
-        entry,
+        _batch_chunk,
         [
             (plants, nominals, law, lab, dt, inputs, outs, status, last, (c * B) // chunks, ((c + 1) * B) // chunks)
             for c in range(chunks)
@@ -601,39 +564,18 @@ def run_batch(
     )
 
 
-@nb.njit(**_JIT)
-def _batch_any(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
-    _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, 0, 0)
-
-
-@nb.njit(**_JIT)
-def _batch_21(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
-    _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, 2, 1)
-
-
-@nb.njit(**_JIT)
-def _batch_31(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
-    _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, 3, 1)
-
-
-_BATCH_ENTRIES = {(0, 0): _batch_any, (2, 1): _batch_21, (3, 1): _batch_31}
-
-
-@nb.njit(**_LEAF)
-def _member(arms, b):
+def _member(arms: PackedArm, b: int) -> PackedArm:
     """Arm ``b`` of stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`)."""
-    return PackedArm(arms.h[b], arms.gmu[b], arms.damp[b], arms.coeff[b], arms.kappa[b], arms.act[b], arms.eq[b])
+    eq = np.asarray(arms.eq)  # (B,) in a stack
+    return PackedArm(arms.h[b], arms.gmu[b], arms.damp[b], arms.coeff[b], arms.kappa[b], arms.act[b], eq[b])
 
 
-@nb.njit(**_JIT)
-def _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, npin, mpin):
+def _batch_chunk(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
     """Trials ``b0 <= b < b1`` of :func:`run_batch`."""
-    nb.literally(npin)
-    nb.literally(mpin)
     I, R = inputs, outs
     for b in range(b0, b1):
-        s, l = _run_trial(
-            compiled_loop_params(_member(plants, b), _member(nominals, b), law, lab, dt),
+        status[b], last[b] = run_trial(
+            loop_params(_member(plants, b), _member(nominals, b), law, lab, dt),
             TrialInputs(
                 I.q0[b],
                 I.qd0[b],
@@ -658,66 +600,53 @@ def _run_batch(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b
                 R.lab_state[b],
                 R.u_applied[b],
             ),
-            npin,
-            mpin,
         )
-        status[b] = s
-        last[b] = l
 
 
 # ---------------------------------------------------------------------------------------------
 # sensitivities and the feedback law along recorded states
 
 
-@nb.njit(**_JIT)
-def _linearize_any(loop, path, h, jac, k0, k1):
-    return _linearize_run(loop, path, h, jac, k0, k1, 0, 0)
+def linearize_samples(loop: LoopParams, path: Trajectory, h: float, jac: Jacobians, k0: int, k1: int) -> int:
+    """Samples ``k0 <= k < k1`` of the linearization into ``jac``; the first that failed, or -1.
 
-
-@nb.njit(**_JIT)
-def _linearize_21(loop, path, h, jac, k0, k1):
-    return _linearize_run(loop, path, h, jac, k0, k1, 2, 1)
-
-
-@nb.njit(**_JIT)
-def _linearize_31(loop, path, h, jac, k0, k1):
-    return _linearize_run(loop, path, h, jac, k0, k1, 3, 1)
-
-
-# the entries of the sensitivity drivers, called by SampledLoop: samples k0 <= k < k1 of the
-# linearization (returning the first that failed, or -1), and the feedback along recorded states
-LINEARIZE_ENTRIES = {(0, 0): _linearize_any, (2, 1): _linearize_21, (3, 1): _linearize_31}
-
-
-@nb.njit(**_JIT)
-def _linearize_run(loop, path, h, jac, k0, k1, npin, mpin):
-    nb.literally(npin)
-    nb.literally(mpin)
+    Called by :meth:`.sensitivity.SampledLoop.linearize`, on threads (the loop releases the GIL).
+    """
     m = path.uff.shape[1]
-    none = LawRecords(
-        np.empty((0, m)), np.empty((0, m)), np.empty((0, m, path.q.shape[1])), np.empty(0, dtype=np.int64)
-    )
-    return _along_run(loop, path, h, jac, none, k0, k1, k1 >= 0, npin, mpin)  # lin
-
-
-@nb.njit(**_JIT)
-def _along_run(loop, path, h, jac, law_out, k0, k1, lin, npin, mpin):
-    """The workspace of :func:`_along_loop`, for :func:`_linearize_run` and :func:`_feedback_run`."""
     n = path.q.shape[1]
-    m = path.uff.shape[1]
+    none = LawRecords(np.empty((0, m)), np.empty((0, m)), np.empty((0, m, n)), np.empty(0, dtype=np.int64))
+    return int(_along(loop, path, h, jac, none, k0, k1, True))
+
+
+def feedback_samples(loop: LoopParams, path: Trajectory, h: float, law_out: LawRecords) -> None:
+    """The feedback law along the recorded states ``path`` into ``law_out``.
+
+    Called by :meth:`.sensitivity.SampledLoop.feedback_along`.
+    """
+    none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)))
+    _along(loop, path, h, none, law_out, 0, path.q.shape[0], False)
+
+
+def _along(loop, path, h, jac, law_out, k0, k1, lin):
+    """:func:`_along_loop` with its workspace: one compiled loop (per pinned size) for both uses."""
+    n, m = path.q.shape[1], path.uff.shape[1]
     own = (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)), np.empty((3, m)), np.empty((2, path.w.shape[1])))
-    return _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, sample_work(n, m), npin, mpin)
+    work, pins = sample_work(n, m), size_pins(n, m)
+    return _along_loop(loop, path, h, jac, law_out, int(k0), int(k1), bool(lin), own, work, pins)
 
 
 @nb.njit(**_LOOP)
-def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, npin, mpin):
+def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
     """Samples ``k0 <= k < k1`` of the linearization (``lin``; returns the first that failed, or -1)
     or of the feedback law along recorded states: one loop, so the sample is compiled once per size.
 
     ``path``: the recorded states (:class:`Trajectory`); ``h``: the difference step; ``jac``
     (:class:`Jacobians`) receives the linearization, ``law_out`` (:class:`LawRecords`) the law.
     Linearization: the state vector is ``(q, qd, z (measured mode), w without the tick counter)``;
-    the measured positions are the state's, the noises zero."""
+    the measured positions are the state's, the noises zero. ``pins``: the sizes of
+    :func:`compliant_ilc.model.kernels.size_pins`."""
+    npin = len(pins[0])
+    mpin = len(pins[1])
     Q, QD, Z, W, UFF, YD = path.q, path.qd, path.z, path.w, path.uff, path.yd
     F, G = jac.F, jac.G
     U, UFB, DUDQ, status = law_out.u, law_out.u_fb, law_out.du_fb_dq, law_out.status
@@ -803,31 +732,3 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, npin, mpin)
                 for r in range(m):
                     DUDQ[k, r, i] = (up[r] - ufb[r]) / (2 * h)
     return -1
-
-
-@nb.njit(**_JIT)
-def _feedback_any(loop, path, h, law_out):
-    _feedback_run(loop, path, h, law_out, 0, 0)
-
-
-@nb.njit(**_JIT)
-def _feedback_21(loop, path, h, law_out):
-    _feedback_run(loop, path, h, law_out, 2, 1)
-
-
-@nb.njit(**_JIT)
-def _feedback_31(loop, path, h, law_out):
-    _feedback_run(loop, path, h, law_out, 3, 1)
-
-
-FEEDBACK_ENTRIES = {(0, 0): _feedback_any, (2, 1): _feedback_21, (3, 1): _feedback_31}
-
-
-@nb.njit(**_JIT)
-def _feedback_run(loop, path, h, law_out, npin, mpin):
-    nb.literally(npin)
-    nb.literally(mpin)
-    K = path.q.shape[0]
-    # k0 = 0 and lin = False as values, not constants: the types of _linearize_run's call, one compilation
-    none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)))
-    _along_run(loop, path, h, none, law_out, K - K, K, K < 0, npin, mpin)

@@ -156,11 +156,9 @@ class SampledLoop:
         # chunks of samples on the threads; a few per thread even out a thread that is slowed down
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))
-        entry = _sk.LINEARIZE_ENTRIES[_sk.pinned_sizes(n, m)]
         args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), _g.Jacobians(F, G))
-        fail = np.array(
-            in_parallel(entry, [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk) for c in range(nchunk)])
-        )
+        chunks = [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk) for c in range(nchunk)]
+        fail = np.array(in_parallel(_sk.linearize_samples, chunks))
         bad = fail[fail >= 0]
         if bad.size:
             raise ValueError(
@@ -199,8 +197,8 @@ class SampledLoop:
         U, UFB = np.empty((K, m)), np.empty((K, m))
         DUDQ = np.empty((K if step > 0.0 else 0, m, n))
         status = np.empty(K, dtype=np.int64)
-        entry = _sk.FEEDBACK_ENTRIES[_sk.pinned_sizes(n, m)]
-        entry(self.loop, self._path(Q, QD, Z, W, UFF, YD), float(step), _g.LawRecords(U, UFB, DUDQ, status))
+        law_out = _g.LawRecords(U, UFB, DUDQ, status)
+        _sk.feedback_samples(self.loop, self._path(Q, QD, Z, W, UFF, YD), float(step), law_out)
         return U, UFB, DUDQ, status
 
     def stiffness_along(self, Q, QD, Z, UFF, YD, *, step: float = 1e-6):
