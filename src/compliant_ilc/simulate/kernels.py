@@ -137,7 +137,7 @@ _STEP_FAILED = -4
 
 
 @nb.njit(**_LEAF)
-def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin):
+def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, pins):
     """One sample of the closed loop: effects, gain, feedback (eq. 7), accelerations, filter, RK4 step.
 
     Parameters
@@ -160,11 +160,9 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin
         noise), which the trial drivers record as the command.
     advance : bool
         Take the RK4 step (the input held over the sample).
-    npin, mpin : int
-        0, or n and m: the lengths of the tuples of
-        :func:`compliant_ilc.model.kernels.size_pins` in the drivers, constants of their
-        compiled code once the sample is inlined into them (it is compiled for the drivers,
-        which the compiler specializes per pinned size).
+    pins : tuple of two tuples
+        The sizes of :func:`compliant_ilc.model.kernels.size_pins`: ``((), ())``, or n and m
+        zeros; their lengths are constants of the compiled sample (0: any size).
 
     Returns
     -------
@@ -200,6 +198,8 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, npin, mpin
     M, L, LN = MM[0], MM[1], MM[2]  # L: Cholesky factor of M(q); LN: of the nominal M at the measured q
     E, rhs, du, e1, r1, x1, step, ubest, ymeas = SM[0], SM[1], SM[2], SM[3], SM[4], SM[5], SM[6], SM[7], SM[8]
     Dn, G, Dp, J, Wm = MMm[0], MMm[1], MMm[2], MMm[3], MMm[4]
+    npin = len(pins[0])
+    mpin = len(pins[1])
     if (
         not _pinned(work, n, m, npin, mpin)
         or (npin != 0 and C.shape[1] != npin)
@@ -475,8 +475,7 @@ def _trial_loop(loop, inputs, outs, own, work, pins):
             SampleOutputs(u, ufb, qdd, ym, QM[k]),
             work,
             k < K - 1,
-            npin,
-            mpin,
+            pins,
         )
         if st > 0:
             status = st
@@ -699,8 +698,7 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
                 SampleOutputs(u, ufb, qdd, ym, qc),
                 work,
                 lin,
-                npin,
-                mpin,
+                pins,
             )
             if st != 0:
                 if lin:

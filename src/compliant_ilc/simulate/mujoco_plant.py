@@ -241,6 +241,7 @@ class MujocoArm(SimulatedArm):
         shaped = bool(setup.lab_params.shaped)
         ucmd = work.command  # the command before the servo, written by the sample when the laboratory shapes it
         sample = _k.closed_loop_sample
+        pins = ((), ())  # the general sample (sizes not pinned)
         forward, rk4 = mujoco.mj_forward, mujoco.mj_RungeKutta
         qbound, qdbound = qmax * qmax, qdmax * qdmax
         mujoco.mj_resetData(model, data)
@@ -257,7 +258,7 @@ class MujocoArm(SimulatedArm):
                 ydk[:] = yd[k]
                 vk[:] = V[k]
                 WR[k] = w
-                st = sample(loop, state, inputs, nxt, outs, work, False, 0, 0)
+                st = sample(loop, state, inputs, nxt, outs, work, False, pins)
                 if st > 0:
                     status = st
                     break
