@@ -241,3 +241,76 @@ def test_an_interrupt_during_the_imports_is_held_until_they_are_done(tmp_path, m
         and err.strip() == "compliant-ilc: interrupted"
         and not os.path.exists(tmp_path / "r" / "summary.json")
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# kernels compiled without a Python wrapper are called from compiled code only
+
+
+def _wrapperless_kernels() -> dict:
+    """name -> module of every compiled function of the package built with ``no_cpython_wrapper``."""
+    import importlib
+    import pkgutil
+
+    import numba
+
+    import compliant_ilc
+
+    found = {}
+    for info in pkgutil.walk_packages(compliant_ilc.__path__, "compliant_ilc."):
+        if info.name.endswith("__main__"):
+            continue
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.targetoptions.get("no_cpython_wrapper"):
+                found[name] = obj.py_func.__module__
+    return found
+
+
+def _python_references(tree) -> set:
+    """Names referred to inside the functions of ``tree`` that are not compiled (plain Python)."""
+    import ast
+
+    def compiled(fn) -> bool:
+        return any("njit" in ast.unparse(d) or "jit(" in ast.unparse(d) for d in fn.decorator_list)
+
+    names: set = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and not compiled(node):
+            for inner in ast.walk(node):
+                if isinstance(inner, ast.Name):
+                    names.add(inner.id)
+                elif isinstance(inner, ast.Attribute):
+                    names.add(inner.attr)
+    return names
+
+
+def test_kernels_without_a_python_wrapper_are_not_called_from_python():
+    """Calling a kernel compiled with ``no_cpython_wrapper`` from Python crashes the process
+    (a segmentation fault, no error): such kernels are named in compiled functions only."""
+    import ast
+    import pathlib
+
+    import compliant_ilc
+
+    wrapperless = _wrapperless_kernels()
+    assert {"mass_bias", "rk4_step_ws", "implicit_feedback", "dinv_gain", "load_state"} <= set(wrapperless)
+    root = pathlib.Path(compliant_ilc.__file__).parent
+    offenders = []
+    for path in sorted(root.rglob("*.py")):
+        used = _python_references(ast.parse(path.read_text(), str(path)))
+        offenders += [f"{path.relative_to(root)}: {name}" for name in sorted(used & set(wrapperless))]
+    assert offenders == []
+
+
+def test_the_wrapper_check_finds_a_python_caller():
+    import ast
+
+    tree = ast.parse(
+        "import numba as nb\n"
+        "@nb.njit\n"
+        "def compiled(q):\n    return mass_bias(q)\n"
+        "def plain(q):\n    return k.rk4_step_ws(q)\n"
+    )
+    assert {"rk4_step_ws"} <= _python_references(tree)
+    assert "mass_bias" not in _python_references(tree)

@@ -31,6 +31,10 @@ Every compiled function called by another is compiled, optimized and translated 
 on its own and again inside each caller, so the loops are called from Python, which allocates
 their scratch (:func:`decoupling_many`), with no compiled entry point above them: each level
 above the trial loop cost another 2 s of compiling.
+The kernels called only from compiled code are compiled without numba's Python and C wrappers
+(``no_cpython_wrapper``, ``no_cfunc_wrapper``), which are machine code too; calling one of them
+from Python would crash the process, so the few that Python calls keep their Python wrapper
+(``_INLINE``), and a test holds every Python function of the package to that.
 
 The loops over many states (:func:`accel_many`, :func:`decoupling_many`) run in functions
 of their own without reference counting, called with scratch allocated by the public entry:
@@ -63,10 +67,13 @@ import numpy as np
 from .._jit import cache_kernels
 
 _JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)  # allocation-free: see the performance notes
+# allocation-free, inlined by LLVM into their callers (see compliant_ilc.model.kernels); the
+# leaves called only from compiled code compile no Python wrapper
+_INLINE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cfunc_wrapper=True)
+_LEAF: dict[str, Any] = dict(_INLINE, no_cpython_wrapper=True)
 # loops over many states: allocation-free, a function of their own (a reference-counted loop
 # would count every row view it takes)
-_LOOP: dict[str, Any] = dict(_JIT, _nrt=False)
+_LOOP: dict[str, Any] = dict(_JIT, _nrt=False, no_cfunc_wrapper=True)
 
 
 class PackedArm(NamedTuple):
@@ -259,7 +266,7 @@ def mass_bias(q, qd, arm, c, s, w2, M, N, with_bias):
             M[j, i] = v
 
 
-@nb.njit(**_LEAF)
+@nb.njit(**_INLINE)  # called from Python too (the MuJoCo engine's passive forces)
 def net_force(q, u, N, arm, f):
     """``f`` (n,) = S u - N - T(q) for torque input, ``-N - T(q - S u)`` for a motor equilibrium.
 
@@ -282,7 +289,7 @@ def net_force(q, u, N, arm, f):
             f[act[a]] += u[a]
 
 
-@nb.njit(**_LEAF)
+@nb.njit(**_INLINE)  # called from Python too (the MuJoCo engine's passive forces)
 def apply_friction(qd, fric, f):
     """Subtract the joint friction ``Fc tanh(qd / v0) + Fv qd`` from the net force ``f`` (n,).
 
@@ -395,7 +402,7 @@ def _decoupling_ws(q, u, C, arm, D, M, L, c, s, x):
 # ---------------------------------------------------------------- public kernels
 
 
-@nb.njit(**_LEAF)
+@nb.njit(**_INLINE)  # called from Python too
 def input_force(q, u, arm, out):
     """Fill ``out`` (n,) with the generalized torque of input ``u`` (m,) at ``q`` (``arm``: :class:`PackedArm`)."""
     coeff, kappa, act, eq = arm.coeff, arm.kappa, arm.act, arm.eq
@@ -424,7 +431,7 @@ def input_jacobian_columns(q, u, arm, Bu):
             Bu[i, a] = spring_stiffness(q[i] - u[a], coeff[i], kappa[i])
 
 
-@nb.njit(**_LEAF)
+@nb.njit(**_INLINE)  # called from Python too
 def cholesky(M, L):
     """Lower Cholesky factor of SPD ``M`` into ``L``; returns False if not positive definite."""
     n = M.shape[0]
@@ -446,7 +453,7 @@ def cholesky(M, L):
     return True
 
 
-@nb.njit(**_LEAF)
+@nb.njit(**_INLINE)  # called from Python too
 def cho_solve(L, b, x):
     """Solve ``L L^T x = b`` into ``x`` (``x`` may be ``b``)."""
     n = L.shape[0]

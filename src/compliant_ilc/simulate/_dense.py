@@ -14,7 +14,9 @@ import numpy as np
 
 from .._jit import cache_kernels
 
-_LEAF: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy", _nrt=False, forceinline=True)
+_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
+# allocation-free, inlined by LLVM into their callers, called only from compiled code
+_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
 @nb.njit(**_LEAF)

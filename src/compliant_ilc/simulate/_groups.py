@@ -28,7 +28,9 @@ from ..system.feedback import Feedback, derivative_filter
 from ._lab import LabParams
 
 _JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)  # allocation-free: see compliant_ilc.model.kernels
+# allocation-free, inlined by LLVM into their callers (see compliant_ilc.model.kernels), called
+# only from compiled code
+_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 FB_NONE = 0
 FB_DINV = 1

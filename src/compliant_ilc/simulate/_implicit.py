@@ -22,7 +22,8 @@ _NEWTON_ITERATIONS = 60
 _HALVINGS = 30
 
 
-_PIECE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)
+# inlined by LLVM into the closed-loop sample, called only from compiled code
+_PIECE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
 class ImplicitScratch(NamedTuple):

@@ -113,11 +113,14 @@ from ._implicit import ImplicitScratch, implicit_feedback
 from ._parallel import in_parallel
 
 _JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True)  # allocation-free: see compliant_ilc.model.kernels
+# allocation-free, inlined by LLVM into their callers (see compliant_ilc.model.kernels); the
+# leaves called only from compiled code compile no Python wrapper
+_INLINE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cfunc_wrapper=True)
+_LEAF: dict[str, Any] = dict(_INLINE, no_cpython_wrapper=True)
 # the loops of the drivers: allocation-free too, but functions of their own, not inlined into
 # the reference-counted functions that allocate their workspace (where every use of a
 # workspace view would be counted)
-_LOOP: dict[str, Any] = dict(_JIT, _nrt=False)
+_LOOP: dict[str, Any] = dict(_JIT, _nrt=False, no_cfunc_wrapper=True)
 
 STATUS_MESSAGES = {
     0: "ok",
@@ -136,7 +139,7 @@ _STEP_FAILED = -4
 # the closed-loop sample
 
 
-@nb.njit(**_LEAF)
+@nb.njit(**_INLINE)  # called from Python too (the MuJoCo engine's loop)
 def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, pins):
     """One sample of the closed loop: effects, gain, feedback (eq. 7), accelerations, filter, RK4 step.
 
