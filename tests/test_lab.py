@@ -251,6 +251,10 @@ def test_linearization_with_effects_predicts_a_perturbed_trial():
     actual = np.concatenate([tr2.q - tr.q, tr2.qd - tr.qd, (tr2.y_measured - tr.y_measured)[:, :, 0]], axis=1)
     assert np.abs(actual).max() > 1e-6
     assert np.abs(pred - actual).max() < 2e-3 * np.abs(actual).max()
+    # the state's Jacobian alone (the design's window growth): the same F, no input columns
+    F0, G0 = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False)
+    np.testing.assert_array_equal(F0, F)
+    assert G0.shape == (tr.steps - 1, 7 + nw, 0)
 
 
 def test_a_batch_on_the_testbed_is_a_loop_of_trials():

@@ -666,7 +666,8 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
         vk[r] = 0.0
     nx = F.shape[1]
     nz = nx - 2 * n - (w.shape[0] - (1 if loop.lab.period > 1 else 0))
-    evaluations = 2 * (nx + m) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
+    # the input columns only when G has them (a Jacobian of the state alone skips them)
+    evaluations = 2 * (nx + G.shape[2]) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
     for k in range(k0, k1):
         if not lin:
             status[k] = 0

@@ -110,7 +110,7 @@ class SampledLoop:
         W = self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W)
         return _g.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
 
-    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None):
+    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
 
         Parameters
@@ -128,13 +128,17 @@ class SampledLoop:
         W : array_like, shape (K, nw), optional
             The laboratory's memory along the trajectory (a trial's ``lab_state``); default
             :meth:`lab_history` of ``Q`` and ``UFF``.
+        inputs : bool
+            Also differentiate with respect to the feedforward (``G``); False skips those 2 m of
+            the 2 (nx + m) evaluations per sample and returns ``G`` with no columns (``F`` is the
+            same bit for bit).
 
         Returns
         -------
         F : ndarray, shape (K - 1, nx, nx)
             ``d x_{k+1} / d x_k`` with ``x = (q, qd)``, plus the filter state row by row in
             measured mode (``nx = 2 n + 3 m``), plus the laboratory's memory but its tick counter.
-        G : ndarray, shape (K - 1, nx, m)
+        G : ndarray, shape (K - 1, nx, m), or (K - 1, nx, 0) with ``inputs=False``
             ``d x_{k+1} / d uff_k``.
 
         Raises
@@ -152,7 +156,7 @@ class SampledLoop:
         K, n = Q.shape
         m = self.plant.m
         F = np.empty((K - 1, self.nx, self.nx))
-        G = np.empty((K - 1, self.nx, m))
+        G = np.empty((K - 1, self.nx, m if inputs else 0))
         # chunks of samples on the threads; a few per thread even out a thread that is slowed down
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))

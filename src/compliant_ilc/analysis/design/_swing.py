@@ -279,7 +279,7 @@ class _Evaluator:
         """ln rho(product of the sample Jacobians over each window) / window length, per window."""
         Z, YD = self._law_inputs(lp, tr)
         try:
-            F, _ = lp.linearize(tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state)
+            F, _ = lp.linearize(tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state, inputs=False)
         except ValueError:
             return np.full(1, math.inf)
         nw = self.nw
