@@ -306,10 +306,20 @@ def trial_inputs(q0, qd0, z0, w0, uff, yd, encoder_noise, input_noise, qmax: flo
     )
 
 
-def sample_work(n, m):
-    """The :class:`SampleWork` of a sample of n joints and m inputs."""
+def sample_work(n, m, count: int | None = None):
+    """The :class:`SampleWork` of a sample of n joints and m inputs.
+
+    With ``count``, the scratch of ``count`` samples at once: every block with a leading axis of
+    that length (the trials of a batch, each on its own slices).
+    """
+    lead = () if count is None else (int(count),)
     return SampleWork(
-        np.empty((9, n)), np.empty((3, n, n)), np.empty((2, 3, n)), np.zeros((9, m)), np.empty((5, m, m)), np.zeros(m)
+        np.empty(lead + (9, n)),
+        np.empty(lead + (3, n, n)),
+        np.empty(lead + (2, 3, n)),
+        np.zeros(lead + (9, m)),
+        np.empty(lead + (5, m, m)),
+        np.zeros(lead + (m,)),
     )
 
 

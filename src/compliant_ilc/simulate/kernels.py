@@ -100,11 +100,11 @@ from ._groups import (
     LoopState,
     SampleInputs,
     SampleOutputs,
+    SampleWork,
     Trajectory,
     TrialInputs,
     TrialRecords,
     load_state,
-    loop_params,
     perturb_state,
     sample_work,
     state_component,
@@ -410,23 +410,21 @@ def run_trial(loop: LoopParams, inputs: TrialInputs, outs: TrialRecords):
     paper's arms) run a copy of the loop compiled with n and m known
     (:func:`compliant_ilc.model.kernels.size_pins`).
     """
-    n, m = inputs.q0.shape[0], inputs.uff.shape[1]
-    status, last = _trial_loop(loop, inputs, outs, _trial_own(inputs), sample_work(n, m), size_pins(n, m))
+    n, m, nw = inputs.q0.shape[0], inputs.uff.shape[1], inputs.w0.shape[0]
+    V, ZZ, SO, WW = _trial_own(n, m, nw)
+    V[0] = inputs.q0
+    V[1] = inputs.qd0
+    ZZ[0] = inputs.z0
+    WW[0] = inputs.w0
+    status, last = _trial_loop(loop, inputs, outs, (V, ZZ, SO, WW), sample_work(n, m), size_pins(n, m))
     return int(status), int(last)
 
 
-def _trial_own(inputs: TrialInputs):
-    """The state arrays of :func:`_trial_loop`, rows 0 holding the initial state."""
-    q0, z0, w0 = inputs.q0, inputs.z0, inputs.w0
-    n, m = q0.shape[0], inputs.uff.shape[1]
-    V = np.empty((6, n))
-    V[0] = q0
-    V[1] = inputs.qd0
-    ZZ = np.empty((2, 3, m))
-    ZZ[0] = z0
-    WW = np.empty((2, w0.shape[0]))
-    WW[0] = w0
-    return V, ZZ, np.empty((2, m)), WW
+def _trial_own(n: int, m: int, nw: int, count: int | None = None):
+    """The state arrays of :func:`_trial_loop` (rows 0 receive the initial state); with ``count``,
+    those of ``count`` trials, each block with a leading axis of that length."""
+    lead = () if count is None else (int(count),)
+    return np.empty(lead + (6, n)), np.empty(lead + (2, 3, m)), np.empty(lead + (2, m)), np.empty(lead + (2, nw))
 
 
 @nb.njit(**_LOOP)
@@ -551,33 +549,62 @@ def run_batch(
     ``plants``, ``nominals``: stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`);
     ``law``, ``lab`` and ``dt`` as in :func:`loop_params`, shared; ``inputs`` and ``outs`` as in
     :func:`run_trial` with a leading axis B (but ``inputs.yd``, shared). The trials run in chunks
-    on the threads of :func:`in_parallel`, each the compiled loop of :func:`run_trial` (which
-    releases the GIL); ``status`` and ``last`` (B,) receive what :func:`run_trial` returns for each.
+    on the threads of :func:`in_parallel`, each chunk one call of :func:`_batch_loop`, which runs
+    the trial loop of :func:`run_trial` for each of its trials (one call from Python per chunk:
+    a call from Python per trial costs more than a short trial); ``status`` and ``last`` (B,)
+    receive what :func:`run_trial` returns for each.
     """
     plants, nominals, dt = read_only(plants), read_only(nominals), float(dt)
-    B = inputs.uff.shape[0]
+    B, n, m, nw = inputs.uff.shape[0], inputs.q0.shape[1], inputs.uff.shape[2], inputs.w0.shape[1]
+    pins = size_pins(n, m)
     chunks = max(1, min(B, 2 * nb.get_num_threads()))
-    in_parallel(
-        _batch_chunk,
-        [
-            (plants, nominals, law, lab, dt, inputs, outs, status, last, (c * B) // chunks, ((c + 1) * B) // chunks)
-            for c in range(chunks)
-        ],
+    tasks = []
+    for c in range(chunks):
+        b0, b1 = (c * B) // chunks, ((c + 1) * B) // chunks
+        space = (_trial_own(n, m, nw, b1 - b0), sample_work(n, m, b1 - b0))
+        tasks.append((plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, space, pins))
+    in_parallel(_batch_loop, tasks)
+
+
+@nb.njit(**_JIT)
+def _member(arms, b):
+    """Arm ``b`` of stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`).
+
+    Reference-counted (its caller owns the views it returns), not inlined by LLVM.
+    """
+    return PackedArm(arms.h[b], arms.gmu[b], arms.damp[b], arms.coeff[b], arms.kappa[b], arms.act[b], arms.eq[b])
+
+
+@nb.njit(**_JIT)
+def _same_member(plant, nominal):
+    """:func:`._groups.loop_params`'s test of equal models, on the members of a batch."""
+    if plant.eq != nominal.eq:
+        return False
+    return (
+        np.array_equal(plant.gmu, nominal.gmu)
+        and np.array_equal(plant.damp, nominal.damp)
+        and np.array_equal(plant.coeff, nominal.coeff)
+        and np.array_equal(plant.kappa, nominal.kappa)
+        and np.array_equal(plant.h, nominal.h)
     )
 
 
-def _member(arms: PackedArm, b: int) -> PackedArm:
-    """Arm ``b`` of stacked packed models (:func:`compliant_ilc.model.kernels.pack_batch`)."""
-    eq = np.asarray(arms.eq)  # (B,) in a stack
-    return PackedArm(arms.h[b], arms.gmu[b], arms.damp[b], arms.coeff[b], arms.kappa[b], arms.act[b], eq[b])
-
-
-def _batch_chunk(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1):
-    """Trials ``b0 <= b < b1`` of :func:`run_batch`."""
+@nb.njit(**dict(_JIT, no_cfunc_wrapper=True))
+def _batch_loop(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, space, pins):
+    """Trials ``b0 <= b < b1`` of :func:`run_batch`, each on its slices of ``space`` (the stacked
+    state arrays and scratch of :func:`_trial_own` and :func:`._groups.sample_work`)."""
     I, R = inputs, outs
+    (OV, OZ, OS, OW), SW = space
     for b in range(b0, b1):
-        status[b], last[b] = run_trial(
-            loop_params(_member(plants, b), _member(nominals, b), law, lab, dt),
+        j = b - b0
+        V, ZZ, WW = OV[j], OZ[j], OW[j]
+        V[0] = I.q0[b]
+        V[1] = I.qd0[b]
+        ZZ[0] = I.z0[b]
+        WW[0] = I.w0[b]
+        plant, nominal = _member(plants, b), _member(nominals, b)
+        s, l = _trial_loop(
+            LoopParams(plant, nominal, _same_member(plant, nominal), law, lab, dt),
             TrialInputs(
                 I.q0[b],
                 I.qd0[b],
@@ -602,7 +629,14 @@ def _batch_chunk(plants, nominals, law, lab, dt, inputs, outs, status, last, b0,
                 R.lab_state[b],
                 R.u_applied[b],
             ),
+            (V, ZZ, OS[j], WW),
+            SampleWork(
+                SW.n_vectors[j], SW.n_matrices[j], SW.stages[j], SW.m_vectors[j], SW.m_matrices[j], SW.command[j]
+            ),
+            pins,
         )
+        status[b] = s
+        last[b] = l
 
 
 # ---------------------------------------------------------------------------------------------
