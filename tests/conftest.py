@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import signal
 
 import numpy as np
 import pytest
@@ -16,6 +17,13 @@ from compliant_ilc import ArmParams
 settings.register_profile("ci", derandomize=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+# A shell starts a background job (`cmd &` without job control, nohup) with SIGINT ignored, and
+# Python then installs no KeyboardInterrupt handler, in this process or in the processes it
+# starts. The tests of Ctrl-C need the interactive disposition: Python's handler here, and, as
+# a handled signal is reset at exec, the default one in every child.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def relative_error(actual, expected) -> float:
