@@ -4,6 +4,7 @@ import io
 import json
 import os
 import pickle
+import signal
 import subprocess
 import sys
 import textwrap
@@ -15,7 +16,7 @@ from conftest import one_error_line, run_cli
 
 import compliant_ilc as ci
 from compliant_ilc import cli
-from compliant_ilc._files import DirectoryLock, LockedError, atomic_json, atomic_savez, check_directory
+from compliant_ilc._files import LOCK_NAME, DirectoryLock, LockedError, atomic_json, atomic_savez, check_directory
 from compliant_ilc._progress import ProgressLine
 from compliant_ilc.ilc.store import CHECKPOINT, RunDirectory
 
@@ -273,6 +274,14 @@ def test_a_second_writer_is_refused_and_told_who_holds_the_directory(tmp_path):
         assert lock.held
 
 
+def _lock_holder(path) -> int | None:
+    """The pid that a directory's lock file names, or None."""
+    try:
+        return json.loads(path.read_text() or "{}").get("pid")
+    except (OSError, ValueError):
+        return None
+
+
 @pytest.mark.slow
 def test_two_concurrent_runs_on_one_out(tmp_path):
     out = tmp_path / "shared"
@@ -290,10 +299,20 @@ def test_two_concurrent_runs_on_one_out(tmp_path):
         "--no-plots",
         "--quiet",
     ]
-    procs = [
-        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV) for _ in range(2)
-    ]
-    results = [(p.wait(timeout=300), p.stdout.read(), p.stderr.read()) for p in procs]
+    # the second run starts while the first holds the directory: the first is stopped (SIGSTOP)
+    # once its lock file names it, so the overlap does not depend on how fast either one runs
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.monotonic() + 240
+    while _lock_holder(out / LOCK_NAME) != first.pid:
+        assert first.poll() is None and time.monotonic() < deadline, "the first run never held the directory"
+        time.sleep(0.01)
+    os.kill(first.pid, signal.SIGSTOP)
+    try:
+        second = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
+    finally:
+        os.kill(first.pid, signal.SIGCONT)
+    results = [(first.wait(timeout=300), first.stdout.read(), first.stderr.read())]
+    results.append((second.returncode, second.stdout, second.stderr))
     codes = sorted(r[0] for r in results)
     assert codes == [0, 2], results
     refused = next(r for r in results if r[0] == 2)
