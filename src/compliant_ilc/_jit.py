@@ -28,11 +28,11 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from numba.core import event
 
-__all__ = ["cache_kernels", "compile_watch", "guard_compilation"]
+__all__ = ["cache_kernels", "compile_watch", "guard_compilation", "kernel_options"]
 
 # a file of each directory that holds compiled kernels (numba's in-tree cache is per directory)
 _KERNEL_FILES = (("model", "kernels.py"), ("ilc", "classic.py"), ("simulate", "kernels.py"))
@@ -219,3 +219,30 @@ def cache_kernels() -> bool:
         "(set NUMBA_CACHE_DIR to a writable directory to keep them)\n"
     )
     return False
+
+
+class KernelOptions(NamedTuple):
+    """The ``numba.njit`` options of the simulator's kernels (:func:`kernel_options`)."""
+
+    jit: dict[str, Any]
+    """Compiled, cached, GIL released, numpy's error model."""
+    inline: dict[str, Any]
+    """Allocation-free (no reference counting), inlined by LLVM into every caller, callable from Python."""
+    leaf: dict[str, Any]
+    """As ``inline``, called only from compiled code: no Python wrapper (a call from Python would
+    crash the process)."""
+    loop: dict[str, Any]
+    """Allocation-free loops, functions of their own called from Python."""
+
+
+@functools.cache
+def kernel_options() -> KernelOptions:
+    """The options of the simulator's kernels, one set for all their modules.
+
+    Why each is what it is: the performance notes of :mod:`compliant_ilc.model.kernels`.
+    """
+    jit: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
+    inline = dict(jit, _nrt=False, forceinline=True, no_cfunc_wrapper=True)
+    return KernelOptions(
+        jit, inline, dict(inline, no_cpython_wrapper=True), dict(jit, _nrt=False, no_cfunc_wrapper=True)
+    )

@@ -59,21 +59,17 @@ pack cannot go stale); their arrays are read-only.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from .._jit import cache_kernels
+from .._jit import kernel_options
 
-_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-# allocation-free, inlined by LLVM into their callers (see compliant_ilc.model.kernels); the
-# leaves called only from compiled code compile no Python wrapper
-_INLINE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cfunc_wrapper=True)
-_LEAF: dict[str, Any] = dict(_INLINE, no_cpython_wrapper=True)
-# loops over many states: allocation-free, a function of their own (a reference-counted loop
-# would count every row view it takes)
-_LOOP: dict[str, Any] = dict(_JIT, _nrt=False, no_cfunc_wrapper=True)
+# leaves inlined by LLVM (_INLINE, _LEAF: the latter called only from compiled code); loops over
+# many states: allocation-free, a function of their own (a reference-counted loop would count
+# every row view it takes)
+_JIT, _INLINE, _LEAF, _LOOP = kernel_options()
 
 
 class PackedArm(NamedTuple):

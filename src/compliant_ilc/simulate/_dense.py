@@ -7,16 +7,13 @@ checks only the file that defines a cached function: after editing this file del
 
 from __future__ import annotations
 
-from typing import Any
-
 import numba as nb
 import numpy as np
 
-from .._jit import cache_kernels
+from .._jit import kernel_options
 
-_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
 # allocation-free, inlined by LLVM into their callers, called only from compiled code
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_LEAF = kernel_options().leaf
 
 
 @nb.njit(**_LEAF)

@@ -17,20 +17,18 @@ cache files).
 from __future__ import annotations
 
 import functools
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from .._jit import cache_kernels
+from .._jit import kernel_options
 from ..model.kernels import PackedArm, read_only
 from ..system.feedback import Feedback, derivative_filter
 from ._lab import LabParams
 
-_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-# allocation-free, inlined by LLVM into their callers (see compliant_ilc.model.kernels), called
-# only from compiled code
-_LEAF: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+# leaves inlined by LLVM into the drivers, called only from compiled code (compliant_ilc.model.kernels)
+_JIT, _, _LEAF, _ = kernel_options()
 
 FB_NONE = 0
 FB_DINV = 1
@@ -72,7 +70,7 @@ class LoopParams(NamedTuple):
     nominal: PackedArm
     """The packed model the law evaluates (D^{-1} at the measured state)."""
     same: bool
-    """True when the two models are equal (:func:`_same_model`): the plant's factor serves the law."""
+    """True when the two models are equal (:func:`same_model`): the plant's factor serves the law."""
     law: LawParams
     """The controller's law."""
     lab: LabParams
@@ -275,10 +273,20 @@ def law_params(feedback: Feedback | None, C: np.ndarray, dt: float, period: int 
     )
 
 
-def _same_model(plant: PackedArm, nominal: PackedArm) -> bool:
-    """True when the nominal packed model equals the plant's (the controller knows the plant)."""
-    return bool(plant.eq == nominal.eq) and all(
-        np.array_equal(getattr(plant, name), getattr(nominal, name)) for name in ("gmu", "damp", "coeff", "kappa", "h")
+@nb.njit(**_JIT)
+def same_model(plant, nominal):
+    """True when the nominal packed model equals the plant's (the controller knows the plant).
+
+    Compiled: :func:`loop_params` calls it from Python, the batch loop of :mod:`.kernels` per trial.
+    """
+    if plant.eq != nominal.eq:
+        return False
+    return (
+        np.array_equal(plant.gmu, nominal.gmu)
+        and np.array_equal(plant.damp, nominal.damp)
+        and np.array_equal(plant.coeff, nominal.coeff)
+        and np.array_equal(plant.kappa, nominal.kappa)
+        and np.array_equal(plant.h, nominal.h)
     )
 
 
@@ -287,7 +295,7 @@ def loop_params(plant: PackedArm, nominal: PackedArm, law: LawParams, lab: LabPa
     (:func:`compliant_ilc.model.kernels.pack`), the law (:func:`law_params`), the laboratory
     (:func:`._lab.lab_params`) and the sample time ``dt`` [s]."""
     plant, nominal = read_only(plant), read_only(nominal)
-    return LoopParams(plant, nominal, _same_model(plant, nominal), law, lab, float(dt))
+    return LoopParams(plant, nominal, bool(same_model(plant, nominal)), law, lab, float(dt))
 
 
 def c_float(a) -> np.ndarray:

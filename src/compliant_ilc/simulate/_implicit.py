@@ -6,16 +6,14 @@ see edits here: after changing this file, touch ``kernels.py`` or delete its cac
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from .._jit import cache_kernels
+from .._jit import kernel_options
 from ..model.kernels import apply_friction, cho_solve, decoupling_from_factor, net_force
 from ._dense import solve_small_ws
-
-_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
 
 # implicit feedback: Newton iterations at most, and halvings of one step at most
 _NEWTON_ITERATIONS = 60
@@ -23,7 +21,7 @@ _HALVINGS = 30
 
 
 # inlined by LLVM into the closed-loop sample, called only from compiled code
-_PIECE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_PIECE = kernel_options().leaf
 
 
 class ImplicitScratch(NamedTuple):

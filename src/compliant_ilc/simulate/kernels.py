@@ -64,12 +64,10 @@ trials keep running the old code. For the same reason every compiled caller of
 
 from __future__ import annotations
 
-from typing import Any
-
 import numba as nb
 import numpy as np
 
-from .._jit import cache_kernels
+from .._jit import kernel_options
 from ..model.kernels import (
     DynamicsScratch,
     PackedArm,
@@ -106,21 +104,18 @@ from ._groups import (
     TrialRecords,
     load_state,
     perturb_state,
+    same_model,
     sample_work,
     state_component,
 )
 from ._implicit import ImplicitScratch, implicit_feedback
 from ._parallel import in_parallel
 
-_JIT: dict[str, Any] = dict(cache=cache_kernels(), nogil=True, error_model="numpy")
-# allocation-free, inlined by LLVM into their callers (see compliant_ilc.model.kernels); the
-# leaves called only from compiled code compile no Python wrapper
-_INLINE: dict[str, Any] = dict(_JIT, _nrt=False, forceinline=True, no_cfunc_wrapper=True)
-_LEAF: dict[str, Any] = dict(_INLINE, no_cpython_wrapper=True)
-# the loops of the drivers: allocation-free too, but functions of their own, not inlined into
+# the sample and its pieces inlined by LLVM (compliant_ilc.model.kernels); the loops of the
+# drivers: allocation-free too, but functions of their own, not inlined into
 # the reference-counted functions that allocate their workspace (where every use of a
 # workspace view would be counted)
-_LOOP: dict[str, Any] = dict(_JIT, _nrt=False, no_cfunc_wrapper=True)
+_JIT, _INLINE, _LEAF, _LOOP = kernel_options()
 
 STATUS_MESSAGES = {
     0: "ok",
@@ -411,18 +406,13 @@ def run_trial(loop: LoopParams, inputs: TrialInputs, outs: TrialRecords):
     (:func:`compliant_ilc.model.kernels.size_pins`).
     """
     n, m, nw = inputs.q0.shape[0], inputs.uff.shape[1], inputs.w0.shape[0]
-    V, ZZ, SO, WW = _trial_own(n, m, nw)
-    V[0] = inputs.q0
-    V[1] = inputs.qd0
-    ZZ[0] = inputs.z0
-    WW[0] = inputs.w0
-    status, last = _trial_loop(loop, inputs, outs, (V, ZZ, SO, WW), sample_work(n, m), size_pins(n, m))
+    status, last = _trial_loop(loop, inputs, outs, _trial_own(n, m, nw), sample_work(n, m), size_pins(n, m))
     return int(status), int(last)
 
 
 def _trial_own(n: int, m: int, nw: int, count: int | None = None):
-    """The state arrays of :func:`_trial_loop` (rows 0 receive the initial state); with ``count``,
-    those of ``count`` trials, each block with a leading axis of that length."""
+    """The state arrays of :func:`_trial_loop` (it loads the initial state into them); with
+    ``count``, those of ``count`` trials, each block with a leading axis of that length."""
     lead = () if count is None else (int(count),)
     return np.empty(lead + (6, n)), np.empty(lead + (2, 3, m)), np.empty(lead + (2, m)), np.empty(lead + (2, nw))
 
@@ -431,9 +421,9 @@ def _trial_own(n: int, m: int, nw: int, count: int | None = None):
 def _trial_loop(loop, inputs, outs, own, work, pins):
     """The time loop of :func:`run_trial` on a preallocated workspace; returns ``(status, last)``.
 
-    ``own = (V (6, n), ZZ (2, 3, m), SO (2, m), WW (2, nw))``: rows 0 and 1 of ``V``, ``ZZ[0]``
-    and ``WW[0]`` hold the initial state; ``work`` is the sample's scratch; ``pins``: the sizes
-    of :func:`compliant_ilc.model.kernels.size_pins`.
+    ``own = (V (6, n), ZZ (2, 3, m), SO (2, m), WW (2, nw))``: the state arrays, into whose rows
+    0 (and 1 of ``V``) the initial state of ``inputs`` is loaded first; ``work`` is the sample's
+    scratch; ``pins``: the sizes of :func:`compliant_ilc.model.kernels.size_pins`.
     """
     npin = len(pins[0])
     mpin = len(pins[1])
@@ -456,6 +446,15 @@ def _trial_loop(loop, inputs, outs, own, work, pins):
     z, zn = ZZ[0], ZZ[1]
     w, wn = WW[0], WW[1]
     u, ufb = SO[0], SO[1]
+    q0, qd0, z0, w0 = inputs.q0, inputs.qd0, inputs.z0, inputs.w0
+    for i in range(n):
+        q[i] = q0[i]
+        qd[i] = qd0[i]
+    for a in range(3):
+        for r in range(m):
+            z[a, r] = z0[a, r]
+    for i in range(w.shape[0]):
+        w[i] = w0[i]
     ucmd = work.command  # the command before the servo (closed_loop_sample writes it when shaped)
     shaped = loop.lab.shaped
     ym = YM[0]
@@ -575,20 +574,6 @@ def _member(arms, b):
     return PackedArm(arms.h[b], arms.gmu[b], arms.damp[b], arms.coeff[b], arms.kappa[b], arms.act[b], arms.eq[b])
 
 
-@nb.njit(**_JIT)
-def _same_member(plant, nominal):
-    """:func:`._groups.loop_params`'s test of equal models, on the members of a batch."""
-    if plant.eq != nominal.eq:
-        return False
-    return (
-        np.array_equal(plant.gmu, nominal.gmu)
-        and np.array_equal(plant.damp, nominal.damp)
-        and np.array_equal(plant.coeff, nominal.coeff)
-        and np.array_equal(plant.kappa, nominal.kappa)
-        and np.array_equal(plant.h, nominal.h)
-    )
-
-
 @nb.njit(**dict(_JIT, no_cfunc_wrapper=True))
 def _batch_loop(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, b1, space, pins):
     """Trials ``b0 <= b < b1`` of :func:`run_batch`, each on its slices of ``space`` (the stacked
@@ -597,14 +582,9 @@ def _batch_loop(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, 
     (OV, OZ, OS, OW), SW = space
     for b in range(b0, b1):
         j = b - b0
-        V, ZZ, WW = OV[j], OZ[j], OW[j]
-        V[0] = I.q0[b]
-        V[1] = I.qd0[b]
-        ZZ[0] = I.z0[b]
-        WW[0] = I.w0[b]
         plant, nominal = _member(plants, b), _member(nominals, b)
         s, l = _trial_loop(
-            LoopParams(plant, nominal, _same_member(plant, nominal), law, lab, dt),
+            LoopParams(plant, nominal, same_model(plant, nominal), law, lab, dt),
             TrialInputs(
                 I.q0[b],
                 I.qd0[b],
@@ -629,7 +609,7 @@ def _batch_loop(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, 
                 R.lab_state[b],
                 R.u_applied[b],
             ),
-            (V, ZZ, OS[j], WW),
+            (OV[j], OZ[j], OS[j], OW[j]),
             SampleWork(
                 SW.n_vectors[j], SW.n_matrices[j], SW.stages[j], SW.m_vectors[j], SW.m_matrices[j], SW.command[j]
             ),

@@ -153,7 +153,7 @@ class SampledLoop:
         the result does not depend on their number.
         """
         Q = _array(Q)
-        K, n = Q.shape
+        K = Q.shape[0]
         m = self.plant.m
         F = np.empty((K - 1, self.nx, self.nx))
         G = np.empty((K - 1, self.nx, m if inputs else 0))
