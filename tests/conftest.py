@@ -26,6 +26,16 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+@pytest.fixture(autouse=True)
+def _no_kept_designs():
+    """Each test designs its own feedback: none reuses a design an earlier test left in the process."""
+    from compliant_ilc.ilc.designed import clear_design_cache
+
+    clear_design_cache()
+    yield
+    clear_design_cache()
+
+
 def relative_error(actual, expected) -> float:
     """Norm-wise relative error ``||actual - expected|| / ||expected||`` (absolute if expected is 0)."""
     actual = np.asarray(actual, dtype=float)

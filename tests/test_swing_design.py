@@ -349,3 +349,34 @@ def test_one_design_entry_for_every_strategy():
         design_feedback(arm, strategy="paper")
     with pytest.raises(ValueError, match="needs the first trial.s reference yd"):
         design_feedback(arm, strategy="swing", output=[1.0])
+
+
+def test_a_design_is_reused_for_another_plant_with_the_same_nominal_and_settings():
+    """The design depends on the nominal model and the settings, not on the plant: a second run
+    on another plant reuses the first run's design (said in its record and its diagnostics) and
+    learns exactly as with a design of its own; another seed designs anew."""
+    import compliant_ilc as ci
+    from compliant_ilc.ilc.designed import clear_design_cache
+
+    nom = ArmParams.paper(2)
+    heavy = nom.replace(masses=tuple(1.1 * v for v in nom.masses))
+    light = nom.replace(masses=tuple(0.9 * v for v in nom.masses))
+    kw = dict(nominal=nom, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=2, method="paper")
+    phases = []
+    first = ci.swing_up(heavy, **kw)
+    kept = ci.swing_up(light, **kw, on_phase=phases.append)
+    assert first.design["fb_design"]["reused"] is False and kept.design["fb_design"]["reused"] is True
+    assert any("reusing the design of an earlier run" in p for p in phases)
+    assert any("an earlier run's design" in x for x in kept.diagnostics)
+    clear_design_cache()
+    fresh = ci.swing_up(light, **kw)
+    assert fresh.design["fb_design"]["reused"] is False
+    a, b = dict(kept.design["fb_design"]), dict(fresh.design["fb_design"])
+    for d in (a, b):
+        d.pop("reused")
+        d.pop("elapsed")
+    assert a == b
+    np.testing.assert_array_equal(kept.rms, fresh.rms)
+    np.testing.assert_array_equal(kept.trials[-1].u, fresh.trials[-1].u)
+    other = ci.swing_up(light, **{**kw, "seed": 1})
+    assert other.design["fb_design"]["reused"] is False

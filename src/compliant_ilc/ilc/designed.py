@@ -9,9 +9,12 @@ for each candidate, keeping the one whose swing-up came out best.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import pickle
 import time
+from collections import OrderedDict
 
 import numpy as np
 
@@ -25,13 +28,23 @@ from .base import Problem, get_method
 from .guesses import initial_guess as make_initial_guess
 from .run import LearningRun
 
-__all__ = ["DESIGN_MARGIN", "designed_feedback", "learning_check"]
+__all__ = ["DESIGN_CACHE_SIZE", "DESIGN_MARGIN", "clear_design_cache", "designed_feedback", "learning_check"]
 
 #: The share of beta that the designed feedback's mean stiffness change keeps on the design's models.
 #: On the emulated qbMove arms the plant's trial changed the stiffness by up to 3% more than the
 #: design's models did (the 30 deg, 0.35 kg row beyond Table I: 2.06 N m/rad for a design at
 #: beta = 2); at 0.9 beta it changed it by 1.86.
 DESIGN_MARGIN = 0.9
+
+
+#: Designs that :func:`designed_feedback` keeps in the process, the most recently used first out last.
+DESIGN_CACHE_SIZE = 8
+_designs: OrderedDict[bytes, tuple] = OrderedDict()
+
+
+def clear_design_cache() -> None:
+    """Forget the designs :func:`designed_feedback` keeps (the next run with ``fb_gains="design"`` designs anew)."""
+    _designs.clear()
 
 
 def designed_feedback(
@@ -65,7 +78,91 @@ def designed_feedback(
     returned options carry the chosen ``ff_gains``; the design's ``check`` lists it. ``beta``
     [N m/rad] is Proposition 1's bound on the stiffness change: the design keeps
     :data:`DESIGN_MARGIN` of it on its models, a margin for the plant it does not know.
+
+    The design sees the arm only through the nominal model ``nom`` (and the plant's sizes and
+    upright, for the output and the reference): every run of a campaign's parameter cases
+    designs the same feedback. The process keeps the last :data:`DESIGN_CACHE_SIZE` designs,
+    keyed by all of the arguments above but ``phase`` (compared as their pickled bytes), and
+    returns a copy of a kept one with ``reused=True`` (:func:`clear_design_cache` forgets them).
     """
+    key = _design_key(
+        nom,
+        (arm.n, arm.m),
+        arm.upright(),
+        output,
+        (tf, hold, dt, mode, bandwidth, fb_scale, initial_guess, seed, noise, lab, iterations, ff_choices, beta),
+        method,
+        options,
+    )
+    if key is not None and key in _designs:
+        _designs.move_to_end(key)
+        if phase is not None:
+            phase("reusing the design of an earlier run in this process (same nominal model and settings)")
+        d, *rest = copy.deepcopy(_designs[key])
+        return (dataclasses.replace(d, reused=True), *rest)
+    found = _design(
+        nom,
+        arm,
+        output,
+        tf=tf,
+        hold=hold,
+        dt=dt,
+        mode=mode,
+        bandwidth=bandwidth,
+        fb_scale=fb_scale,
+        initial_guess=initial_guess,
+        method=method,
+        options=options,
+        seed=seed,
+        noise=noise,
+        lab=lab,
+        iterations=iterations,
+        ff_choices=ff_choices,
+        phase=phase,
+        beta=beta,
+    )
+    if key is not None:
+        _designs[key] = copy.deepcopy(found)
+        while len(_designs) > DESIGN_CACHE_SIZE:
+            _designs.popitem(last=False)
+    return found
+
+
+def _design_key(nom, sizes, upright, output, settings, method, options) -> bytes | None:
+    """The pickled bytes of what a design depends on; None when one of them cannot be pickled
+    (an initial guess given as a local function: that run is designed, not kept). The law enters
+    by its registered object, so a law registered anew under the same name is another key."""
+    try:
+        law = id(get_method(method))
+        parts = (nom, tuple(int(x) for x in sizes), np.asarray(upright, dtype=float), output, settings, method, law)
+        return pickle.dumps((*parts, options), protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return None
+
+
+def _design(
+    nom,
+    arm,
+    output,
+    *,
+    tf,
+    hold,
+    dt,
+    mode,
+    bandwidth,
+    fb_scale,
+    initial_guess,
+    method,
+    options,
+    seed,
+    noise,
+    lab,
+    iterations,
+    ff_choices,
+    phase,
+    beta,
+):
+    """The design of :func:`designed_feedback` (without its keeping)."""
     if isinstance(output, str) and output == "auto":
         outputs = []
         for a in alpha_candidates(nom):  # distinct weights only (one link has a single output)

@@ -538,9 +538,10 @@ def summary(d) -> str:
     else:
         g0 = np.atleast_2d(np.asarray(fb.gamma, dtype=float))[0, 0]
         gam = f"Gamma = {g0:.4g} (sign D^-1 held at its upright value)"
+    reused = "; an earlier run's design, same model and settings" if d.reused else ""
     lines = [
         f"Feedback designed on the sampled closed loop ({fb.mode} mode, {d.models} design models, "
-        f"{d.evaluated} candidates, {d.elapsed:.1f} s): y = {w}, Ups = {_fmt_gains(fb.gains)}, "
+        f"{d.evaluated} candidates, {d.elapsed:.1f} s{reused}): y = {w}, Ups = {_fmt_gains(fb.gains)}, "
         f"{gam}.",
         f"  Worst-case margin {d.margin:.3g} 1/s (growth along the first trial {d.growth:.3g} 1/s, "
         f"upright {d.abscissa:.3g} 1/s; required {d.min_margin:g}), mean decay along it "
@@ -594,7 +595,7 @@ def to_dict(d) -> dict:
     ``stiffness_max``, ``beta`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
     ``window_growth`` [1/s], ``models``, ``evaluated``, ``elapsed`` [s], ``check`` (alpha,
     ff_gains, rms, end_q, end_qd, score per candidate), ``check_trials``, ``ff_gains`` (the
-    check's choice, or None) and the verdicts
+    check's choice, or None), ``reused`` and the verdicts
     ``stable``, ``within_beta``, ``static_ok``, ``meets``."""
     return dict(
         stable=d.stable,
@@ -632,6 +633,7 @@ def to_dict(d) -> dict:
         ],
         check_trials=int(d.check_trials),
         ff_gains=None if d.ff_gains is None else _floats(d.ff_gains),
+        reused=bool(d.reused),
     )
 
 

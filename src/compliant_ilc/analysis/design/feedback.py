@@ -138,6 +138,11 @@ class FeedbackDesign(Summarized):
         Trials of that check (0 without one).
     ff_gains : tuple of 3 floats or None
         The paper's feedforward gains the check chose (None when they were not among its candidates).
+    reused : bool
+        "swing", through ``swing_up(..., fb_gains="design")``: the design is an earlier run's in
+        the same process, made for the same nominal model, output, reference, laboratory, noise,
+        seed and law (:func:`compliant_ilc.ilc.designed.designed_feedback` keeps the last few);
+        ``elapsed`` is then that run's design time, not this one's.
     static_ok, theorem2_ok : bool or None
         Properties: the static gain is within its bound ("swing"); Theorem 2's choice stabilizes
         the upright within beta ("upright"); None where the strategy does not judge it.
@@ -176,6 +181,7 @@ class FeedbackDesign(Summarized):
     check: tuple = ()
     check_trials: int = 0
     ff_gains: tuple | None = None
+    reused: bool = False
 
     @property
     def static_ok(self) -> bool | None:
@@ -222,8 +228,8 @@ class FeedbackDesign(Summarized):
             as ``[[re, im], ...]`` (its ``feedback`` without a model); "swing": ``weights``,
             ``growth``, ``decay``, ``abscissa`` [1/s], ``static_gain``, ``offset`` [rad],
             ``stiffness_max`` [N m/rad], ``min_margin``, ``max_static_gain``, ``window_t`` [s],
-            ``window_growth`` [1/s], ``models``, ``elapsed`` [s], ``check``, ``check_trials`` and
-            ``ff_gains``.
+            ``window_growth`` [1/s], ``models``, ``elapsed`` [s], ``check``, ``check_trials``,
+            ``ff_gains`` and ``reused``.
         """
         common = dict(
             strategy=self.strategy,
