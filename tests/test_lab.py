@@ -240,6 +240,13 @@ def test_linearization_with_effects_predicts_a_perturbed_trial():
     nw = 1 + 2 * 2 + 1  # servo, two delayed angle pairs, held command (the counter is left out)
     assert F.shape == (tr.steps - 1, 7 + nw, 7 + nw)
     assert np.abs(G[1::2]).max() == 0.0  # between ticks the feedforward is not read
+    # the newer delayed pair only moves into the older one: those columns are a shift (written
+    # without running the sample), the central differences of a copy
+    cols = 7 + 1 + np.arange(2)
+    np.testing.assert_allclose(F[:, cols + 2, cols], 1.0, rtol=0, atol=1e-9)
+    rest = np.ones(7 + nw, dtype=bool)
+    rest[cols + 2] = False
+    assert np.all(F[:, rest][:, :, cols] == 0.0)
     du = 1e-4 * np.sin(20 * tr.t)[:, None]
     tr2, _, _ = _lab_trial(du)
     dx = np.zeros(7 + nw)

@@ -682,10 +682,26 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
     nz = nx - 2 * n - (w.shape[0] - (1 if loop.lab.period > 1 else 0))
     # the input columns only when G has them (a Jacobian of the state alone skips them)
     evaluations = 2 * (nx + G.shape[2]) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
+    # the delay line but its oldest angles is a shift register (closed_loop_sample copies entry
+    # j - 1 to j): the difference of such a column is written without running the sample, with
+    # the sample's arithmetic, so the numbers are the same
+    shift0 = 2 * n + nz + (m if loop.lab.servo else 0)
+    shift1 = shift0 + (loop.lab.delay - 1) * n if loop.lab.delay > 1 else shift0
     for k in range(k0, k1):
         if not lin:
             status[k] = 0
         for jj in range(evaluations):
+            if lin and shift0 <= jj // 2 < shift1:
+                j = jj // 2
+                d = h if jj % 2 == 0 else -h
+                v = (W[k, j - 2 * n - nz] + d) * (0.5 / d)
+                if jj % 2 == 0:
+                    for i in range(nx):
+                        F[k, i, j] = 0.0
+                    F[k, j + n, j] = v
+                else:
+                    F[k, j + n, j] += v
+                continue
             load_state(Q, QD, Z, W, k, q, qd, z, w)
             for r in range(m):
                 uff[r] = UFF[k, r]
