@@ -474,3 +474,34 @@ def test_a_scheduler_killed_mid_campaign_keeps_the_rows_and_says_how_to_resume(t
     assert 2 <= len(rows) < 30 and f"after {len(rows)} of 30 runs" in lines[0]
     assert cp.read_rows(str(csv_path))  # the kept rows read back for --resume
     print(f"scheduler lost: ended {waited:.1f} s after the start")
+
+
+def _blas_threads(_):
+    """The BLAS threads inside and outside the design's product context, in the process that runs this."""
+    from threadpoolctl import threadpool_info
+
+    from compliant_ilc._limits import one_blas_thread
+
+    def blas():
+        return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    with one_blas_thread():
+        inside = blas()
+    return inside, blas()
+
+
+def test_pool_workers_run_the_design_products_on_one_blas_thread():
+    """A pool worker shares the cores: the design's products run on one BLAS thread there (and
+    BLAS gets its threads back after them); in a lone process the context changes nothing."""
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from compliant_ilc.experiments.pool import run_pool
+
+    np.ones((2, 2)) @ np.ones((2, 2))  # numpy's BLAS loaded
+    with threadpool_limits(limits=2, user_api="blas"):  # what OpenBLAS starts with on 2 cores
+        alone = _blas_threads(None)
+        out: list = []
+        run_pool(_blas_threads, [0, 1], 2, out.append)
+    assert alone == (2, 2)
+    assert out == [(1, 2), (1, 2)]

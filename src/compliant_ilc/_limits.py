@@ -1,4 +1,5 @@
-"""Limits from the machine (internal): memory a run will need, memory available, usable cores.
+"""Limits from the machine (internal): memory a run will need, memory available, usable cores,
+and the BLAS threads of a process that shares the cores with others.
 
 A run is refused before it allocates anything when its estimate exceeds
 :data:`MEMORY_FRACTION` of the memory available now (``MemAvailable`` of ``/proc/meminfo``,
@@ -9,6 +10,8 @@ of the model and its analysis; they are upper-side approximations (8-byte floats
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 
 __all__ = [
@@ -18,7 +21,9 @@ __all__ = [
     "analysis_bytes",
     "available_memory",
     "format_bytes",
+    "one_blas_thread",
     "require_memory",
+    "share_cores",
     "swing_up_bytes",
     "trial_bytes",
     "usable_cores",
@@ -94,6 +99,39 @@ def usable_cores() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
         return max(1, os.cpu_count() or 1)
+
+
+_shared_cores = False
+
+
+def share_cores() -> None:
+    """Mark this process as one of several that share the cores (a worker of a local pool)."""
+    global _shared_cores
+    _shared_cores = True
+
+
+@functools.cache
+def _blas_controller():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()  # the BLAS libraries loaded by now (numpy's, scipy's)
+
+
+def one_blas_thread() -> contextlib.AbstractContextManager:
+    """A context in which numpy's and scipy's BLAS run on one thread, in a process that shares the
+    cores (:func:`share_cores`); elsewhere a context that changes nothing.
+
+    For BLAS products only (``matmul``): OpenBLAS divides a product's result among its threads,
+    each element summed by one thread in the same order, so the numbers do not depend on the
+    thread count (checked byte for byte on chains of 87 x 87 products and a 3000 x 3000
+    product). Its LAPACK factorizations do: a 3000 x 3000 ``solve`` differed in the last bits
+    between one and two threads, so they are left as they are. Two pool workers with OpenBLAS's
+    two threads each took 1.25 to 1.33 s for 500 products of 14 stacked 87 x 87 matrices,
+    against 0.32 to 0.35 s on one thread each (the 2-core machine, 2026-12-25).
+    """
+    if not _shared_cores:
+        return contextlib.nullcontext()
+    return _blas_controller().limit(limits=1, user_api="blas")
 
 
 def trial_bytes(n: int, m: int, samples: int, *, noise: bool = False) -> int:

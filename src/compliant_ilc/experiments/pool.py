@@ -17,7 +17,7 @@ import signal
 import sys
 from collections.abc import Callable, Iterable
 
-from .._limits import usable_cores
+from .._limits import share_cores, usable_cores
 
 __all__ = ["cap_jobs", "run_pool"]
 
@@ -55,6 +55,7 @@ def _parent_death_signal() -> None:
 
 def _worker_init(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    share_cores()
     _parent_death_signal()
     if os.getppid() != parent:  # the parent died before the signal was armed
         os._exit(1)
@@ -64,7 +65,9 @@ def run_pool(func: Callable, items: Iterable, jobs: int, on_result: Callable[[ob
     """Call ``on_result(func(item))`` for every item, in ``jobs`` worker processes (in order of completion).
 
     With ``jobs == 1`` everything runs in this process, in order. ``func`` and the items must
-    be picklable (a module-level function).
+    be picklable (a module-level function). The workers share the cores
+    (:func:`compliant_ilc._limits.share_cores`): the products that do not depend on the BLAS
+    library's thread count run on one thread there (:func:`compliant_ilc._limits.one_blas_thread`).
     """
     items = list(items)
     if jobs <= 1:

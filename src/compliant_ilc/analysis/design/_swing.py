@@ -27,6 +27,7 @@ import scipy.optimize
 
 from ... import plots
 from ..._checks import choice, finite_float, positive_int, real_array
+from ..._limits import one_blas_thread
 from ...model import elastic as _el
 from ...model.params import ArmParams
 from ...simulate.sensitivity import SampledLoop
@@ -289,14 +290,15 @@ class _Evaluator:
         Fw = F[: nwin * nw].reshape(nwin, nw, *F.shape[1:])
         P = np.broadcast_to(np.eye(F.shape[1]), (nwin, *F.shape[1:])).copy()
         logscale = np.zeros(nwin)
-        for i in range(nw):
-            P = Fw[:, i] @ P
-            # rescale each window's product so that long windows neither overflow nor underflow
-            if i % 50 == 49:
-                s = np.max(np.abs(P), axis=(1, 2))
-                s = np.where(s > 0, s, 1.0)
-                P /= s[:, None, None]
-                logscale += np.log(s)
+        with one_blas_thread():  # in a pool worker (the same products on any number of threads)
+            for i in range(nw):
+                P = Fw[:, i] @ P
+                # rescale each window's product so that long windows neither overflow nor underflow
+                if i % 50 == 49:
+                    s = np.max(np.abs(P), axis=(1, 2))
+                    s = np.where(s > 0, s, 1.0)
+                    P /= s[:, None, None]
+                    logscale += np.log(s)
         rho = np.max(np.abs(np.linalg.eigvals(P)), axis=1)
         with np.errstate(divide="ignore"):
             g = (np.log(rho) + logscale) / (nw * self.dt)
