@@ -278,16 +278,31 @@ def same_model(plant, nominal):
     """True when the nominal packed model equals the plant's (the controller knows the plant).
 
     Compiled: :func:`loop_params` calls it from Python, the batch loop of :mod:`.kernels` per trial.
+    The arrays are compared element by element (``np.array_equal`` compiled one implementation
+    per array type, 1.1 of the 1.4 s this function took to compile on an empty cache).
     """
-    if plant.eq != nominal.eq:
-        return False
     return (
-        np.array_equal(plant.gmu, nominal.gmu)
-        and np.array_equal(plant.damp, nominal.damp)
-        and np.array_equal(plant.coeff, nominal.coeff)
-        and np.array_equal(plant.kappa, nominal.kappa)
-        and np.array_equal(plant.h, nominal.h)
+        plant.eq == nominal.eq
+        and _same_values(plant.gmu, nominal.gmu)
+        and _same_values(plant.damp, nominal.damp)
+        and _same_values(plant.coeff, nominal.coeff)
+        and _same_values(plant.kappa, nominal.kappa)
+        and _same_values(plant.h, nominal.h)
     )
+
+
+@nb.njit(**_LEAF)
+def _same_values(a, b):
+    """The arrays have the same shape and the same elements (NaN equals nothing)."""
+    if a.ndim != b.ndim:
+        return False
+    for d in range(a.ndim):
+        if a.shape[d] != b.shape[d]:
+            return False
+    for x, y in zip(a.flat, b.flat):  # noqa: B905 (numba takes no strict=; the shapes are equal)
+        if x != y:
+            return False
+    return True
 
 
 def loop_params(plant: PackedArm, nominal: PackedArm, law: LawParams, lab: LabParams, dt: float) -> LoopParams:
