@@ -141,7 +141,7 @@ class FeedbackDesign(Summarized):
     reused : bool
         "swing", through ``swing_up(..., fb_gains="design")``: the design is an earlier run's in
         the same process, made for the same nominal model, output, reference, laboratory, noise,
-        seed and law (:func:`compliant_ilc.ilc.designed.designed_feedback` keeps the last few);
+        seed and law (``compliant_ilc.ilc.designed`` keeps the last few);
         ``elapsed`` is then that run's design time, not this one's.
     static_ok, theorem2_ok : bool or None
         Properties: the static gain is within its bound ("swing"); Theorem 2's choice stabilizes
