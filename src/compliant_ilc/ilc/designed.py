@@ -94,75 +94,9 @@ def designed_feedback(
         method,
         options,
     )
-    if key is not None and key in _designs:
-        _designs.move_to_end(key)
-        if phase is not None:
-            phase("reusing the design of an earlier run in this process (same nominal model and settings)")
-        d, *rest = copy.deepcopy(_designs[key])
-        return (dataclasses.replace(d, reused=True), *rest)
-    found = _design(
-        nom,
-        arm,
-        output,
-        tf=tf,
-        hold=hold,
-        dt=dt,
-        mode=mode,
-        bandwidth=bandwidth,
-        fb_scale=fb_scale,
-        initial_guess=initial_guess,
-        method=method,
-        options=options,
-        seed=seed,
-        noise=noise,
-        lab=lab,
-        iterations=iterations,
-        ff_choices=ff_choices,
-        phase=phase,
-        beta=beta,
-    )
-    if key is not None:
-        _designs[key] = copy.deepcopy(found)
-        while len(_designs) > DESIGN_CACHE_SIZE:
-            _designs.popitem(last=False)
-    return found
-
-
-def _design_key(nom, sizes, upright, output, settings, method, options) -> bytes | None:
-    """The pickled bytes of what a design depends on; None when one of them cannot be pickled
-    (an initial guess given as a local function: that run is designed, not kept). The law enters
-    by its registered object, so a law registered anew under the same name is another key."""
-    try:
-        law = id(get_method(method))
-        parts = (nom, tuple(int(x) for x in sizes), np.asarray(upright, dtype=float), output, settings, method, law)
-        return pickle.dumps((*parts, options), protocol=pickle.HIGHEST_PROTOCOL)
-    except (pickle.PicklingError, TypeError, AttributeError):
-        return None
-
-
-def _design(
-    nom,
-    arm,
-    output,
-    *,
-    tf,
-    hold,
-    dt,
-    mode,
-    bandwidth,
-    fb_scale,
-    initial_guess,
-    method,
-    options,
-    seed,
-    noise,
-    lab,
-    iterations,
-    ff_choices,
-    phase,
-    beta,
-):
-    """The design of :func:`designed_feedback` (without its keeping)."""
+    kept = _kept_design(key, phase)
+    if kept is not None:
+        return kept
     if isinstance(output, str) and output == "auto":
         outputs = []
         for a in alpha_candidates(nom):  # distinct weights only (one link has a single output)
@@ -247,7 +181,35 @@ def _design(
         d = found[0][0]
     fb = d.feedback
     out = [float(x) for x in d.weights] if isinstance(output, str) and output == "auto" else output
-    return d, fb.gains, fb_scale * fb.scale, out, _with_feedback(options, method, fb, fb_scale)
+    result = (d, fb.gains, fb_scale * fb.scale, out, _with_feedback(options, method, fb, fb_scale))
+    if key is not None:
+        _designs[key] = copy.deepcopy(result)
+        while len(_designs) > DESIGN_CACHE_SIZE:
+            _designs.popitem(last=False)
+    return result
+
+
+def _design_key(nom, sizes, upright, output, settings, method, options) -> bytes | None:
+    """The pickled bytes of what a design depends on; None when one of them cannot be pickled
+    (an initial guess given as a local function: that run is designed, not kept). The law enters
+    by its registered object, so a law registered anew under the same name is another key."""
+    try:
+        law = id(get_method(method))
+        parts = (nom, tuple(int(x) for x in sizes), np.asarray(upright, dtype=float), output, settings, method, law)
+        return pickle.dumps((*parts, options), protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, TypeError, AttributeError):
+        return None
+
+
+def _kept_design(key: bytes | None, phase) -> tuple | None:
+    """A copy of the kept design of ``key`` (its design marked ``reused``), or None."""
+    if key is None or key not in _designs:
+        return None
+    _designs.move_to_end(key)
+    if phase is not None:
+        phase("reusing the design of an earlier run in this process (same nominal model and settings)")
+    d, *rest = copy.deepcopy(_designs[key])
+    return (dataclasses.replace(d, reused=True), *rest)
 
 
 def _alpha(w) -> float:
