@@ -261,7 +261,12 @@ def test_a_designed_run_extended_is_rebuilt_with_the_design_of_its_first_length(
     with RunDirectory(tmp_path / "run", resume=True) as rd:
         run = rd.load()
     assert run.origin["run"]["iterations"] == 2 and run.config["run"]["iterations"] == 3
-    untimed = [dict(d, fb_design=dict(d["fb_design"], elapsed=0)) for d in (run.design, short.design, longer.design)]
+    # the rebuilt run designs as the first did (in this process it reuses that design: the same one)
+    assert longer.design["fb_design"]["reused"] is True
+    untimed = [
+        dict(d, fb_design=dict(d["fb_design"], elapsed=0, reused=None))
+        for d in (run.design, short.design, longer.design)
+    ]
     assert untimed[0] == untimed[1] == untimed[2]
     np.testing.assert_allclose(longer.rms[:2], short.rms, rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.result().rms, longer.rms, rtol=0, atol=0)
