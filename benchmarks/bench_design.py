@@ -16,7 +16,8 @@ emulated experiment (qbMove at 20 deg, 0.25 kg, t_f = 5 s, the testbed laborator
 linear-spring nominal model) in the configuration with the designed output and the paper's law:
 the feedback designed for each output weight and the learning check among them and the row's
 feedforward gains 50,20,0.5 with their position and velocity weights scaled (``ff_choices``), as
-the reproduction runs it. It is timed once, after one untimed call.
+the reproduction runs it. It is timed once, after one untimed call, each designing anew (the
+designs a process keeps are forgotten before each call).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ import numpy as np  # noqa: E402
 from compliant_ilc import ArmParams, SwingUpSpec  # noqa: E402
 from compliant_ilc.analysis import design_output  # noqa: E402
 from compliant_ilc.ilc.defaults import ff_choices  # noqa: E402
+from compliant_ilc.ilc.designed import clear_design_cache  # noqa: E402
 from compliant_ilc.ilc.phases import design_run  # noqa: E402
 
 
@@ -78,7 +80,12 @@ def main(argv=None) -> None:
             method="paper",
             ff_gains=ff_choices((50, 20, 0.5)),
         )
-        t = best_time(lambda: design_run(spec), 1)
+
+        def fresh_design():
+            clear_design_cache()  # a design kept from the warm-up call would be returned at once
+            return design_run(spec)
+
+        t = best_time(fresh_design, 1)
         print(f"\ndesign phase of the testbed row (designed feedback per output weight, learning check): {t:.1f} s")
         figs.append(_figures.figure("design phase of a testbed row: feedback design and learning check", t))
     print()
