@@ -13,6 +13,7 @@ import copy
 import dataclasses
 import math
 import pickle
+import threading
 import time
 from collections import OrderedDict
 
@@ -40,11 +41,13 @@ DESIGN_MARGIN = 0.9
 #: Designs that :func:`designed_feedback` keeps in the process, the most recently used first out last.
 DESIGN_CACHE_SIZE = 8
 _designs: OrderedDict[bytes, tuple] = OrderedDict()
+_designs_lock = threading.Lock()  # runs on several threads (a Dask worker's) share the kept designs
 
 
 def clear_design_cache() -> None:
     """Forget the designs :func:`designed_feedback` keeps (the next run with ``fb_gains="design"`` designs anew)."""
-    _designs.clear()
+    with _designs_lock:
+        _designs.clear()
 
 
 def designed_feedback(
@@ -183,9 +186,11 @@ def designed_feedback(
     out = [float(x) for x in d.weights] if isinstance(output, str) and output == "auto" else output
     result = (d, fb.gains, fb_scale * fb.scale, out, _with_feedback(options, method, fb, fb_scale))
     if key is not None:
-        _designs[key] = copy.deepcopy(result)
-        while len(_designs) > DESIGN_CACHE_SIZE:
-            _designs.popitem(last=False)
+        kept = copy.deepcopy(result)
+        with _designs_lock:
+            _designs[key] = kept
+            while len(_designs) > DESIGN_CACHE_SIZE:
+                _designs.popitem(last=False)
     return result
 
 
@@ -203,12 +208,16 @@ def _design_key(nom, sizes, upright, output, settings, method, options) -> bytes
 
 def _kept_design(key: bytes | None, phase) -> tuple | None:
     """A copy of the kept design of ``key`` (its design marked ``reused``), or None."""
-    if key is None or key not in _designs:
+    if key is None:
         return None
-    _designs.move_to_end(key)
+    with _designs_lock:
+        found = _designs.get(key)
+        if found is None:
+            return None
+        _designs.move_to_end(key)
     if phase is not None:
         phase("reusing the design of an earlier run in this process (same nominal model and settings)")
-    d, *rest = copy.deepcopy(_designs[key])
+    d, *rest = copy.deepcopy(found)
     return (dataclasses.replace(d, reused=True), *rest)
 
 
