@@ -196,12 +196,11 @@ def designed_feedback(
 
 def _design_key(nom, sizes, upright, output, settings, method, options) -> bytes | None:
     """The pickled bytes of what a design depends on; None when one of them cannot be pickled
-    (an initial guess given as a local function: that run is designed, not kept). The law enters
-    by its registered object, so a law registered anew under the same name is another key."""
+    (that run is designed, not kept). The law enters by its registered object, so a law
+    registered anew under the same name is another key."""
     try:
-        law = id(get_method(method))
-        parts = (nom, tuple(int(x) for x in sizes), np.asarray(upright, dtype=float), output, settings, method, law)
-        return pickle.dumps((*parts, options), protocol=pickle.HIGHEST_PROTOCOL)
+        parts = (nom, sizes, np.asarray(upright, dtype=float), output, settings, id(get_method(method)), options)
+        return pickle.dumps(parts, protocol=pickle.HIGHEST_PROTOCOL)
     except (pickle.PicklingError, TypeError, AttributeError):
         return None
 

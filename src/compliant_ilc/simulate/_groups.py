@@ -294,11 +294,8 @@ def same_model(plant, nominal):
 @nb.njit(**_LEAF)
 def _same_values(a, b):
     """The arrays have the same shape and the same elements (NaN equals nothing)."""
-    if a.ndim != b.ndim:
+    if a.shape != b.shape:
         return False
-    for d in range(a.ndim):
-        if a.shape[d] != b.shape[d]:
-            return False
     for x, y in zip(a.flat, b.flat):  # noqa: B905 (numba takes no strict=; the shapes are equal)
         if x != y:
             return False

@@ -691,24 +691,23 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
         if not lin:
             status[k] = 0
         for jj in range(evaluations):
-            if lin and shift0 <= jj // 2 < shift1:
-                j = jj // 2
-                d = h if jj % 2 == 0 else -h
-                v = (W[k, j - 2 * n - nz] + d) * (0.5 / d)
-                if jj % 2 == 0:
-                    for i in range(nx):
-                        F[k, i, j] = 0.0
-                    F[k, j + n, j] = v
-                else:
-                    F[k, j + n, j] += v
-                continue
-            load_state(Q, QD, Z, W, k, q, qd, z, w)
-            for r in range(m):
-                uff[r] = UFF[k, r]
             if lin:
                 j = jj // 2
                 sgn = jj % 2
                 d = h if sgn == 0 else -h
+                if shift0 <= j < shift1:
+                    v = (W[k, j - 2 * n - nz] + d) * (0.5 / d)
+                    if sgn == 0:
+                        for i in range(nx):
+                            F[k, i, j] = 0.0
+                        F[k, j + n, j] = v
+                    else:
+                        F[k, j + n, j] += v
+                    continue
+            load_state(Q, QD, Z, W, k, q, qd, z, w)
+            for r in range(m):
+                uff[r] = UFF[k, r]
+            if lin:
                 if j < nx:
                     perturb_state(q, qd, z, w, nz, j, d)
                 else:
