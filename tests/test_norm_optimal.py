@@ -305,17 +305,7 @@ def _constrained_optimum(linear_plant, A, a, B, limits):
         pytest.param((-1.0, 0.65, math.inf), id="range"),
         pytest.param((-math.inf, math.inf, 5.0), id="rate"),
         pytest.param((-0.1, 0.6, 6.0), id="range-and-rate"),
-        pytest.param(
-            (-1.0, 0.5, math.inf),
-            id="range-active-over-a-long-interval",
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=AssertionError,
-                reason="the bounded step adds one constraint per run of violating samples and stops after "
-                "8 passes: a limit active over 44% of the samples is left to the projection, at twice the "
-                "constrained optimum's cost",
-            ),
-        ),
+        pytest.param((-1.0, 0.5, math.inf), id="range-active-over-a-long-interval"),
     ],
 )
 def test_bounded_step_is_the_constrained_optimum_and_beats_clipping(linear_plant, limits):

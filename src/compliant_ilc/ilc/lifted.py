@@ -384,14 +384,23 @@ def _worst(sel: np.ndarray, score: np.ndarray) -> list[int]:
     return [int(run[np.argmax(score[run])]) for run in runs]
 
 
-def limit_rows(u0: np.ndarray, B, limits: tuple[float, float, float], dt: float, du: np.ndarray, margin: float):
+def limit_rows(
+    u0: np.ndarray,
+    B,
+    limits: tuple[float, float, float],
+    dt: float,
+    du: np.ndarray,
+    margin: float,
+    *,
+    every: bool = False,
+):
     """Linear constraints ``A theta <= b`` on a spline step ``theta`` that keep ``u0 + B theta`` in range and rate.
 
     ``u0`` (K, m) the base input, ``B`` the (K, nbasis) basis (sparse), ``du`` (K, m) the
     unconstrained step. Only the samples where ``u0 + du`` comes within ``margin`` of a limit
     (or beyond) give rows, one per run of consecutive such samples (the one nearest the limit or
-    furthest beyond it); the caller adds the rows of the samples its constrained step still
-    violates. Returns ``(A, b)`` (dense).
+    furthest beyond it), or with ``every`` one per such sample; the caller adds the rows of the
+    samples its constrained step still violates. Returns ``(A, b)`` (dense).
     """
     lo, hi, rate = limits
     K, m = u0.shape
@@ -403,7 +412,7 @@ def limit_rows(u0: np.ndarray, B, limits: tuple[float, float, float], dt: float,
         cols = slice(r * nb_, (r + 1) * nb_)
 
         def add(sel, sign, bound, base, M, cols=cols, score=None):
-            for k in _worst(sel, score):
+            for k in np.flatnonzero(sel) if every else _worst(sel, score):
                 a = np.zeros(m * nb_)
                 a[cols] = sign * M[k]
                 rows.append(a)

@@ -53,6 +53,11 @@ __all__ = ["FEEDBACK_CHOICES", "NormOptimalOptions", "NormOptimalLearner", "buil
 #: n joint angles per delayed sample; a longer delay is left out of the model, with a note).
 MODEL_DELAY_SAMPLES = 5
 
+#: The bounded step's passes that add the worst sample of each run of violations to its
+#: constraints, and the passes in all (the later ones add every violating sample).
+_RUN_PASSES = 8
+_BOUND_PASSES = 40
+
 #: The scalars of :meth:`NormOptimalLearner.state`.
 _STATE_KEYS = (
     "iteration",
@@ -482,8 +487,10 @@ class NormOptimalLearner:
         (:func:`.lifted.limit_rows`). With ``H = L L^T`` and ``x = L^T theta + L^-1 g`` it is a
         least-distance problem, ``min |x|^2`` subject to linear inequalities, solved exactly by
         non-negative least squares (Lawson and Hanson, ch. 23; :func:`scipy.optimize.nnls`); the
-        rows of the samples the solution still violates are added (a few passes), and the step is
-        shrunk onto the trust region. Both keep the step feasible and a descent: ``theta = 0``
+        rows of the samples the solution still violates are added, the worst of each run of
+        violations for :data:`_RUN_PASSES` passes, then every violating sample, until none is
+        violated (at most :data:`_BOUND_PASSES` passes), and the step is shrunk onto the trust
+        region. Both keep the step feasible and a descent: ``theta = 0``
         (the best input, in range) is feasible and the objective is convex. The input is projected
         onto the limits afterwards in any case (``lifted.clip_input``).
         """
@@ -494,7 +501,7 @@ class NormOptimalLearner:
         L = scipy.linalg.cholesky(base.H, lower=True)
         half = scipy.linalg.solve_triangular(L, base.g, lower=True)  # L^-1 g
         th = theta
-        for _ in range(8):  # the samples the constrained step still violates join the rows
+        for passes in range(_BOUND_PASSES):  # the samples the constrained step still violates join the rows
             # least-distance form: x = L^T theta + L^-1 g, min |x|^2 subject to -W x >= -(b + W L^-1 g)
             W = scipy.linalg.solve_triangular(L, A.T, lower=True).T  # A L^-T
             E = np.vstack([-W.T, -(b + W @ half)[None, :]])
@@ -507,7 +514,10 @@ class NormOptimalLearner:
                 break
             x = -r[:-1] / r[-1]
             th = scipy.linalg.solve_triangular(L, x - half, lower=True, trans="T")
-            A2, b2 = limit_rows(base.u_ff, self._B, self.limits, self.dt, self._expand(th), 0.0)
+            # the worst sample of each run of violations first; past _RUN_PASSES every violating
+            # sample (a limit active over a long interval needs a row at many of its samples)
+            every = passes >= _RUN_PASSES
+            A2, b2 = limit_rows(base.u_ff, self._B, self.limits, self.dt, self._expand(th), 0.0, every=every)
             if A2.shape[0] == 0 or np.all(A2 @ th <= b2 + 1e-9):
                 break
             A, b = np.vstack([A, A2]), np.concatenate([b, b2])
