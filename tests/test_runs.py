@@ -210,6 +210,31 @@ def test_cli_interrupt_keeps_the_record_and_resume_finishes_it(tmp_path, monkeyp
     assert len(c["rms"]) == 7 and c["rms"][:5] == pytest.approx(b["rms"], abs=1e-12)
 
 
+def test_cli_interrupt_before_the_first_trial_says_there_is_nothing_to_resume(tmp_path, monkeypatch):
+    """Ctrl-C in a phase before any trial (here the assumption checks): exit 130 and one line that
+    names the phase and says the directory holds no trial; --resume there is refused."""
+    original = cli._Progress.phase
+
+    def phase(self, text):
+        original(self, text)
+        if text.startswith("checking the assumptions"):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli._Progress, "phase", phase)
+    d = tmp_path / "run"
+    code, _, err = run_cli(["swingup", "--tf", "2", "--iterations", "2", "--no-plots", "--quiet", "--out", str(d)])
+    assert code == 130
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    line = lines[0]
+    assert "interrupted before the first trial (checking the assumptions" in line
+    assert f"no trial was recorded in {d}" in line and "nothing to resume" in line
+    assert not (d / "summary.json").exists() and not (d / "checkpoint.npz").exists()
+    monkeypatch.setattr(cli._Progress, "phase", original)
+    code, _, err = run_cli(["swingup", "--resume", str(d)])
+    assert code == 2 and "no checkpoint" in one_error_line(err)
+
+
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()

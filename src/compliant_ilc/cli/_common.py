@@ -154,6 +154,7 @@ class _Progress:
 
         self.line = ProgressLine(err, enabled=not quiet)
         self.start: float | None = None
+        self.last_phase = ""
         self.watch = compile_watch()
         self._compiled = (self.watch.seconds, self.watch.count)
         self.expect_compile("")
@@ -166,6 +167,7 @@ class _Progress:
         )
 
     def phase(self, text: str) -> None:
+        self.last_phase = text
         self.line(text, transient=text.startswith("warm start"))
         self.expect_compile(text)
 

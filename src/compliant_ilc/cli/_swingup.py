@@ -557,6 +557,17 @@ def _cmd_swingup(args, out, err):
                 f"{directory})\n"
             )
             return 130
+        except KeyboardInterrupt:
+            if spec is None:
+                raise
+            # before the first trial: no trial finished, nothing to resume
+            progress.done()
+            during = f" ({progress.last_phase})" if progress.last_phase else ""
+            err.write(
+                f"{PROG}: interrupted before the first trial{during}; no trial was recorded in {directory}, "
+                "so there is nothing to resume: run the command again\n"
+            )
+            return 130
         progress.done()
         table, _, verdict = res.summary().partition("\n\n")
         text.write("\n" + table + "\n\n")
