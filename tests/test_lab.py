@@ -214,11 +214,14 @@ def test_scaling_and_switching_effects():
     assert "delay" in tb.summary() and tb.to_dict()["torque_limit"] == "inf"
 
 
-def _lab_trial(du=None):
+def _lab_trial(du=None, lab=None):
     plant = ArmParams.paper(2)
     nominal = plant.replace(masses=(0.6, 0.5))
     fb = Feedback(gains=(200.0, 40.0, 0.5), mode="measured")
-    lab = Lab(servo_bandwidth=80.0, delay=2e-3, controller_period=2e-3, coulomb_friction=0.01, viscous_friction=0.02)
+    if lab is None:
+        lab = Lab(
+            servo_bandwidth=80.0, delay=2e-3, controller_period=2e-3, coulomb_friction=0.01, viscous_friction=0.02
+        )
     t = np.arange(301) * DT
     yd = MinimumJerk(y_i=0.0, y_f=0.5, tf=0.3)(t, 2)
     uff = (0.5 + 0.2 * np.sin(7 * t))[:, None] + (0.0 if du is None else du)
@@ -262,6 +265,29 @@ def test_linearization_with_effects_predicts_a_perturbed_trial():
     F0, G0 = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False)
     np.testing.assert_array_equal(F0, F)
     assert G0.shape == (tr.steps - 1, 7 + nw, 0)
+    # the shifted states the loop names are those columns; into arrays of the caller, the same F
+    assert loop.shift_block == (int(cols[0]), int(cols[-1]) + 1)
+    out = (np.full_like(F, np.nan), np.full_like(G0, np.nan))
+    F1, _ = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, out=out)
+    assert F1 is out[0]
+    np.testing.assert_array_equal(F1, F)
+    with pytest.raises(ValueError, match="out: F must be a C-contiguous float array of shape"):
+        loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, out=(F[1:], G0))
+
+
+def test_the_shifted_states_of_a_long_delay_line():
+    """A delay of 12 samples: 11 delayed angle pairs only move one place on, each column a single entry."""
+    tr, loop, yd = _lab_trial(lab=Lab.testbed().scaled(delay=6))
+    from compliant_ilc.simulate.trial import filtered_reference
+
+    ydf = filtered_reference(yd, loop.Ad, loop.Bd, tr.y_measured[0], 2)
+    F, _ = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False)
+    s0, s1 = loop.shift_block
+    assert s1 - s0 == (round(loop.lab.delay / DT) - 1) * 2 and s1 - s0 >= 16
+    ever = np.any(F != 0.0, axis=0)
+    for j in range(s0, s1):
+        assert np.flatnonzero(ever[:, j]).tolist() == [j + 2]  # only the next slot's row
+        assert np.flatnonzero(ever[j + 2]).tolist() == [j]  # and that row only this entry
 
 
 def test_a_batch_on_the_testbed_is_a_loop_of_trials():

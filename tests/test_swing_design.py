@@ -380,3 +380,28 @@ def test_a_design_is_reused_for_another_plant_with_the_same_nominal_and_settings
     np.testing.assert_array_equal(kept.trials[-1].u, fresh.trials[-1].u)
     other = ci.swing_up(light, **{**kw, "seed": 1})
     assert other.design["fb_design"]["reused"] is False
+
+
+@pytest.mark.parametrize("shifted", [4, 20])
+def test_window_products_leave_out_the_zeros_of_the_delay_line(shifted):
+    """The window products with the delay line's shift written as row copies equal the full
+    products (the windows' growth), rescaling included: a delay line of ``shifted`` moved states
+    (below 16 the full product is taken), two angles, a dense rest."""
+    from compliant_ilc.analysis.design._swing import window_products
+
+    rng = np.random.default_rng(5)
+    n, s0 = 2, 7
+    s1 = s0 + shifted
+    nx = s1 + n + 1  # the oldest pair and a held command after the line
+    nwin, nw = 3, 120
+    F = rng.normal(scale=0.6, size=(nwin, nw, nx, nx))
+    F[:, :, :, s0:s1] = 0.0
+    F[:, :, s0 + n : s1 + n, :] = 0.0
+    j = np.arange(s0, s1)
+    F[:, :, j + n, j] = 1.0 + 1e-10 * rng.normal(size=(nwin, nw, shifted))
+    P, logscale = window_products(F, (s0, s1), n)
+    full = np.broadcast_to(np.eye(nx), (nwin, nx, nx)).copy()
+    for i in range(nw):
+        full = F[:, i] @ full
+    assert np.all(logscale > 0)  # the products were rescaled on the way
+    np.testing.assert_allclose(P * np.exp(logscale)[:, None, None], full, rtol=1e-10, atol=0)

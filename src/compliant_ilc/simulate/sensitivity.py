@@ -99,6 +99,19 @@ class SampledLoop:
         return _lab.lab_history(self.lab_params, _array(Q), _array(U), start=None if start is None else _array(start))
 
     @property
+    def shift_block(self) -> tuple[int, int]:
+        """The states ``[s0, s1)`` of the delay line that only move one place on at each sample.
+
+        Column ``j`` of such a state has a single entry in :meth:`linearize`'s ``F``, at row
+        ``j + n`` (every delayed angle but the oldest is copied to the next slot), and row
+        ``j + n`` only that one; ``s0 == s1`` without a delay of two or more samples.
+        """
+        n, m = self.plant.n, self.plant.m
+        lab = self.lab_params
+        s0 = 2 * n + (3 * m if self.measured else 0) + (m if lab.servo else 0)
+        return s0, s0 + (lab.delay - 1) * n if lab.delay > 1 else s0
+
+    @property
     def measured(self) -> bool:
         """The feedback estimates the output's derivatives by its filter, whose state is then part of x."""
         return self.law.mode == _g.MODE_MEASURED
@@ -110,7 +123,7 @@ class SampledLoop:
         W = self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W)
         return _g.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
 
-    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True):
+    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True, out=None):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
 
         Parameters
@@ -132,6 +145,11 @@ class SampledLoop:
             Also differentiate with respect to the feedforward (``G``); False skips those 2 m of
             the 2 (nx + m) evaluations per sample and returns ``G`` with no columns (``F`` is the
             same bit for bit).
+        out : (ndarray, ndarray), optional
+            Arrays of the shapes of ``F`` and ``G`` (float, C-contiguous) to write them into, as a
+            caller that linearizes many trials of one length reuses them (a fresh array of a
+            long trial with a delay line is hundreds of MB, whose pages the system hands out
+            anew on every call).
 
         Returns
         -------
@@ -155,8 +173,16 @@ class SampledLoop:
         Q = _array(Q)
         K = Q.shape[0]
         m = self.plant.m
-        F = np.empty((K - 1, self.nx, self.nx))
-        G = np.empty((K - 1, self.nx, m if inputs else 0))
+        shapes = ((K - 1, self.nx, self.nx), (K - 1, self.nx, m if inputs else 0))
+        if out is None:
+            F, G = np.empty(shapes[0]), np.empty(shapes[1])
+        else:
+            F, G = out
+            for name, a, shape in (("F", F, shapes[0]), ("G", G, shapes[1])):
+                if not (
+                    isinstance(a, np.ndarray) and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous
+                ):
+                    raise ValueError(f"out: {name} must be a C-contiguous float array of shape {shape}")
         # chunks of samples on the threads; a few per thread even out a thread that is slowed down
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))

@@ -46,6 +46,8 @@ _GRID_UPS2 = (0.05, 0.5)
 _MARGIN_ENOUGH = 3.0
 #: Offset of the upright [rad] that the noise held in the equilibrium input may cause (2 sigma).
 _OFFSET_TOL = 0.02
+#: Shifted states of the delay line from which the window products leave their zeros out.
+_SHIFTED_MIN = 16
 #: How many of the best screened candidates get the full evaluation before the local refinement.
 _FULL = 3
 
@@ -139,6 +141,7 @@ class _Evaluator:
         self.nw = max(2, int(round(window / dt)))
         self.beta = beta
         self.cache: dict = {}
+        self._jacobians: tuple | None = None  # the arrays the growth's linearizations reuse
 
     def feedback(self, ups, C) -> Feedback:
         fb = Feedback(
@@ -279,30 +282,65 @@ class _Evaluator:
     def _growth(self, lp, tr) -> np.ndarray:
         """ln rho(product of the sample Jacobians over each window) / window length, per window."""
         Z, YD = self._law_inputs(lp, tr)
+        shape = (tr.t.size - 1, lp.nx, lp.nx)
+        if self._jacobians is None or self._jacobians[0].shape != shape:
+            self._jacobians = (np.empty(shape), np.empty(shape[:2] + (0,)))
         try:
-            F, _ = lp.linearize(tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state, inputs=False)
+            F, _ = lp.linearize(tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state, inputs=False, out=self._jacobians)
         except ValueError:
             return np.full(1, math.inf)
         nw = self.nw
         nwin = F.shape[0] // nw
         if nwin == 0:
             return np.full(1, math.inf)
-        Fw = F[: nwin * nw].reshape(nwin, nw, *F.shape[1:])
-        P = np.broadcast_to(np.eye(F.shape[1]), (nwin, *F.shape[1:])).copy()
-        logscale = np.zeros(nwin)
         with one_blas_thread():  # in a pool worker (the same products on any number of threads)
-            for i in range(nw):
-                P = Fw[:, i] @ P
-                # rescale each window's product so that long windows neither overflow nor underflow
-                if i % 50 == 49:
-                    s = np.max(np.abs(P), axis=(1, 2))
-                    s = np.where(s > 0, s, 1.0)
-                    P /= s[:, None, None]
-                    logscale += np.log(s)
+            P, logscale = window_products(F[: nwin * nw].reshape(nwin, nw, *F.shape[1:]), lp.shift_block, lp.plant.n)
         rho = np.max(np.abs(np.linalg.eigvals(P)), axis=1)
         with np.errstate(divide="ignore"):
             g = (np.log(rho) + logscale) / (nw * self.dt)
         return np.where(np.isfinite(g), g, np.where(rho > 1, math.inf, -1e3))
+
+
+def window_products(Fw: np.ndarray, shift: tuple[int, int], n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The products ``F_{W-1} ... F_0`` of each window of sample Jacobians, rescaled.
+
+    ``Fw`` (windows, W, nx, nx); ``shift = (s0, s1)``: the states of
+    :attr:`~compliant_ilc.simulate.sensitivity.SampledLoop.shift_block`, whose columns hold a
+    single entry, at row ``j + n``. Returns the products scaled every 50 samples so that long
+    windows neither overflow nor underflow, and the log of the scale of each (windows,).
+
+    The rows of the shifted states are their entry times a row of the product before; the other
+    rows are the other rows' product with the other columns (the zeros left out). A product of
+    matrices with every column is ``nx^3`` operations: with a delay line of 40 samples of two
+    angles (``nx = 87``, 78 shifted states) the rows and columns left are 9. On the 2-core
+    machine the two gave the same products, bit for bit, on the Jacobians of delays of 5, 10 and
+    40 ms and of the testbed; with fewer than :data:`_SHIFTED_MIN` shifted states the product
+    with every column is the faster one and is taken.
+    """
+    nwin, nw, nx, _ = Fw.shape
+    s0, s1 = shift
+    P = np.broadcast_to(np.eye(nx), (nwin, nx, nx)).copy()
+    logscale = np.zeros(nwin)
+    shifted = s1 - s0 >= _SHIFTED_MIN
+    if shifted:
+        cols = np.r_[0:s0, s1:nx]
+        rows: slice | np.ndarray = slice(0, s0 + n) if s1 + n == nx else np.r_[0 : s0 + n, s1 + n : nx]
+        Fd = Fw[:, :, rows][:, :, :, cols]
+        V = Fw[:, :, np.arange(s0, s1) + n, np.arange(s0, s1)][..., None]  # the shifted states' entries
+        Pn = np.empty_like(P)
+    for i in range(nw):
+        if shifted:
+            Pn[:, rows] = Fd[:, i] @ P[:, cols]
+            np.multiply(V[:, i], P[:, s0:s1], out=Pn[:, s0 + n : s1 + n])
+            P, Pn = Pn, P
+        else:
+            P = Fw[:, i] @ P
+        if i % 50 == 49:
+            s = np.max(np.abs(P), axis=(1, 2))
+            s = np.where(s > 0, s, 1.0)
+            P /= s[:, None, None]
+            logscale += np.log(s)
+    return P, logscale
 
 
 def _score(r, beta, min_margin, max_static):
