@@ -257,10 +257,14 @@ def test_designed_output_is_chosen_by_a_learning_check():
     import compliant_ilc as ci
     from compliant_ilc.analysis.design.feedback import alpha_candidates
 
-    r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3, method="paper")
+    phases = []
+    r = ci.swing_up(2, fb_gains="design", tf=2.0, iterations=3, method="paper", on_phase=phases.append)
     d = r.design["fb_design"]
     alphas = alpha_candidates(ArmParams.paper(2))
     assert [c["alpha"] for c in d["check"]] == pytest.approx(alphas) and len(alphas) == 3
+    # each output's design is announced before it runs
+    said = [p for p in phases if p.startswith("designing the feedback for output")]
+    assert said == [f"designing the feedback for output {i + 1} of 3: y = q1 + {a:g} q2" for i, a in enumerate(alphas)]
     assert d["check_trials"] == 3
     best = min(d["check"], key=lambda c: c["score"])
     assert d["within_beta"] and d["weights"][1] == pytest.approx(best["alpha"])

@@ -23,7 +23,7 @@ from ..analysis.design.feedback import alpha_candidates, alpha_weights, design_f
 from ..analysis.linear import upright_zeros
 from ..simulate.plant import SimulatedArm
 from ..simulate.trial import time_grid
-from ..system.output import output_matrix
+from ..system.output import describe_output, output_matrix
 from ..system.reference import MinimumJerk
 from .base import Problem, get_method
 from .guesses import initial_guess as make_initial_guess
@@ -114,8 +114,10 @@ def designed_feedback(
     t_start = time.perf_counter()
     t = time_grid(tf + hold, dt)
     found = []
-    for w in outputs:
+    for i, w in enumerate(outputs):
         C = w[None, :]
+        if phase is not None and len(outputs) > 1:
+            phase(f"designing the feedback for output {i + 1} of {len(outputs)}: {describe_output(C)}")
         zeros = upright_zeros(nom, C)
         sign = -1.0 if zeros.size and float(np.max(zeros.real)) > 1e-9 else 1.0
         yd = MinimumJerk(y_i=tuple(C @ np.zeros(arm.n)), y_f=tuple(C @ arm.upright()), tf=tf, hold=hold)(t, 2)
