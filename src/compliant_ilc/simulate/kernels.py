@@ -690,6 +690,12 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
     for k in range(k0, k1):
         if not lin:
             status[k] = 0
+        elif shift1 > shift0:
+            # the shift columns' zeros in one pass over the sample's rows (the other columns are
+            # written whole below)
+            for i in range(nx):
+                for j in range(nx):
+                    F[k, i, j] = 0.0
         for jj in range(evaluations):
             if lin:
                 j = jj // 2
@@ -698,8 +704,6 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
                 if shift0 <= j < shift1:
                     v = (W[k, j - 2 * n - nz] + d) * (0.5 / d)
                     if sgn == 0:
-                        for i in range(nx):
-                            F[k, i, j] = 0.0
                         F[k, j + n, j] = v
                     else:
                         F[k, j + n, j] += v
