@@ -7,6 +7,8 @@ from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
+import scipy.linalg
+import scipy.optimize
 
 from .._jit import cache_kernels
 from ..model.kernels import cho_solve, cholesky
@@ -433,3 +435,22 @@ def limit_rows(
     if not rows:
         return np.zeros((0, m * nb_)), np.zeros(0)
     return np.array(rows), np.array(rhs)
+
+
+def least_distance_step(L: np.ndarray, half: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """``theta`` minimizing ``|L^T theta + half|^2`` subject to ``A theta <= b``; None when infeasible.
+
+    ``L`` lower triangular. With ``x = L^T theta + half`` a least-distance problem, ``min |x|^2``
+    subject to ``-W x >= -(b + W half)``, ``W = A L^-T``, solved exactly by non-negative least
+    squares (Lawson and Hanson, ch. 23; :func:`scipy.optimize.nnls`).
+    """
+    W = scipy.linalg.solve_triangular(L, A.T, lower=True).T  # A L^-T
+    E = np.vstack([-W.T, -(b + W @ half)[None, :]])
+    f = np.zeros(E.shape[0])
+    f[-1] = 1.0
+    lam, _ = scipy.optimize.nnls(E, f, maxiter=50 * E.shape[1])
+    r = E @ lam - f
+    if not r[-1] < -1e-12:
+        return None
+    x = -r[:-1] / r[-1]
+    return scipy.linalg.solve_triangular(L, x - half, lower=True, trans="T")

@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.optimize
 from scipy.interpolate import BSpline
 
 from .._checks import finite_float, positive_int
@@ -42,7 +41,7 @@ from . import _state
 from ._feedback_choice import choose_feedback
 from .base import Problem, Setup, register
 from .lifted import Linearized as _Lin
-from .lifted import _lifted, _lifted_gradient, _trust_step, clip_input, limit_rows
+from .lifted import _lifted, _lifted_gradient, _trust_step, clip_input, least_distance_step, limit_rows
 from .norm_options import FEEDBACK_CHOICES, NormOptimalOptions
 from .paper import smoothed_derivatives
 from .refine import ModelRefiner, refine_model, replan, use_model
@@ -485,14 +484,13 @@ class NormOptimalLearner:
         ``min 2 g^T theta + theta^T H theta`` subject to ``A theta <= b``, the limits at the
         samples where the unconstrained trust-region step ``theta`` comes near them
         (:func:`.lifted.limit_rows`). With ``H = L L^T`` and ``x = L^T theta + L^-1 g`` it is a
-        least-distance problem, ``min |x|^2`` subject to linear inequalities, solved exactly by
-        non-negative least squares (Lawson and Hanson, ch. 23; :func:`scipy.optimize.nnls`); the
-        rows of the samples the solution still violates are added, the worst of each run of
-        violations for :data:`_RUN_PASSES` passes, then every violating sample, until none is
-        violated (at most :data:`_BOUND_PASSES` passes), and the step is shrunk onto the trust
-        region. Both keep the step feasible and a descent: ``theta = 0``
-        (the best input, in range) is feasible and the objective is convex. The input is projected
-        onto the limits afterwards in any case (``lifted.clip_input``).
+        least-distance problem, solved exactly (:func:`.lifted.least_distance_step`); the rows of
+        the samples the solution still violates are added, the worst of each run of violations
+        for :data:`_RUN_PASSES` passes, then every violating sample, until none is violated (at
+        most :data:`_BOUND_PASSES` passes), and the step is shrunk onto the trust region. Both
+        keep the step feasible and a descent: ``theta = 0`` (the best input, in range) is
+        feasible and the objective is convex. The input is projected onto the limits afterwards in
+        any case (``lifted.clip_input``).
         """
         assert self.limits is not None
         A, b = limit_rows(base.u_ff, self._B, self.limits, self.dt, du, 0.02)
@@ -502,18 +500,11 @@ class NormOptimalLearner:
         half = scipy.linalg.solve_triangular(L, base.g, lower=True)  # L^-1 g
         th = theta
         for passes in range(_BOUND_PASSES):  # the samples the constrained step still violates join the rows
-            # least-distance form: x = L^T theta + L^-1 g, min |x|^2 subject to -W x >= -(b + W L^-1 g)
-            W = scipy.linalg.solve_triangular(L, A.T, lower=True).T  # A L^-T
-            E = np.vstack([-W.T, -(b + W @ half)[None, :]])
-            f = np.zeros(E.shape[0])
-            f[-1] = 1.0
-            lam, _ = scipy.optimize.nnls(E, f, maxiter=50 * E.shape[1])
-            r = E @ lam - f
-            if not r[-1] < -1e-12:
+            found = least_distance_step(L, half, A, b)
+            if found is None:
                 th = np.zeros_like(theta)  # no feasible step found: keep the best input
                 break
-            x = -r[:-1] / r[-1]
-            th = scipy.linalg.solve_triangular(L, x - half, lower=True, trans="T")
+            th = found
             # the worst sample of each run of violations first; past _RUN_PASSES every violating
             # sample (a limit active over a long interval needs a row at many of its samples)
             every = passes >= _RUN_PASSES
