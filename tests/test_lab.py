@@ -271,8 +271,14 @@ def test_linearization_with_effects_predicts_a_perturbed_trial():
     F1, _ = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, out=out)
     assert F1 is out[0]
     np.testing.assert_array_equal(F1, F)
-    with pytest.raises(ValueError, match="out: F must be a C-contiguous float array of shape"):
+    with pytest.raises(ValueError, match="out: F must be a writable C-contiguous float array of shape"):
         loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, out=(F[1:], G0))
+    frozen = F.copy()
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="out: F must be a writable"):
+        loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, out=(frozen, G0))
+    with pytest.raises(ValueError, match="out must be a pair of arrays"):
+        loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, out=F)
 
 
 def test_the_shifted_states_of_a_long_delay_line():

@@ -235,6 +235,29 @@ def test_cli_interrupt_before_the_first_trial_says_there_is_nothing_to_resume(tm
     assert code == 2 and "no checkpoint" in one_error_line(err)
 
 
+def test_cli_interrupt_after_the_last_trial_keeps_the_record_and_resume_finishes_it(tmp_path, monkeypatch):
+    """Ctrl-C after the trials, while the result is put together (Proposition 1 along the last
+    trial): the checkpoint holds the run, the line says so, and --resume ends it."""
+    import compliant_ilc.ilc.loop as loop
+
+    original = loop.last_trial_stiffness
+
+    def interrupted(res):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(loop, "last_trial_stiffness", interrupted)
+    d = tmp_path / "run"
+    code, _, err = run_cli(["swingup", "--tf", "2", "--iterations", "2", "--no-plots", "--quiet", "--out", str(d)])
+    assert code == 130
+    lines = err.splitlines()
+    assert len(lines) == 1 and f"the record is in {d}" in lines[0] and "--resume" in lines[0], err
+    assert (d / "checkpoint.npz").exists()
+    monkeypatch.setattr(loop, "last_trial_stiffness", original)
+    code, out, err = run_cli(["swingup", "--resume", str(d), "--quiet", "--no-plots"])
+    assert code == 0, err
+    assert json.loads((d / "summary.json").read_text())["interrupted"] is False
+
+
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()

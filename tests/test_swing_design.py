@@ -386,17 +386,18 @@ def test_a_design_is_reused_for_another_plant_with_the_same_nominal_and_settings
     assert other.design["fb_design"]["reused"] is False
 
 
-@pytest.mark.parametrize("shifted", [4, 20])
-def test_window_products_leave_out_the_zeros_of_the_delay_line(shifted):
+@pytest.mark.parametrize(("shifted", "after"), [(4, 1), (20, 1), (20, 0)])
+def test_window_products_leave_out_the_zeros_of_the_delay_line(shifted, after):
     """The window products with the delay line's shift written as row copies equal the full
     products (the windows' growth), rescaling included: a delay line of ``shifted`` moved states
-    (below 16 the full product is taken), two angles, a dense rest."""
+    (below 16 the full product is taken), two angles, a dense rest, with or without a state after
+    the line (a held command)."""
     from compliant_ilc.analysis.design._swing import window_products
 
     rng = np.random.default_rng(5)
     n, s0 = 2, 7
     s1 = s0 + shifted
-    nx = s1 + n + 1  # the oldest pair and a held command after the line
+    nx = s1 + n + after  # the oldest pair, and a held command after the line
     nwin, nw = 3, 120
     F = rng.normal(scale=0.6, size=(nwin, nw, nx, nx))
     F[:, :, :, s0:s1] = 0.0

@@ -480,7 +480,7 @@ def _cmd_swingup(args, out, err):
     import warnings
 
     from ..ilc import AssumptionWarning, LearningInterrupted, check_run_size, resume_learning, swing_up
-    from ..ilc.store import RunDirectory
+    from ..ilc.store import CHECKPOINT, RunDirectory
 
     if args.resume is not None:
         _refuse_options_with_resume(args)
@@ -558,10 +558,15 @@ def _cmd_swingup(args, out, err):
             )
             return 130
         except KeyboardInterrupt:
-            if spec is None:
-                raise
-            # before the first trial: no trial finished, nothing to resume
+            # outside the trials: before the first (nothing recorded), or after the last one
+            # while the result is put together (the checkpoint holds the run)
             progress.done()
+            if spec is None or os.path.exists(rd.file(CHECKPOINT)):
+                err.write(
+                    f"{PROG}: interrupted; the record is in {directory} (continue with: {PROG} swingup "
+                    f"--resume {directory})\n"
+                )
+                return 130
             during = f" ({progress.last_phase})" if progress.last_phase else ""
             err.write(
                 f"{PROG}: interrupted before the first trial{during}; no trial was recorded in {directory}, "

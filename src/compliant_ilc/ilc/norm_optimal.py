@@ -511,6 +511,8 @@ class NormOptimalLearner:
             A2, b2 = limit_rows(base.u_ff, self._B, self.limits, self.dt, self._expand(th), 0.0, every=every)
             if A2.shape[0] == 0 or np.all(A2 @ th <= b2 + 1e-9):
                 break
+            if every:  # not the rows of samples already held to within round-off
+                A2, b2 = A2[A2 @ th > b2 + 1e-9], b2[A2 @ th > b2 + 1e-9]
             A, b = np.vstack([A, A2]), np.concatenate([b, b2])
         nrm = math.sqrt(max(float(th @ (self._gram_m @ th)), 0.0))
         if nrm > radius:

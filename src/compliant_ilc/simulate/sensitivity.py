@@ -177,12 +177,18 @@ class SampledLoop:
         if out is None:
             F, G = np.empty(shapes[0]), np.empty(shapes[1])
         else:
+            if not (isinstance(out, tuple) and len(out) == 2):
+                raise ValueError(f"out must be a pair of arrays (F, G), got {type(out).__name__}")
             F, G = out
             for name, a, shape in (("F", F, shapes[0]), ("G", G, shapes[1])):
                 if not (
-                    isinstance(a, np.ndarray) and a.shape == shape and a.dtype == np.float64 and a.flags.c_contiguous
+                    isinstance(a, np.ndarray)
+                    and a.shape == shape
+                    and a.dtype == np.float64
+                    and a.flags.c_contiguous
+                    and a.flags.writeable
                 ):
-                    raise ValueError(f"out: {name} must be a C-contiguous float array of shape {shape}")
+                    raise ValueError(f"out: {name} must be a writable C-contiguous float array of shape {shape}")
         # chunks of samples on the threads; a few per thread even out a thread that is slowed down
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))

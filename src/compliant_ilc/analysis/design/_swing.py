@@ -282,7 +282,7 @@ class _Evaluator:
     def _growth(self, lp, tr) -> np.ndarray:
         """ln rho(product of the sample Jacobians over each window) / window length, per window."""
         Z, YD = self._law_inputs(lp, tr)
-        shape = (tr.t.size - 1, lp.nx, lp.nx)
+        shape = (tr.q.shape[0] - 1, lp.nx, lp.nx)
         if self._jacobians is None or self._jacobians[0].shape != shape:
             self._jacobians = (np.empty(shape), np.empty(shape[:2] + (0,)))
         try:
