@@ -314,7 +314,9 @@ def window_products(Fw: np.ndarray, shift: tuple[int, int], n: int) -> tuple[np.
     matrices with every column is ``nx^3`` operations: with a delay line of 40 samples of two
     angles (``nx = 87``, 78 shifted states) the rows and columns left are 9. On the 2-core
     machine the two gave the same products, bit for bit, on the Jacobians of delays of 5, 10 and
-    40 ms and of the testbed; with fewer than :data:`_SHIFTED_MIN` shifted states the product
+    40 ms and of the testbed; on some other laboratory layouts (controller periods, servo or not)
+    they differed in the last bits, by at most 2e-15 relative (the BLAS library sums a smaller
+    product in another order). With fewer than :data:`_SHIFTED_MIN` shifted states the product
     with every column is the faster one and is taken.
     """
     nwin, nw, nx, _ = Fw.shape
