@@ -500,13 +500,11 @@ class NormOptimalLearner:
         half = scipy.linalg.solve_triangular(L, base.g, lower=True)  # L^-1 g
         th = theta
         for passes in range(_BOUND_PASSES):  # the samples the constrained step still violates join the rows
-            found = least_distance_step(L, half, A, b)
-            if found is None:
-                th = np.zeros_like(theta)  # no feasible step found: keep the best input
+            step = least_distance_step(L, half, A, b)
+            th = np.zeros_like(theta) if step is None else step
+            if step is None:  # no feasible step found: keep the best input
                 break
-            th = found
-            # the worst sample of each run of violations first; past _RUN_PASSES every violating
-            # sample (a limit active over a long interval needs a row at many of its samples)
+            # the worst sample of each run of violations, past _RUN_PASSES every violating sample
             every = passes >= _RUN_PASSES
             A2, b2 = limit_rows(base.u_ff, self._B, self.limits, self.dt, self._expand(th), 0.0, every=every)
             if A2.shape[0] == 0 or np.all(A2 @ th <= b2 + 1e-9):
