@@ -5,11 +5,15 @@ Usage::
     python benchmarks/bench_design.py            # best of 5
     python benchmarks/bench_design.py --repeats 3
     python benchmarks/bench_design.py --no-row   # the output design only
+    python benchmarks/bench_design.py --no-row --delay-row   # and the 40 ms delay run's design phase
 
 Each time is the best of ``--repeats`` calls after a warm-up call (the first run on a machine
 also compiles the kernels, or loads them from numba's cache). The design searches the output
 weights of ``ArmParams.paper(n)`` with its default grid (601 points of alpha for n = 2, a
 60 x 60 grid and Nelder-Mead for n = 3); it is meant to take well under 2 s.
+
+``--delay-row`` adds the design phase of the robustness campaign's run at a 40 ms measurement
+delay (the paper's law, draw 0), whose linearization holds 87 states, most of them the delay line.
 
 The row is the design phase (``compliant_ilc.ilc.phases.design_run``) of Table I's first
 emulated experiment (qbMove at 20 deg, 0.25 kg, t_f = 5 s, the testbed laboratory, the
@@ -56,6 +60,11 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-row", action="store_true", help="leave out the testbed row's design phase")
+    ap.add_argument(
+        "--delay-row",
+        action="store_true",
+        help="also the design phase of the robustness campaign's 40 ms delay run (paper's law), about a minute",
+    )
     _figures.add_option(ap)
     args = ap.parse_args(argv)
     figs = []
@@ -88,6 +97,21 @@ def main(argv=None) -> None:
         t = best_time(fresh_design, 1)
         print(f"\ndesign phase of the testbed row (designed feedback per output weight, learning check): {t:.1f} s")
         figs.append(_figures.figure("design phase of a testbed row: feedback design and learning check", t))
+    if args.delay_row:
+        from compliant_ilc.experiments.campaign import CampaignRun
+        from compliant_ilc.experiments.studies import robustness
+
+        study = robustness()
+        case = next(c for c in study.cases if c.name == "delay-40ms")
+        delayed = CampaignRun("paper", study.output_of("paper"), case, 0, study.run_settings()).spec()
+
+        def fresh_delay_design():
+            clear_design_cache()
+            return design_run(delayed)
+
+        t = best_time(fresh_delay_design, 1)
+        print(f"design phase of the campaign's 40 ms delay run (87 states in the linearization): {t:.1f} s")
+        figs.append(_figures.figure("design phase of the robustness campaign's 40 ms delay run", t))
     print()
     print(f"machine: {platform.platform()}, {os.cpu_count()} logical CPUs")
     print(
