@@ -498,7 +498,6 @@ class NormOptimalLearner:
             return theta, *self._predicted(base, theta), du
         L = scipy.linalg.cholesky(base.H, lower=True)
         half = scipy.linalg.solve_triangular(L, base.g, lower=True)  # L^-1 g
-        th = theta
         for passes in range(_BOUND_PASSES):  # the samples the constrained step still violates join the rows
             step = least_distance_step(L, half, A, b)
             th = np.zeros_like(theta) if step is None else step
@@ -507,10 +506,11 @@ class NormOptimalLearner:
             # the worst sample of each run of violations, past _RUN_PASSES every violating sample
             every = passes >= _RUN_PASSES
             A2, b2 = limit_rows(base.u_ff, self._B, self.limits, self.dt, self._expand(th), 0.0, every=every)
-            if A2.shape[0] == 0 or np.all(A2 @ th <= b2 + 1e-9):
+            held = A2 @ th <= b2 + 1e-9
+            if held.all():
                 break
             if every:  # not the rows of samples already held to within round-off
-                A2, b2 = A2[A2 @ th > b2 + 1e-9], b2[A2 @ th > b2 + 1e-9]
+                A2, b2 = A2[~held], b2[~held]
             A, b = np.vstack([A, A2]), np.concatenate([b, b2])
         nrm = math.sqrt(max(float(th @ (self._gram_m @ th)), 0.0))
         if nrm > radius:

@@ -361,6 +361,19 @@ def load_state(Q, QD, Z, W, k, q, qd, z, w):
 
 
 @nb.njit(**_LEAF)
+def shift_states(lab, n, m, nz):
+    """The states ``[s0, s1)`` of ``x = (q, qd, z (nz), w)`` that only move one place on per sample.
+
+    The delay line's angles but the oldest ones (the sample copies entry ``j - n`` to ``j``):
+    column ``j`` of a sample's Jacobian has its single entry at row ``j + n``. ``s0 == s1``
+    without a delay of two or more samples. The linearization's kernel and
+    :attr:`.sensitivity.SampledLoop.shift_block` (through ``py_func``) share it.
+    """
+    s0 = 2 * n + nz + (m if lab.servo else 0)
+    return s0, s0 + (lab.delay - 1) * n if lab.delay > 1 else s0
+
+
+@nb.njit(**_LEAF)
 def perturb_state(q, qd, z, w, nz, j, d):
     """Add ``d`` to component j of the state vector ``x = (q, qd, z row by row (nz), w)``.
 

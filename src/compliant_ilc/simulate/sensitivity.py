@@ -104,12 +104,12 @@ class SampledLoop:
 
         Column ``j`` of such a state has a single entry in :meth:`linearize`'s ``F``, at row
         ``j + n`` (every delayed angle but the oldest is copied to the next slot), and row
-        ``j + n`` only that one; ``s0 == s1`` without a delay of two or more samples.
+        ``j + n`` only that one; ``s0 == s1`` without a delay of two or more samples
+        (:func:`._groups.shift_states`, the linearization kernel's own).
         """
         n, m = self.plant.n, self.plant.m
-        lab = self.lab_params
-        s0 = 2 * n + (3 * m if self.measured else 0) + (m if lab.servo else 0)
-        return s0, s0 + (lab.delay - 1) * n if lab.delay > 1 else s0
+        s0, s1 = _g.shift_states.py_func(self.lab_params, n, m, 3 * m if self.measured else 0)
+        return int(s0), int(s1)
 
     @property
     def measured(self) -> bool:
