@@ -360,17 +360,21 @@ def load_state(Q, QD, Z, W, k, q, qd, z, w):
         w[i] = W[k, i]
 
 
-@nb.njit(**_LEAF)
 def shift_states(lab, n, m, nz):
     """The states ``[s0, s1)`` of ``x = (q, qd, z (nz), w)`` that only move one place on per sample.
 
     The delay line's angles but the oldest ones (the sample copies entry ``j - n`` to ``j``):
     column ``j`` of a sample's Jacobian has its single entry at row ``j + n``. ``s0 == s1``
-    without a delay of two or more samples. The linearization's kernel and
-    :attr:`.sensitivity.SampledLoop.shift_block` (through ``py_func``) share it.
+    without a delay of two or more samples. Plain Python for
+    :attr:`.sensitivity.SampledLoop.shift_block`; the linearization's kernel calls its compiled
+    copy, :func:`shift_states_leaf`.
     """
     s0 = 2 * n + nz + (m if lab.servo else 0)
     return s0, s0 + (lab.delay - 1) * n if lab.delay > 1 else s0
+
+
+#: :func:`shift_states` compiled, for the kernels (no Python wrapper: not callable from Python).
+shift_states_leaf = nb.njit(**_LEAF)(shift_states)
 
 
 @nb.njit(**_LEAF)

@@ -106,7 +106,7 @@ from ._groups import (
     perturb_state,
     same_model,
     sample_work,
-    shift_states,
+    shift_states_leaf,
     state_component,
 )
 from ._implicit import ImplicitScratch, implicit_feedback
@@ -686,7 +686,7 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
     # the delay line but its oldest angles is a shift register (closed_loop_sample copies entry
     # j - 1 to j): the difference of such a column is written without running the sample, with
     # the sample's arithmetic, so the numbers are the same
-    shift0, shift1 = shift_states(loop.lab, n, m, nz)
+    shift0, shift1 = shift_states_leaf(loop.lab, n, m, nz)
     for k in range(k0, k1):
         if not lin:
             status[k] = 0

@@ -107,9 +107,7 @@ class SampledLoop:
         ``j + n`` only that one; ``s0 == s1`` without a delay of two or more samples
         (:func:`._groups.shift_states`, the linearization kernel's own).
         """
-        n, m = self.plant.n, self.plant.m
-        s0, s1 = _g.shift_states.py_func(self.lab_params, n, m, 3 * m if self.measured else 0)
-        return int(s0), int(s1)
+        return _g.shift_states(self.lab_params, self.plant.n, self.plant.m, 3 * self.plant.m if self.measured else 0)
 
     @property
     def measured(self) -> bool:
