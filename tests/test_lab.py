@@ -296,6 +296,36 @@ def test_the_shifted_states_of_a_long_delay_line():
         assert np.flatnonzero(ever[j + 2]).tolist() == [j]  # and that row only this entry
 
 
+@pytest.mark.parametrize(
+    "lab",
+    [None, Lab.testbed().scaled(delay=6), Lab(delay=3e-3, controller_period=3e-3)],
+    ids=["servo, delay 2, period 2", "testbed, delay 12", "delay 3, period 3"],
+)
+def test_columns_written_without_the_sample_are_the_samples_own(lab):
+    """The columns the linearization writes without running the sample equal the sample's, bit for bit.
+
+    Between ticks the sample reads neither the filter (held) nor the angles leaving the delay
+    line, at a tick not the held command, and the rest of the delay line is a shift: those
+    columns are written from the sample's arithmetic. Running the sample for every column
+    (``every=True``) gives the same F.
+    """
+    from compliant_ilc.simulate import _groups, kernels
+    from compliant_ilc.simulate.trial import filtered_reference
+
+    tr, loop, yd = _lab_trial(lab=lab)
+    ydf = filtered_reference(yd, loop.Ad, loop.Bd, tr.y_measured[0], 2)
+    F, G = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state)
+    path = loop._path(tr.q, tr.qd, tr.y_measured, tr.lab_state, tr.u_ff, ydf)
+    F1, G1 = np.full_like(F, np.nan), np.full_like(G, np.nan)
+    assert kernels.linearize_samples(loop.loop, path, 1e-6, _groups.Jacobians(F1, G1), 0, F.shape[0], True) == -1
+    assert F.tobytes() == F1.tobytes() and G.tobytes() == G1.tobytes()
+    # and those columns are there: the filter held between ticks, its own entry 1
+    z = slice(2 * loop.plant.n, 2 * loop.plant.n + 3)
+    held = np.flatnonzero(tr.lab_state[:-1, -1] >= 0.5)
+    assert held.size > 0.3 * F.shape[0]
+    np.testing.assert_allclose(F[held][:, z, z], np.broadcast_to(np.eye(3), (held.size, 3, 3)), rtol=0, atol=1e-8)
+
+
 def test_a_batch_on_the_testbed_is_a_loop_of_trials():
     """simulate_batch with a laboratory (noises included) equals simulate with the spawned generators."""
     arm = ArmParams.paper(2, elastic="qbmove")

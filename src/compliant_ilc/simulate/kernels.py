@@ -624,15 +624,19 @@ def _batch_loop(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, 
 # sensitivities and the feedback law along recorded states
 
 
-def linearize_samples(loop: LoopParams, path: Trajectory, h: float, jac: Jacobians, k0: int, k1: int) -> int:
+def linearize_samples(
+    loop: LoopParams, path: Trajectory, h: float, jac: Jacobians, k0: int, k1: int, every: bool = False
+) -> int:
     """Samples ``k0 <= k < k1`` of the linearization into ``jac``; the first that failed, or -1.
 
     Called by :meth:`.sensitivity.SampledLoop.linearize`, on threads (the loop releases the GIL).
+    ``every``: run the sample for every column, also those written without it (the delay line's
+    shift, the columns the sample does not read): the same numbers, bit for bit, at more cost.
     """
     m = path.uff.shape[1]
     n = path.q.shape[1]
     none = LawRecords(np.empty((0, m)), np.empty((0, m)), np.empty((0, m, n)), np.empty(0, dtype=np.int64))
-    return int(_along(loop, path, h, jac, none, k0, k1, True))
+    return int(_along(loop, path, h, jac, none, k0, k1, True, bool(every)))
 
 
 def feedback_samples(loop: LoopParams, path: Trajectory, h: float, law_out: LawRecords) -> None:
@@ -641,26 +645,27 @@ def feedback_samples(loop: LoopParams, path: Trajectory, h: float, law_out: LawR
     Called by :meth:`.sensitivity.SampledLoop.feedback_along`.
     """
     none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)))
-    _along(loop, path, h, none, law_out, 0, path.q.shape[0], False)
+    _along(loop, path, h, none, law_out, 0, path.q.shape[0], False, False)
 
 
-def _along(loop, path, h, jac, law_out, k0, k1, lin):
+def _along(loop, path, h, jac, law_out, k0, k1, lin, every):
     """:func:`_along_loop` with its workspace: one compiled loop (per pinned size) for both uses."""
     n, m = path.q.shape[1], path.uff.shape[1]
     own = (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)), np.empty((3, m)), np.empty((2, path.w.shape[1])))
     work, pins = sample_work(n, m), size_pins(n, m)
-    return _along_loop(loop, path, h, jac, law_out, int(k0), int(k1), bool(lin), own, work, pins)
+    return _along_loop(loop, path, h, jac, law_out, int(k0), int(k1), bool(lin), bool(every), own, work, pins)
 
 
 @nb.njit(**_LOOP)
-def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
+def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins):
     """Samples ``k0 <= k < k1`` of the linearization (``lin``; returns the first that failed, or -1)
     or of the feedback law along recorded states: one loop, so the sample is compiled once per size.
 
     ``path``: the recorded states (:class:`Trajectory`); ``h``: the difference step; ``jac``
     (:class:`Jacobians`) receives the linearization, ``law_out`` (:class:`LawRecords`) the law.
     Linearization: the state vector is ``(q, qd, z (measured mode), w without the tick counter)``;
-    the measured positions are the state's, the noises zero. ``pins``: the sizes of
+    the measured positions are the state's, the noises zero; ``every``: no column written
+    without running the sample. ``pins``: the sizes of
     :func:`compliant_ilc.model.kernels.size_pins`."""
     npin = len(pins[0])
     mpin = len(pins[1])
@@ -687,6 +692,17 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
     # j - 1 to j): the difference of such a column is written without running the sample, with
     # the sample's arithmetic, so the numbers are the same
     shift0, shift1 = shift_states_leaf(loop.lab, n, m, nz)
+    if every:
+        shift1 = shift0
+    # between the controller's ticks the sample reads neither the filter nor the angles leaving
+    # the delay line (the filter is held, the command too), and at a tick not the held command:
+    # those columns are the sample's difference of equal numbers (zeros; the held filter's own
+    # entry (z + d) / (2 d)), written without running the sample, with its arithmetic
+    period, delay = loop.lab.period, loop.lab.delay
+    ns = m if loop.lab.servo else 0
+    oh = ns + delay * n
+    held0 = 2 * n + nz + oh  # the held command (m), when period > 1
+    old0 = held0 - n if delay > 0 else held0  # the angles leaving the delay line (n)
     for k in range(k0, k1):
         if not lin:
             status[k] = 0
@@ -696,6 +712,7 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
             for i in range(nx):
                 for j in range(nx):
                     F[k, i, j] = 0.0
+        tick = period <= 1 or W[k, oh + m] < 0.5
         for jj in range(evaluations):
             if lin:
                 j = jj // 2
@@ -707,6 +724,20 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, own, work, pins):
                         F[k, j + n, j] = v
                     else:
                         F[k, j + n, j] += v
+                    continue
+                held_z = not tick and 2 * n <= j < 2 * n + nz
+                unread = (not tick and old0 <= j < held0) or (tick and period > 1 and held0 <= j < held0 + m)
+                if not every and (held_z or unread):
+                    if sgn == 0:
+                        for i in range(nx):
+                            F[k, i, j] = 0.0
+                    if held_z:
+                        jz = j - 2 * n
+                        v = (Z[k, jz // m, jz % m] + d) * (0.5 / d)
+                        if sgn == 0:
+                            F[k, j, j] = v
+                        else:
+                            F[k, j, j] += v
                     continue
             load_state(Q, QD, Z, W, k, q, qd, z, w)
             for r in range(m):
