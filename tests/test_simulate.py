@@ -407,3 +407,39 @@ def test_nonfinite_input_is_rejected():
         simulate(p, np.zeros((10, 2)))
     with pytest.raises(ValueError, match="dt"):
         simulate(p, np.zeros((10, 1)), dt=0.0)
+
+
+def test_tasks_on_threads_keep_their_order_and_raise_the_first_error(monkeypatch):
+    """in_threads: results in the order of the tasks, on_done counts every end, an error is raised
+    (a task may itself use the compiled functions' pool without waiting for ever)."""
+    import threading
+    import time
+
+    import numba
+
+    from compliant_ilc.simulate import _parallel
+
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 2)
+    names = set()
+    done = []
+
+    def task(i, pause):
+        names.add(threading.current_thread().name)
+        time.sleep(pause)
+        # the compiled functions' pool from inside a task (the linearization does so)
+        return i, _parallel.in_parallel(lambda a: a * a, [(1,), (2,), (3,)])
+
+    out = _parallel.in_threads(task, [(0, 0.05), (1, 0.0), (2, 0.01)], done.append)
+    assert out == [(0, [1, 4, 9]), (1, [1, 4, 9]), (2, [1, 4, 9])]
+    assert done == [1, 2, 3] and len(names) == 2
+
+    def failing(i):
+        if i == 1:
+            raise ValueError("task 1 failed")
+        return i
+
+    with pytest.raises(ValueError, match="task 1 failed"):
+        _parallel.in_threads(failing, [(0,), (1,), (2,)])
+    # one thread: a plain loop
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
+    assert _parallel.in_threads(lambda i: -i, [(1,), (2,)], done.append) == [-1, -2] and done[-2:] == [1, 2]

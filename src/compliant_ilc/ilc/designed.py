@@ -21,6 +21,7 @@ import numpy as np
 
 from ..analysis.design.feedback import alpha_candidates, alpha_weights, design_feedback, qbmove_twin, scaled_feedback
 from ..analysis.linear import upright_zeros
+from ..simulate._parallel import in_threads
 from ..simulate.plant import SimulatedArm
 from ..simulate.trial import time_grid
 from ..system.output import describe_output, output_matrix
@@ -143,32 +144,38 @@ def designed_feedback(
     pairs = [(i, ff) for i in range(len(found)) for ff in ffs]
     if len(pairs) > 1:
         trials = min(iterations, _CHECK_TRIALS)
-        check = []
-        for c, (i, ff) in enumerate(pairs):
+
+        def one_check(i, ff):
             d, C, yd, u0 = found[i]
-            if phase is not None:
-                what = "output" if ff is None else ("feedforward gains" if len(found) == 1 else "output and gains")
-                phase(f"learning check of {what} {c + 1} of {len(pairs)}: {trials} trials on two models")
-            check.append(
-                learning_check(
-                    nom,
-                    C,
-                    yd,
-                    u0,
-                    d.feedback,
-                    trials=trials,
-                    method=method,
-                    options=options if ff is None else dataclasses.replace(options, ff_gains=ff),
-                    tf=tf,
-                    dt=dt,
-                    mode=mode,
-                    bandwidth=bandwidth,
-                    fb_scale=fb_scale,
-                    lab=lab,
-                    noise=noise,
-                    seed=seed,
-                )
+            return learning_check(
+                nom,
+                C,
+                yd,
+                u0,
+                d.feedback,
+                trials=trials,
+                method=method,
+                options=options if ff is None else dataclasses.replace(options, ff_gains=ff),
+                tf=tf,
+                dt=dt,
+                mode=mode,
+                bandwidth=bandwidth,
+                fb_scale=fb_scale,
+                lab=lab,
+                noise=noise,
+                seed=seed,
             )
+
+        what = "outputs" if ffs == (None,) else ("feedforward gains" if len(found) == 1 else "outputs and gains")
+        if phase is not None:
+            phase(f"learning checks of {len(pairs)} {what}: {trials} trials each on two models")
+
+        def done(count):
+            if phase is not None and count < len(pairs):
+                phase(f"learning checks: {count} of {len(pairs)} done")
+
+        # the checks are independent, seeded runs: on threads, each the same numbers as alone
+        check = in_threads(one_check, pairs, done)
         # Proposition 1 first, then what the learning made of the swing-up
         k = min(range(len(pairs)), key=lambda c: (not found[pairs[c][0]][0].within_beta, check[c][-1]))
         ff = pairs[k][1]

@@ -34,3 +34,33 @@ def in_parallel(fn, tasks) -> list:
         pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix="compliant_ilc")
         _Pool.executor, _Pool.pid, _Pool.threads = pool, os.getpid(), threads
     return list(pool.map(lambda args: fn(*args), tasks))
+
+
+def in_threads(fn, tasks, on_done=None) -> list:
+    """``[fn(*args) for args in tasks]`` for a Python function whose work is mostly compiled (it
+    releases the GIL there), on ``numba.get_num_threads()`` threads of their own.
+
+    Not the pool of :func:`in_parallel`, which ``fn`` may call itself: a task waiting for its own
+    pool's threads would wait for ever. The results come in the order of ``tasks``;
+    ``on_done(count)`` is called in the caller's thread as each task ends. The first error is
+    raised once the running tasks end (those not started are cancelled), and so is an interrupt
+    of the caller.
+    """
+    threads = min(nb.get_num_threads(), len(tasks))
+    if threads <= 1:
+        out = []
+        for args in tasks:
+            out.append(fn(*args))
+            if on_done is not None:
+                on_done(len(out))
+        return out
+    ex = concurrent.futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix="compliant_ilc-task")
+    try:
+        futures = [ex.submit(fn, *args) for args in tasks]
+        for count, f in enumerate(concurrent.futures.as_completed(futures), start=1):
+            f.result()
+            if on_done is not None:
+                on_done(count)
+        return [f.result() for f in futures]
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
