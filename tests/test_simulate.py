@@ -440,6 +440,12 @@ def test_tasks_on_threads_keep_their_order_and_raise_the_first_error(monkeypatch
 
     with pytest.raises(ValueError, match="task 1 failed"):
         _parallel.in_threads(failing, [(0,), (1,), (2,)])
+    # a pool worker, whose cores the other workers keep busy: in the caller's thread
+    monkeypatch.setattr(_parallel, "cores_shared", lambda: True)
+    names.clear()
+    assert [i for i, _ in _parallel.in_threads(task, [(0, 0.0), (1, 0.0)])] == [0, 1]
+    assert names == {threading.current_thread().name}
+    monkeypatch.setattr(_parallel, "cores_shared", lambda: False)
     # one thread: a plain loop
     monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
     assert _parallel.in_threads(lambda i: -i, [(1,), (2,)], done.append) == [-1, -2] and done[-2:] == [1, 2]

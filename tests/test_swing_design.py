@@ -386,6 +386,37 @@ def test_a_design_is_reused_for_another_plant_with_the_same_nominal_and_settings
     assert other.design["fb_design"]["reused"] is False
 
 
+def test_window_growth_in_halves_on_threads_is_the_growth_of_the_whole(monkeypatch):
+    """A long delay line (49 states): the windows' products and spectra taken in two halves on two
+    threads give the growth of one pass, bit for bit, and so do one thread and any split."""
+    import numba
+
+    from compliant_ilc.analysis.design import _swing
+    from compliant_ilc.simulate.sensitivity import SampledLoop
+    from compliant_ilc.simulate.trial import simulate
+    from compliant_ilc.system.lab import Lab
+
+    arm = ArmParams.paper(2)
+    dt, lab = 1e-3, Lab.testbed().scaled(delay=10)  # 20 ms: 20 pairs of delayed angles
+    t = np.arange(801) * dt
+    C = np.array([[1.0, 0.5]])
+    yd = MinimumJerk(y_i=0.0, y_f=0.6, tf=0.8)(t, 2)
+    u0 = (0.4 * np.sin(6 * t))[:, None]
+    ev = _swing._Evaluator(arm, [arm], yd, u0, dt, "measured", 40.0, 1.0, 0.1, 2.0, 0.0, "dinv", lab, None)
+    fb = ev.feedback(np.array([20.0, 5.0, 0.1]), C)
+    tr = simulate(arm, u0, dt=dt, output=C, reference=yd, feedback=fb, lab=lab)
+    assert tr.ok
+    lp = SampledLoop(arm, arm, C, fb, dt, lab=lab)
+    assert lp.nx == 49 >= _swing._THREADED_NX
+    halves = ev._growth(lp, tr)
+    assert halves.size == 8 and np.all(np.isfinite(halves))
+    monkeypatch.setattr(_swing, "_THREADED_NX", 10**6)  # one pass
+    assert ev._growth(lp, tr).tobytes() == halves.tobytes()
+    monkeypatch.setattr(_swing, "_THREADED_NX", 0)
+    monkeypatch.setattr(numba, "get_num_threads", lambda: 1)  # halves, one after the other
+    assert ev._growth(lp, tr).tobytes() == halves.tobytes()
+
+
 @pytest.mark.parametrize(("shifted", "after"), [(4, 1), (20, 1), (20, 0)])
 def test_window_products_leave_out_the_zeros_of_the_delay_line(shifted, after):
     """The window products with the delay line's shift written as row copies equal the full

@@ -110,6 +110,11 @@ def share_cores() -> None:
     _shared_cores = True
 
 
+def cores_shared() -> bool:
+    """True in a process marked by :func:`share_cores`."""
+    return _shared_cores
+
+
 @functools.cache
 def _blas_controller():
     from threadpoolctl import ThreadpoolController

@@ -7,6 +7,8 @@ import os
 
 import numba as nb
 
+from .._limits import cores_shared
+
 
 class _Pool:
     """The thread pool, the process that made it and its number of threads."""
@@ -44,9 +46,10 @@ def in_threads(fn, tasks, on_done=None) -> list:
     pool's threads would wait for ever. The results come in the order of ``tasks``;
     ``on_done(count)`` is called in the caller's thread as each task ends. The first error is
     raised once the running tasks end (those not started are cancelled), and so is an interrupt
-    of the caller.
+    of the caller. In a worker of a local pool (:func:`compliant_ilc._limits.share_cores`), whose
+    cores the other workers keep busy, the tasks run one after the other.
     """
-    threads = min(nb.get_num_threads(), len(tasks))
+    threads = 1 if cores_shared() else min(nb.get_num_threads(), len(tasks))
     if threads <= 1:
         out = []
         for args in tasks:

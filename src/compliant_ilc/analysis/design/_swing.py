@@ -30,6 +30,7 @@ from ..._checks import choice, finite_float, positive_int, real_array
 from ..._limits import one_blas_thread
 from ...model import elastic as _el
 from ...model.params import ArmParams
+from ...simulate._parallel import in_threads
 from ...simulate.sensitivity import SampledLoop
 from ...simulate.trial import filtered_reference, simulate_batch
 from ...system.feedback import FEEDBACK_MODES, Feedback
@@ -48,6 +49,9 @@ _MARGIN_ENOUGH = 3.0
 _OFFSET_TOL = 0.02
 #: Shifted states of the delay line from which the window products leave their zeros out.
 _SHIFTED_MIN = 16
+#: States from which the window products and their spectra run in two halves on two threads
+#: (below, numpy's calls are too short to leave the GIL for long).
+_THREADED_NX = 32
 #: How many of the best screened candidates get the full evaluation before the local refinement.
 _FULL = 3
 
@@ -293,9 +297,16 @@ class _Evaluator:
         nwin = F.shape[0] // nw
         if nwin == 0:
             return np.full(1, math.inf)
+        Fw = F[: nwin * nw].reshape(nwin, nw, *F.shape[1:])
+        # each window's product and spectrum on its own: large ones in two halves on two threads
+        # (numpy leaves the GIL in them; the same numbers for any split)
+        cut = [0, nwin // 2, nwin] if lp.nx >= _THREADED_NX and nwin >= 2 else [0, nwin]
+        halves = [(Fw[a:b],) for a, b in zip(cut[:-1], cut[1:], strict=True)]
         with one_blas_thread():  # in a pool worker (the same products on any number of threads)
-            P, logscale = window_products(F[: nwin * nw].reshape(nwin, nw, *F.shape[1:]), lp.shift_block, lp.plant.n)
-        rho = np.max(np.abs(np.linalg.eigvals(P)), axis=1)
+            parts = in_threads(lambda Fh: window_products(Fh, lp.shift_block, lp.plant.n), halves)
+        P = [(Ph,) for Ph, _ in parts]
+        logscale = np.concatenate([ls for _, ls in parts])
+        rho = np.concatenate(in_threads(lambda Ph: np.max(np.abs(np.linalg.eigvals(Ph)), axis=1), P))
         with np.errstate(divide="ignore"):
             g = (np.log(rho) + logscale) / (nw * self.dt)
         return np.where(np.isfinite(g), g, np.where(rho > 1, math.inf, -1e3))
