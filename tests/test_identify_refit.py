@@ -100,3 +100,32 @@ def test_refiner_fits_only_the_new_records_states_and_checkpoints_them(monkeypat
     del arrays["states1"]  # a checkpoint without them: those states are fitted again
     back.restore(scalars, arrays)
     assert back._states[1] is None and math.isfinite(back.estimates[-1]["residual_rms"])
+
+
+def test_the_residuals_of_a_batch_are_each_segments_own_differences():
+    """The residuals of several models' segments in one pass equal one segment and model at a time,
+    bit for bit, a blown-up trial (its samples after the blow-up, and non-finite ones) included."""
+    segs, X0 = _segments(_record())
+    same = [s for s in segs if s.u.shape[0] == segs[0].u.shape[0]]
+    assert len(same) >= 3
+    models = [START, START.replace(masses=(0.9,)), START.replace(damping=(0.05,))]
+    Q, done = _shooting._shoot(
+        START,
+        np.concatenate([np.stack([s.u for s in same])] * 3),
+        np.concatenate([X0[: len(same)]] * 3),
+        same[0].dt,
+        _shooting._members(models, len(same)),
+    )
+    done = done.copy()
+    done[1] = 7  # stopped after 7 samples: the rest of its residual is "blown"
+    Q[2, 5] = np.nan  # a non-finite angle
+    E = _shooting._errors(same, Q, done)
+    for b in range(Q.shape[0]):
+        one = _shooting._error(same[b % len(same)], Q[b], done[b])
+        assert E[b].ravel().tobytes() == one.tobytes()
+    assert np.all(E[1, 2:] == _shooting._BLOWN) and np.all(E[1, :2] != _shooting._BLOWN)
+    assert np.all(E[2, 1] == _shooting._BLOWN)  # sample 5 is the second of the stride of 5
+    # and the fit's residuals, which take that pass, are those of each model alone
+    many = _shooting._residuals_many(models, same, [X0[: len(same)]] * 3)
+    for a, arm in enumerate(models):
+        assert many[a].tobytes() == _shooting._residuals(arm, same, X0[: len(same)]).tobytes()

@@ -17,6 +17,7 @@ class _Jac:
     def __init__(self, P: np.ndarray, X: np.ndarray, sizes: list[int]):
         self.P, self.X = P, X
         self.starts = np.cumsum([0] + sizes[:-1]).astype(np.intp)
+        self.sizes = np.asarray(sizes, dtype=np.intp)
         self.seg = np.repeat(np.arange(len(sizes)), sizes)
         self.S = len(sizes)
         self.p = P.shape[1]
@@ -25,13 +26,15 @@ class _Jac:
     def matvec(self, v):
         v = np.ravel(v)
         V = v[self.p :].reshape(self.S, -1)
-        return np.einsum("ij,j->i", self.P, v[: self.p]) + np.einsum("ij,ij->i", self.X, V[self.seg])
+        # each row's segment state: np.repeat copies the rows in blocks, V[self.seg] gathers one by one
+        rows = np.repeat(V, self.sizes, axis=0)
+        return np.einsum("ij,j->i", self.P, v[: self.p]) + np.einsum("ij,ij->i", self.X, rows)
 
     def rmatvec(self, w):
         w = np.ravel(w)
         top = np.einsum("ij,i->j", self.P, w)
         blocks = np.add.reduceat(self.X * w[:, None], self.starts, axis=0)
-        return np.r_[top, blocks.ravel()]
+        return np.concatenate((top, blocks.ravel()))
 
     def operator(self) -> LinearOperator:
         return LinearOperator(self.shape, matvec=self.matvec, rmatvec=self.rmatvec, dtype=float)

@@ -173,10 +173,33 @@ def _residuals_many(arms: list[ArmParams], segs: list[_Segment], states: list[np
         U = np.stack([segs[j].u for j in idx])
         models = None if len(arms) == 1 else _members(arms, len(idx))
         Q, done = _shoot(arms[0], np.concatenate([U] * len(arms)), np.concatenate([x[idx] for x in X]), dt, models)
+        if len({segs[j].stride for j in idx}) == 1:
+            E = _errors([segs[j] for j in idx], Q, done)
+            for a in range(len(arms)):
+                for b, j in enumerate(idx):
+                    out[a][j] = E[a * len(idx) + b].ravel()
+            continue
         for a in range(len(arms)):
             for b, j in enumerate(idx):
                 out[a][j] = _error(segs[j], Q[a * len(idx) + b], done[a * len(idx) + b])
     return [np.concatenate(o) for o in out]
+
+
+def _errors(segs: list[_Segment], Q: np.ndarray, done: np.ndarray) -> np.ndarray:
+    """:func:`_error` of the segments ``segs`` (of one length and stride), for each model in turn.
+
+    ``Q`` (B, L, n) holds the trials of every model's segments in order, ``done`` (B,) the samples
+    each completed. Returns (B, rows, n): the same differences as :func:`_error`, in one pass.
+    """
+    stride = segs[0].stride
+    ref = np.stack([s.q for s in segs])
+    Qs = Q[:, ::stride]
+    with np.errstate(all="ignore"):  # the samples after a blow-up hold what the kernel left there
+        E = Qs - np.concatenate([ref] * (Q.shape[0] // len(segs)))
+    valid = -(-done // stride)  # the residual's samples within the completed ones
+    E[np.arange(E.shape[1])[None, :] >= valid[:, None]] = _BLOWN
+    E[~np.isfinite(E)] = _BLOWN
+    return E
 
 
 def _members(arms: list[ArmParams], per: int) -> PackedArm:
