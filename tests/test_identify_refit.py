@@ -102,6 +102,16 @@ def test_refiner_fits_only_the_new_records_states_and_checkpoints_them(monkeypat
     assert back._states[1] is None and math.isfinite(back.estimates[-1]["residual_rms"])
 
 
+def _one_segment_error(s, Q, done):
+    """One segment's simulated minus measured angles at its residual's samples, one at a time."""
+    e = np.full(s.q.shape, _shooting._BLOWN)
+    qs = Q[: done : s.stride]
+    k = qs.shape[0]
+    e[:k] = qs - s.q[:k]
+    e[~np.isfinite(e)] = _shooting._BLOWN
+    return e.ravel()
+
+
 def test_the_residuals_of_a_batch_are_each_segments_own_differences():
     """The residuals of several models' segments in one pass equal one segment and model at a time,
     bit for bit, a blown-up trial (its samples after the blow-up, and non-finite ones) included."""
@@ -121,7 +131,7 @@ def test_the_residuals_of_a_batch_are_each_segments_own_differences():
     Q[2, 5] = np.nan  # a non-finite angle
     E = _shooting._errors(same, Q, done)
     for b in range(Q.shape[0]):
-        one = _shooting._error(same[b % len(same)], Q[b], done[b])
+        one = _one_segment_error(same[b % len(same)], Q[b], done[b])
         assert E[b].ravel().tobytes() == one.tobytes()
     assert np.all(E[1, 2:] == _shooting._BLOWN) and np.all(E[1, :2] != _shooting._BLOWN)
     assert np.all(E[2, 1] == _shooting._BLOWN)  # sample 5 is the second of the stride of 5

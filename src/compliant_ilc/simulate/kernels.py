@@ -691,18 +691,16 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     # the delay line but its oldest angles is a shift register (closed_loop_sample copies entry
     # j - 1 to j): the difference of such a column is written without running the sample, with
     # the sample's arithmetic, so the numbers are the same
-    shift0, shift1 = shift_states_leaf(loop.lab, n, m, nz)
-    if every:
-        shift1 = shift0
+    shift0, line1 = shift_states_leaf(loop.lab, n, m, nz)
+    shift1 = shift0 if every else line1
     # between the controller's ticks the sample reads neither the filter nor the angles leaving
     # the delay line (the filter is held, the command too), and at a tick not the held command:
     # those columns are the sample's difference of equal numbers (zeros; the held filter's own
     # entry (z + d) / (2 d)), written without running the sample, with its arithmetic
-    period, delay = loop.lab.period, loop.lab.delay
-    ns = m if loop.lab.servo else 0
-    oh = ns + delay * n
-    held0 = 2 * n + nz + oh  # the held command (m), when period > 1
-    old0 = held0 - n if delay > 0 else held0  # the angles leaving the delay line (n)
+    period = loop.lab.period
+    old0 = line1  # the angles leaving the delay line (n), after the shifted ones
+    held0 = old0 + n if loop.lab.delay > 0 else old0  # the held command (m), when period > 1
+    counter = held0 + m - 2 * n - nz  # the tick counter's place in w
     for k in range(k0, k1):
         if not lin:
             status[k] = 0
@@ -712,7 +710,7 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
             for i in range(nx):
                 for j in range(nx):
                     F[k, i, j] = 0.0
-        tick = period <= 1 or W[k, oh + m] < 0.5
+        tick = period <= 1 or W[k, counter] < 0.5
         for jj in range(evaluations):
             if lin:
                 j = jj // 2

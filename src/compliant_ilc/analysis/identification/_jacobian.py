@@ -18,7 +18,6 @@ class _Jac:
         self.P, self.X = P, X
         self.starts = np.cumsum([0] + sizes[:-1]).astype(np.intp)
         self.sizes = np.asarray(sizes, dtype=np.intp)
-        self.seg = np.repeat(np.arange(len(sizes)), sizes)
         self.S = len(sizes)
         self.p = P.shape[1]
         self.shape = (P.shape[0], self.p + X.shape[1] * self.S)
@@ -26,8 +25,7 @@ class _Jac:
     def matvec(self, v):
         v = np.ravel(v)
         V = v[self.p :].reshape(self.S, -1)
-        # each row's segment state: np.repeat copies the rows in blocks, V[self.seg] gathers one by one
-        rows = np.repeat(V, self.sizes, axis=0)
+        rows = np.repeat(V, self.sizes, axis=0)  # each row's segment state, copied in blocks
         return np.einsum("ij,j->i", self.P, v[: self.p]) + np.einsum("ij,ij->i", self.X, rows)
 
     def rmatvec(self, w):
@@ -47,7 +45,7 @@ class _Jac:
     def reduced(self) -> np.ndarray:
         """J^T J of the physical columns with the segments' states eliminated (Schur complement), (p, p)."""
         A = np.einsum("ki,kj->ij", self.P, self.P)
-        ends = np.r_[self.starts[1:], len(self.seg)]
+        ends = self.starts + self.sizes
         for a, b in zip(self.starts, ends, strict=True):
             Xs, Ps = self.X[a:b], self.P[a:b]
             Axx = np.einsum("ki,kj->ij", Xs, Xs)

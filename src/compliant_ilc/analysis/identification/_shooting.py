@@ -173,23 +173,19 @@ def _residuals_many(arms: list[ArmParams], segs: list[_Segment], states: list[np
         U = np.stack([segs[j].u for j in idx])
         models = None if len(arms) == 1 else _members(arms, len(idx))
         Q, done = _shoot(arms[0], np.concatenate([U] * len(arms)), np.concatenate([x[idx] for x in X]), dt, models)
-        if len({segs[j].stride for j in idx}) == 1:
-            E = _errors([segs[j] for j in idx], Q, done)
-            for a in range(len(arms)):
-                for b, j in enumerate(idx):
-                    out[a][j] = E[a * len(idx) + b].ravel()
-            continue
+        E = _errors([segs[j] for j in idx], Q, done)
         for a in range(len(arms)):
             for b, j in enumerate(idx):
-                out[a][j] = _error(segs[j], Q[a * len(idx) + b], done[a * len(idx) + b])
+                out[a][j] = E[a * len(idx) + b].ravel()
     return [np.concatenate(o) for o in out]
 
 
 def _errors(segs: list[_Segment], Q: np.ndarray, done: np.ndarray) -> np.ndarray:
-    """:func:`_error` of the segments ``segs`` (of one length and stride), for each model in turn.
+    """Simulated minus measured angles at the residual's samples of the segments ``segs`` (of one
+    length; one stride, that of their fit), for each model in turn; ``_BLOWN`` once blown up.
 
     ``Q`` (B, L, n) holds the trials of every model's segments in order, ``done`` (B,) the samples
-    each completed. Returns (B, rows, n): the same differences as :func:`_error`, in one pass.
+    each completed. Returns (B, rows, n).
     """
     stride = segs[0].stride
     ref = np.stack([s.q for s in segs])
@@ -208,17 +204,6 @@ def _members(arms: list[ArmParams], per: int) -> PackedArm:
     for a in out[:6]:
         a.flags.writeable = False
     return PackedArm._make(out)
-
-
-def _error(s: _Segment, Q: np.ndarray, done: int) -> np.ndarray:
-    """One segment's simulated minus measured angles at its residual's samples, flattened (_BLOWN once blown up)."""
-    e = np.full(s.q.shape, _BLOWN)
-    qs = Q[: done : s.stride]
-    k = qs.shape[0]
-    e[:k] = qs - s.q[:k]
-    if not np.all(np.isfinite(e)):
-        e[~np.isfinite(e)] = _BLOWN
-    return e.ravel()
 
 
 def _states_only(arm: ArmParams, segs: list[_Segment], X0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, np.ndarray]:
