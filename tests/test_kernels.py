@@ -6,6 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from compliant_ilc import ArmParams
 from compliant_ilc.model import kernels
@@ -99,7 +101,10 @@ def test_input_force_and_decoupling(random_arm, random_state, rel_err, n, elasti
         C = np.random.default_rng(n).uniform(-1.0, 1.0, (p.m, n))
         D = np.full((p.m, p.m), np.nan)
         assert kernels.decoupling(q, u, C, pk, D)
-        assert rel_err(D, C @ np.linalg.solve(p.mass_matrix(q), B)) <= TOL
+        # D = C x sums terms of either sign: its error is round-off of the terms, not of D
+        # (at q where they cancel, D is a thousandth of them)
+        x = np.linalg.solve(p.mass_matrix(q), B)
+        assert np.all(np.abs(D - C @ x) <= TOL * (np.abs(C) @ np.abs(x)))
 
 
 @pytest.mark.parametrize("elastic, input_kind", KINDS)
@@ -161,6 +166,55 @@ def test_cholesky_rejects_indefinite_matrices():
     x = np.empty(2)
     kernels.cho_solve(L, np.array([1.0, 2.0]), x)
     np.testing.assert_allclose(A @ x, [1.0, 2.0], rtol=1e-14)
+
+
+@given(
+    st.floats(0.05, 20.0),
+    st.floats(0.05, 20.0),
+    st.floats(-0.99, 0.99),
+    st.lists(st.floats(-1e3, 1e3), min_size=2, max_size=2),
+)
+@settings(max_examples=200, deadline=None)
+def test_the_mass_solve_of_two_joints_is_the_linear_solve(a, d, rho, b):
+    """Two joints: Cramer's rule (mass_factor, mass_solve) solves M x = b to round-off, in place too."""
+    M = np.array([[a, rho * np.sqrt(a * d)], [rho * np.sqrt(a * d), d]])
+    F = np.full((2, 2), np.nan)
+    assert kernels.mass_factor(M, F)
+    b = np.array(b)
+    x = np.empty(2)
+    kernels.mass_solve(F, b, x)
+    ref = np.linalg.solve(M, b)
+    # the bound of a backward-stable solve: a few eps times the condition number
+    scale = np.linalg.cond(M) * (np.abs(ref).max() + np.abs(b).max() / np.abs(np.linalg.eigvalsh(M)).max())
+    assert np.abs(x - ref).max() <= 8 * np.finfo(float).eps * scale
+    kernels.mass_solve(F, b, b)  # x may be b
+    np.testing.assert_array_equal(b, x)
+
+
+def test_the_mass_factor_rejects_what_is_not_positive_definite():
+    F = np.empty((2, 2))
+    for M in (
+        [[1.0, 2.0], [2.0, 1.0]],
+        [[-1.0, 0.0], [0.0, 1.0]],
+        [[1.0, 1.0], [1.0, 1.0]],
+        [[np.nan, 0.0], [0.0, 1.0]],
+    ):
+        assert not kernels.mass_factor(np.array(M), F), M
+        assert not kernels.cholesky(np.array(M), np.empty((2, 2))), M
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_the_mass_factor_of_other_sizes_is_the_cholesky_factor(n):
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n))
+    M = A @ A.T + n * np.eye(n)
+    F, L = np.empty((n, n)), np.empty((n, n))
+    assert kernels.mass_factor(M, F) and kernels.cholesky(M, L)
+    np.testing.assert_array_equal(F, L)
+    b, x, y = rng.normal(size=n), np.empty(n), np.empty(n)
+    kernels.mass_solve(F, b, x)
+    kernels.cho_solve(L, b, y)
+    np.testing.assert_array_equal(x, y)
 
 
 @pytest.mark.parametrize("q1", [np.pi, 2 * np.pi])

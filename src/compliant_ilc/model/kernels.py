@@ -5,9 +5,10 @@ An arm is passed to the kernels as a *packed model*, the :class:`PackedArm` retu
 allocation-free kernels as a :class:`DynamicsScratch`. numba compiles named tuples like plain
 ones: the kernels read the fields by name at no cost.
 
-``M = T^T H T`` is formed by suffix sums (``T`` lower-triangular ones), the solve is a
-Cholesky factorization; ``cos(phi_k - phi_s)`` uses the addition theorem so that only
-O(n) trigonometric calls are made per evaluation.
+``M = T^T H T`` is formed by suffix sums (``T`` lower-triangular ones); the solve with it is
+Cramer's rule for two joints and a Cholesky factorization for more (:func:`mass_factor`);
+``cos(phi_k - phi_s)`` uses the addition theorem so that only O(n) trigonometric calls are
+made per evaluation.
 
 Performance notes
 -----------------
@@ -110,7 +111,7 @@ class DynamicsScratch(NamedTuple):
     M: np.ndarray
     """(n, n): the mass matrix M(q) on return."""
     L: np.ndarray
-    """(n, n): its Cholesky factor."""
+    """(n, n): its factor (:func:`mass_factor`)."""
     c: np.ndarray
     """(n,): cos of the absolute link angles."""
     s: np.ndarray
@@ -320,7 +321,7 @@ def _scratch(n):
 def _accel_ws(q, qd, u, arm, fric, qdd, ws):
     """:func:`accel` with caller-owned scratch ``ws`` (:class:`DynamicsScratch`; its RK4 stages unused).
 
-    On return ``ws.M`` holds M(q), ``ws.L`` its Cholesky factor and ``ws.N`` the spring-free
+    On return ``ws.M`` holds M(q), ``ws.L`` its factor (:func:`mass_factor`) and ``ws.N`` the spring-free
     bias (:func:`mass_bias`). ``fric``: joint friction (:func:`apply_friction`; empty arrays for none).
     """
     link_angles(q, ws.c, ws.s)
@@ -328,9 +329,9 @@ def _accel_ws(q, qd, u, arm, fric, qdd, ws):
     mass_bias(q, qd, arm, ws.c, ws.s, ws.w2, ws.M, ws.N, True)
     net_force(q, u, ws.N, arm, ws.f)
     apply_friction(qd, fric, ws.f)
-    if not cholesky(ws.M, ws.L):
+    if not mass_factor(ws.M, ws.L):
         return False
-    cho_solve(ws.L, ws.f, qdd)
+    mass_solve(ws.L, ws.f, qdd)
     return True
 
 
@@ -364,7 +365,7 @@ def rk4_step_ws(q, qd, a1, u, dt, arm, fric, qn, qdn, ws):
 
 @nb.njit(**_LEAF)
 def decoupling_from_factor(L, q, u, C, arm, D, x):
-    """D = C M^{-1} dF/du (m, m) into ``D`` given the Cholesky factor ``L`` of M(q).
+    """D = C M^{-1} dF/du (m, m) into ``D`` given the factor ``L`` of M(q) (:func:`mass_factor`).
 
     ``arm``: the packed model (its springs and actuation are read); ``x`` (n,) is scratch.
     """
@@ -378,7 +379,7 @@ def decoupling_from_factor(L, q, u, C, arm, D, x):
             x[i] = 1.0
         else:
             x[i] = spring_stiffness(q[i] - u[a], coeff[i], kappa[i])
-        cho_solve(L, x, x)
+        mass_solve(L, x, x)
         for r in range(C.shape[0]):
             v = 0.0
             for k in range(n):
@@ -391,7 +392,7 @@ def _decoupling_ws(q, u, C, arm, D, M, L, c, s, x):
     """:func:`decoupling` with caller-owned scratch ``M``, ``L`` (n, n) and ``c, s, x`` (n,)."""
     link_angles(q, c, s)
     mass_bias(q, q, arm, c, s, c, M, c, False)  # the bias arguments are unused
-    if not cholesky(M, L):
+    if not mass_factor(M, L):
         return False
     decoupling_from_factor(L, q, u, C, arm, D, x)
     return True
@@ -465,6 +466,49 @@ def cho_solve(L, b, x):
         for k in range(i + 1, n):
             v -= L[k, i] * x[k]
         x[i] = v / L[i, i]
+
+
+@nb.njit(**_INLINE)  # called from Python too
+def mass_factor(M, F):
+    """Factor the mass matrix ``M`` (n, n) into ``F`` for :func:`mass_solve`; False if not positive definite.
+
+    Two joints: ``F`` holds M's entries ``a = M[0, 0]``, ``b = M[1, 0]``, ``d = M[1, 1]`` and
+    its determinant ``a d - b^2`` (in ``F[0, 1]``), and :func:`mass_solve` applies Cramer's rule;
+    M is positive definite when ``a > 0`` and the determinant is. More joints: ``F`` is the
+    lower Cholesky factor (:func:`cholesky`).
+
+    Why two paths: the Cholesky solve of a 2 x 2 system waits on six square roots and
+    divisions in a row (``sqrt(a)``, ``b / l11``, ``sqrt(d - l21^2)``, then a division forward
+    and two back), while Cramer's rule needs the determinant and two independent divisions;
+    the dynamics solve with M in every RK4 stage, so the short chain makes a 2-DoF trial
+    markedly faster (the speed guide has the figures). Both are backward
+    stable for a well-conditioned M (a mass matrix's condition number is its inertia ratio);
+    the results differ in the last bits.
+    """
+    if M.shape[0] == 2:
+        a = M[0, 0]
+        b = M[1, 0]
+        d = M[1, 1]
+        det = a * d - b * b
+        F[0, 0] = a
+        F[1, 0] = b
+        F[1, 1] = d
+        F[0, 1] = det
+        return a > 0.0 and det > 0.0
+    return cholesky(M, F)
+
+
+@nb.njit(**_INLINE)  # called from Python too
+def mass_solve(F, b, x):
+    """Solve ``M x = b`` into ``x`` (``x`` may be ``b``), ``F`` from :func:`mass_factor` of M."""
+    if F.shape[0] == 2:
+        b0 = b[0]
+        b1 = b[1]
+        det = F[0, 1]
+        x[0] = (F[1, 1] * b0 - F[1, 0] * b1) / det
+        x[1] = (F[0, 0] * b1 - F[1, 0] * b0) / det
+        return
+    cho_solve(F, b, x)
 
 
 @nb.njit(**_JIT)

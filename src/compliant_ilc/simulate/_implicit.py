@@ -12,7 +12,7 @@ import numba as nb
 import numpy as np
 
 from .._jit import kernel_options
-from ..model.kernels import apply_friction, cho_solve, decoupling_from_factor, net_force
+from ..model.kernels import apply_friction, decoupling_from_factor, mass_solve, net_force
 from ._dense import solve_small_ws
 
 # implicit feedback: Newton iterations at most, and halvings of one step at most
@@ -64,10 +64,11 @@ def implicit_feedback(q, qd, uffk, E, G, law, plant, fric, N, L, Dn, reuse, ufb,
     ``E`` (m,) is the error without the acceleration term, ``G`` (m, m) the gain, ``law`` the
     law (:class:`._groups.LawParams`: its output matrix and Upsilon); ``plant`` the packed plant
     (:class:`~compliant_ilc.model.kernels.PackedArm`), ``fric`` its joint friction at the
-    velocities ``qd`` (:func:`compliant_ilc.model.kernels.apply_friction`), ``L`` the Cholesky
-    factor of its M(q) and ``N`` its spring-free bias. On return ``u = uffk + ufb`` and ``a0``
-    holds the accelerations under ``u``. ``reuse``: ``Dn`` is the plant's C M^{-1} S (torque
-    input, nominal = plant) and serves as the Jacobian's D. ``ws``: scratch (:class:`ImplicitScratch`).
+    velocities ``qd`` (:func:`compliant_ilc.model.kernels.apply_friction`), ``L`` the factor of
+    its M(q) (:func:`compliant_ilc.model.kernels.mass_factor`) and ``N`` its spring-free bias. On
+    return ``u = uffk + ufb`` and ``a0`` holds the accelerations under ``u``. ``reuse``: ``Dn`` is
+    the plant's C M^{-1} S (torque input, nominal = plant) and serves as the Jacobian's D.
+    ``ws``: scratch (:class:`ImplicitScratch`).
     """
     C, ups = law.C, law.gains
     f, x, Dp, J, Wm, r1 = ws.f, ws.x, ws.Dp, ws.J, ws.W, ws.r
@@ -87,7 +88,7 @@ def implicit_feedback(q, qd, uffk, E, G, law, plant, fric, N, L, Dn, reuse, ufb,
             u[r] = uffk[r] + ufb[r]
         net_force(q, u, N, plant, f)
         apply_friction(qd, fric, f)
-        cho_solve(L, f, a0)
+        mass_solve(L, f, a0)
         # residual R = u_fb - G (E - Ups2 y''(u)), and the size of its terms
         for r in range(m):
             v = 0.0

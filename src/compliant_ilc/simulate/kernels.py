@@ -72,12 +72,12 @@ from ..model.kernels import (
     DynamicsScratch,
     PackedArm,
     apply_friction,
-    cho_solve,
-    cholesky,
     decoupling_from_factor,
     link_angles,
     link_speeds,
     mass_bias,
+    mass_factor,
+    mass_solve,
     net_force,
     read_only,
     rk4_step_ws,
@@ -194,7 +194,7 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, pins):
     m = uffk.shape[0]
     c, s, w2, N, f, qt, x, fs, a0 = VW[0], VW[1], VW[2], VW[3], VW[4], VW[5], VW[6], VW[7], VW[8]
     Vs, As = ST[0], ST[1]  # RK4 stage velocities and accelerations (3, n)
-    M, L, LN = MM[0], MM[1], MM[2]  # L: Cholesky factor of M(q); LN: of the nominal M at the measured q
+    M, L, LN = MM[0], MM[1], MM[2]  # L: the factor of M(q) (mass_factor); LN: of the nominal M at the measured q
     E, rhs, du, e1, r1, x1, step, ubest, ymeas = SM[0], SM[1], SM[2], SM[3], SM[4], SM[5], SM[6], SM[7], SM[8]
     Dn, G, Dp, J, Wm = MMm[0], MMm[1], MMm[2], MMm[3], MMm[4]
     npin = len(pins[0])
@@ -237,13 +237,13 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, pins):
     if fb_mode == FB_DINV and not reuse and tick:
         link_angles(qc, c, s)
         mass_bias(qc, qc, nominal, c, s, w2, M, N, False)
-        if not cholesky(M, LN):
+        if not mass_factor(M, LN):
             return 4
     # --- plant terms at the true state
     link_angles(q, c, s)
     link_speeds(qd, w2)
     mass_bias(q, qd, plant, c, s, w2, M, N, True)
-    if not cholesky(M, L):
+    if not mass_factor(M, L):
         return 4
     if fb_mode == FB_DINV and tick:
         decoupling_from_factor(L if reuse else LN, qc, uffk, C, nominal, Dn, x)
@@ -334,7 +334,7 @@ def closed_loop_sample(loop, state, inputs, nxt, outs, work, advance, pins):
     else:
         net_force(q, u, N, plant, f)
         apply_friction(qd, fric, f)
-        cho_solve(L, f, qdd)
+        mass_solve(L, f, qdd)
     if meas_mode == MODE_MODEL:
         for r in range(m):
             v = 0.0
