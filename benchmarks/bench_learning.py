@@ -157,14 +157,22 @@ def python_trial(arm, C, yd, uff, dt, ups):
     return q
 
 
-def best_of(fn, repeats):
-    times = []
+def best_of_pair(fn_a, fn_b, repeats):
+    """Best times of ``fn_a`` and ``fn_b`` run in turns (a, b, a, b, ...), and ``fn_a``'s last result.
+
+    Taking them in turns puts both under the same conditions of a shared machine, whose speed
+    drifts between runs of a few seconds.
+    """
+    ta, tb = [], []
     out = None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
+        out = fn_a()
+        ta.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fn_b()
+        tb.append(time.perf_counter() - t0)
+    return min(ta), min(tb), out
 
 
 def main(argv=None):
@@ -172,7 +180,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     _figures.add_option(ap)
     args = ap.parse_args(argv)
-    reps = 2 if args.quick else 5
+    reps = 2 if args.quick else 9
     arm = ci.ArmParams.paper(2)
     w = (1.0, 0.5)
     C = ci.output_matrix(arm, w)
@@ -214,8 +222,7 @@ def main(argv=None):
 
     lib()
     hand()  # compile
-    t_lib, res = best_of(lib, reps)
-    t_hand, _ = best_of(hand, reps)
+    t_lib, t_hand, res = best_of_pair(lib, hand, reps)
     steps = 500
     t0 = time.perf_counter()
     python_trial(arm, C, yd[:steps], np.zeros((steps, 1)), dt, ups)
@@ -224,7 +231,7 @@ def main(argv=None):
     agree = float(np.max(np.abs(res.rms - rms_hand) / rms_hand))
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-        f"numpy {np.__version__}, numba {nb.__version__}; best of {reps}"
+        f"numpy {np.__version__}, numba {nb.__version__}; best of {reps}, the two taken in turns"
     )
     print(f"2-DoF, y = q1 + 0.5 q2, t_f = {tf} s at {1 / dt:.0f} Hz, {J} iterations of the paper's law\n")
     print("| implementation | time [s] | ratio to hand-written |")

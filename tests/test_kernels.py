@@ -102,7 +102,7 @@ def test_input_force_and_decoupling(random_arm, random_state, rel_err, n, elasti
         D = np.full((p.m, p.m), np.nan)
         assert kernels.decoupling(q, u, C, pk, D)
         # D = C x sums terms of either sign: its error is round-off of the terms, not of D
-        # (at q where they cancel, D is a thousandth of them)
+        # (at one q of these cases D is 1e-4 of their sizes' sum)
         x = np.linalg.solve(p.mass_matrix(q), B)
         assert np.all(np.abs(D - C @ x) <= TOL * (np.abs(C) @ np.abs(x)))
 
