@@ -481,9 +481,9 @@ def mass_factor(M, F):
     divisions in a row (``sqrt(a)``, ``b / l11``, ``sqrt(d - l21^2)``, then a division forward
     and two back), while Cramer's rule needs the determinant and two independent divisions;
     the dynamics solve with M in every RK4 stage, so the short chain makes a 2-DoF trial
-    markedly faster (the speed guide has the figures). Both are backward
-    stable for a well-conditioned M (a mass matrix's condition number is its inertia ratio);
-    the results differ in the last bits.
+    markedly faster (the speed guide has the figures). Both solve a well-conditioned M to
+    round-off (the paper's 2-DoF arm: condition number 3.8 to 10.4 over the elbow angle); their
+    results differ in the last bits.
     """
     if M.shape[0] == 2:
         a = M[0, 0]
