@@ -6,7 +6,7 @@ allocation-free kernels as a :class:`DynamicsScratch`. numba compiles named tupl
 ones: the kernels read the fields by name at no cost.
 
 ``M = T^T H T`` is formed by suffix sums (``T`` lower-triangular ones); the solve with it is
-Cramer's rule for two joints and a Cholesky factorization for more (:func:`mass_factor`);
+Cramer's rule for two joints and a Cholesky factorization otherwise (:func:`mass_factor`);
 ``cos(phi_k - phi_s)`` uses the addition theorem so that only O(n) trigonometric calls are
 made per evaluation.
 
@@ -474,7 +474,7 @@ def mass_factor(M, F):
 
     Two joints: ``F`` holds M's entries ``a = M[0, 0]``, ``b = M[1, 0]``, ``d = M[1, 1]`` and
     its determinant ``a d - b^2`` (in ``F[0, 1]``), and :func:`mass_solve` applies Cramer's rule;
-    M is positive definite when ``a > 0`` and the determinant is. More joints: ``F`` is the
+    M is positive definite when ``a > 0`` and the determinant is. Other sizes: ``F`` is the
     lower Cholesky factor (:func:`cholesky`).
 
     Why two paths: the Cholesky solve of a 2 x 2 system waits on six square roots and
