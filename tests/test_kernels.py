@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -176,17 +177,27 @@ def test_cholesky_rejects_indefinite_matrices():
 )
 @settings(max_examples=200, deadline=None)
 def test_the_mass_solve_of_two_joints_is_the_linear_solve(a, d, rho, b):
-    """Two joints: Cramer's rule (mass_factor, mass_solve) solves M x = b to round-off, in place too."""
+    """Two joints: Cramer's rule (mass_factor, mass_solve) solves M x = b to round-off, in place too.
+
+    Against the exact solution of the rounded M and b (rational arithmetic): the error of a
+    backward-stable solve, a few eps times the condition number, plus the absolute error of
+    gradual underflow (a few units of the smallest subnormal, times ||M^-1||) where the terms
+    of the solution are subnormal.
+    """
     M = np.array([[a, rho * np.sqrt(a * d)], [rho * np.sqrt(a * d), d]])
     F = np.full((2, 2), np.nan)
     assert kernels.mass_factor(M, F)
     b = np.array(b)
     x = np.empty(2)
     kernels.mass_solve(F, b, x)
-    ref = np.linalg.solve(M, b)
-    # the bound of a backward-stable solve: a few eps times the condition number
-    scale = np.linalg.cond(M) * (np.abs(ref).max() + np.abs(b).max() / np.abs(np.linalg.eigvalsh(M)).max())
-    assert np.abs(x - ref).max() <= 8 * np.finfo(float).eps * scale
+    m = [[Fraction(float(v)) for v in row] for row in M]
+    r = [Fraction(float(v)) for v in b]
+    det = m[0][0] * m[1][1] - m[0][1] * m[1][0]
+    exact = np.array([float((m[1][1] * r[0] - m[0][1] * r[1]) / det), float((m[0][0] * r[1] - m[1][0] * r[0]) / det)])
+    lo, hi = np.linalg.eigvalsh(M)
+    bound = 8 * np.finfo(float).eps * (hi / lo) * (np.abs(exact).max() + np.abs(b).max() / hi)
+    bound += 16 * np.finfo(float).smallest_subnormal * (1.0 + 1.0 / lo)
+    assert np.abs(x - exact).max() <= bound
     kernels.mass_solve(F, b, b)  # x may be b
     np.testing.assert_array_equal(b, x)
 
