@@ -2,7 +2,8 @@
 
 These are leaves inlined into the closed-loop sample of :mod:`.kernels`. numba's on-disk cache
 checks only the file that defines a cached function: after editing this file delete the
-``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__`` (or touch ``kernels.py``).
+``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__`` (touching ``kernels.py`` is not
+enough: numba stamps its cache with a hash of the file's contents).
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ from their workspace. :func:`load_state`, :func:`perturb_state` and :func:`state
 a :class:`LoopState` to the sensitivities' state vector and back.
 
 The compiled functions here are compiled into the drivers of :mod:`.kernels` (numba's on-disk
-cache does not see edits here: after changing this file, touch ``kernels.py`` or delete its
-cache files).
+cache does not see edits here: after changing this file, delete the cache files of
+``kernels.py``; touching it is not enough, numba stamps its cache with a hash of its contents).
 """
 
 from __future__ import annotations

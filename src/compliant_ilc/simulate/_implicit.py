@@ -1,7 +1,8 @@
 """The implicit feedback of the closed-loop sample: the algebraic loop of eq. (7) in model mode.
 
 A piece of :func:`.kernels.closed_loop_sample`, compiled into it (numba's on-disk cache does not
-see edits here: after changing this file, touch ``kernels.py`` or delete its cache files).
+see edits here: after changing this file, delete the cache files of ``kernels.py``; touching it
+is not enough, numba stamps its cache with a hash of its contents).
 """
 
 from __future__ import annotations

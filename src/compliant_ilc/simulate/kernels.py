@@ -57,8 +57,9 @@ exceeded, 3 singular decoupling matrix, 4 mass matrix not positive definite,
 The loop compiles the dynamics of :mod:`compliant_ilc.model.kernels` and the pieces of
 :mod:`._implicit`, :mod:`._dense` and :mod:`._groups` into itself. numba's on-disk cache
 checks only the file that defines a cached function, so after editing those delete the
-``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__`` (or touch this file), or the
-trials keep running the old code. For the same reason every compiled caller of
+``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__``, or the trials keep running the
+old code. Touching this file is not enough: numba (0.68) stamps its cache with a hash of the
+file's contents, not its time. For the same reason every compiled caller of
 :func:`closed_loop_sample` lives in this file.
 """
 
