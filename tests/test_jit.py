@@ -314,3 +314,43 @@ def test_the_wrapper_check_finds_a_python_caller():
     )
     assert {"rk4_step_ws"} <= _python_references(tree)
     assert "mass_bias" not in _python_references(tree)
+
+
+def test_kernels_cached_from_other_sources_are_deleted(tmp_path, monkeypatch):
+    """numba stamps a cached loop with its own file only: the package drops its caches when any
+    compiled source changed, and keeps them (and everything else there) while none did."""
+    from compliant_ilc import _jit
+
+    dirs = {"a.py": tmp_path / "a", "b.py": tmp_path / "b"}
+    for d in dirs.values():
+        d.mkdir()
+        for name in (
+            "kernels._trial_loop-421.py311.nbi",
+            "kernels._trial_loop-421.py311.1.nbc",
+            "kernels.cpython-311.pyc",
+        ):
+            (d / name).write_text("x")
+    monkeypatch.setattr(_jit, "_kernel_files", lambda: list(dirs))
+    monkeypatch.setattr(_jit, "cache_directory", lambda f: str(dirs[f]))
+    assert _jit.drop_stale_kernels("one") == 4  # no digest yet: numba's files of both directories
+    for d in dirs.values():
+        assert sorted(os.listdir(d)) == ["compliant_ilc-kernels.sha256", "kernels.cpython-311.pyc"]
+        (d / "kernels._trial_loop-421.py311.nbi").write_text("x")
+    assert _jit.drop_stale_kernels("one") == 0  # the same sources: the new cache stays
+    assert all((d / "kernels._trial_loop-421.py311.nbi").exists() for d in dirs.values())
+    assert _jit.drop_stale_kernels("two") == 2  # another source: dropped, the new digest kept
+    assert all((d / "compliant_ilc-kernels.sha256").read_text().strip() == "two" for d in dirs.values())
+
+
+def test_the_digest_follows_the_compiled_sources_only(tmp_path):
+    from compliant_ilc import _jit
+
+    pkg = tmp_path / "compliant_ilc"
+    shutil.copytree(os.path.join(SRC, "compliant_ilc"), pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    first = _jit.compiled_sources_digest(str(pkg))
+    with open(pkg / "ilc" / "paper.py", "a") as f:  # a module without compiled functions
+        f.write("\n# a comment\n")
+    assert _jit.compiled_sources_digest(str(pkg)) == first
+    with open(pkg / "simulate" / "_implicit.py", "a") as f:  # compiled into the closed-loop sample
+        f.write("\n# a comment\n")
+    assert _jit.compiled_sources_digest(str(pkg)) != first

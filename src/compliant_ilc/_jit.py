@@ -9,6 +9,11 @@ points numba at ``compliant-ilc-numba-USER`` under :func:`tempfile.gettempdir` (
 user only), and when even that cannot be had, the kernels are compiled without an on-disk cache
 (compiled again in every process) and one line says so on stderr.
 
+numba stamps a cached function with the contents of its own file only, while the loops have the
+functions of other files compiled into them: :func:`drop_stale_kernels` (run with
+:func:`cache_kernels`) deletes the cached kernels when any compiled source of the package has
+changed since they were cached, so that an edit or an upgrade never runs old pieces beside new.
+
 Ctrl-C while numba compiles: the interrupt can arrive while LLVM is calling back into Python
 (numba's hook that receives the compiled object code), where the ``KeyboardInterrupt`` is
 swallowed (``sys.unraisablehook`` prints it) and the compilation goes on without its object
@@ -22,6 +27,7 @@ interrupt while compiling ends as any other does.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import stat
 import sys
@@ -47,8 +53,8 @@ def _locate() -> None:  # a function for numba's locators to place (they read it
     """Nothing: stands for a kernel when numba's locators are asked where they would cache it."""
 
 
-def numba_can_cache(py_file: str) -> bool:
-    """Whether one of numba's cache locators can write a cache for a function of ``py_file``."""
+def cache_directory(py_file: str) -> str | None:
+    """The directory where numba would cache a function of ``py_file``: its first locator that can write, or None."""
     from numba.core import caching
 
     locators = getattr(caching.CacheImpl, "_locator_classes", None) or (
@@ -58,11 +64,85 @@ def numba_can_cache(py_file: str) -> bool:
     )
     for locator in locators:
         try:
-            if locator.from_function(_locate, py_file) is not None:
-                return True
+            found = locator.from_function(_locate, py_file)
         except (OSError, RuntimeError, ValueError):
             continue
-    return False
+        if found is not None:
+            return str(found.get_cache_path())
+    return None
+
+
+def numba_can_cache(py_file: str) -> bool:
+    """Whether one of numba's cache locators can write a cache for a function of ``py_file``."""
+    return cache_directory(py_file) is not None
+
+
+#: the digest of the compiled sources, kept in each cache directory of the kernels
+_STAMP = "compliant_ilc-kernels.sha256"
+
+
+def compiled_sources_digest(root: str | None = None) -> str:
+    """sha256 of the package's modules that hold compiled functions (their paths and contents).
+
+    A module counts when its text names ``njit``; the kernels' options (this module) count too.
+    ``root``: the package directory (default: this package's).
+    """
+    here = os.path.dirname(os.path.abspath(__file__)) if root is None else root
+    h = hashlib.sha256()
+    for root, dirs, files in os.walk(here):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(files):
+            if not name.endswith(".py"):
+                continue
+            path = os.path.join(root, name)
+            with open(path, "rb") as f:
+                text = f.read()
+            if b"njit" in text:
+                h.update(os.path.relpath(path, here).encode() + b"\0" + text + b"\0")
+    return h.hexdigest()
+
+
+def drop_stale_kernels(digest: str | None = None) -> int:
+    """Delete the kernels cached from other sources of the package; returns the files deleted.
+
+    numba stamps a cached function with the contents of the file that defines it, and with
+    nothing else, while the loops have the functions of other files compiled into them (LLVM
+    inlines them): after an edit or an upgrade of one of those files alone, numba would load the
+    loops compiled with the old pieces, beside the new pieces compiled again, a mix that can be
+    wrong without a word (a closed loop whose factor and solve of M did not match stopped at
+    t = 0). So each cache directory of the kernels keeps the digest of the compiled sources
+    (:func:`compiled_sources_digest`), and when the digest differs, or is missing, numba's files
+    there (``*.nbi``, ``*.nbc``) are deleted and the new digest is written. numba compiles a
+    deleted kernel again; another process that has just read an index of a deleted file does
+    too (numba's cache allows for files removed under it). Directories that cannot be read or
+    written are left as they are.
+    """
+    digest = compiled_sources_digest() if digest is None else digest
+    removed = 0
+    dirs = {cache_directory(f) for f in _kernel_files()}
+    for path in sorted(d for d in dirs if d is not None):
+        stamp = os.path.join(path, _STAMP)
+        try:
+            with open(stamp) as f:
+                if f.read().strip() == digest:
+                    continue
+        except OSError:
+            pass
+        try:
+            for name in os.listdir(path):
+                if name.endswith((".nbi", ".nbc")):
+                    try:
+                        os.remove(os.path.join(path, name))
+                        removed += 1
+                    except FileNotFoundError:
+                        pass
+            fd, tmp = tempfile.mkstemp(dir=path, prefix=".stamp-")
+            with os.fdopen(fd, "w") as f:
+                f.write(digest + "\n")
+            os.replace(tmp, stamp)
+        except OSError:
+            continue
+    return removed
 
 
 def _private_directory() -> str | None:
@@ -191,7 +271,8 @@ def cache_kernels() -> bool:
     """The ``cache`` option of the kernels' ``numba.njit``: True with a writable cache directory.
 
     Called when the kernel modules are imported, before their functions are decorated (and
-    installs :func:`guard_compilation` for their compilations). When
+    installs :func:`guard_compilation` for their compilations); with a cache, first deletes the
+    kernels cached from other sources (:func:`drop_stale_kernels`). When
     numba's own locations cannot be written, ``NUMBA_CACHE_DIR`` (numba's setting and the
     environment, so that worker processes inherit it) is set to a private directory under the
     temporary directory; when that cannot be had either, returns False after one line on stderr.
@@ -204,6 +285,7 @@ def cache_kernels() -> bool:
     guard_compilation()
     files = _kernel_files()
     if all(numba_can_cache(f) for f in files):
+        drop_stale_kernels()
         return True
     path = _private_directory()
     if path is not None:
@@ -212,6 +294,7 @@ def cache_kernels() -> bool:
         config.CACHE_DIR = path  # type: ignore[attr-defined]
         os.environ["NUMBA_CACHE_DIR"] = path
         if all(numba_can_cache(f) for f in files):
+            drop_stale_kernels()
             return True
     sys.stderr.write(
         "compliant-ilc: note: no writable cache directory for the compiled kernels (the package "

@@ -1,9 +1,7 @@
 """Small dense linear algebra (m x m, the inputs of an arm) without allocation, for the compiled loop.
 
-These are leaves inlined into the closed-loop sample of :mod:`.kernels`. numba's on-disk cache
-checks only the file that defines a cached function: after editing this file delete the
-``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__`` (touching ``kernels.py`` is not
-enough: numba stamps its cache with a hash of the file's contents).
+These are leaves inlined into the closed-loop sample of :mod:`.kernels` (an edit here drops the
+cached kernels: :func:`compliant_ilc._jit.drop_stale_kernels`).
 """
 
 from __future__ import annotations

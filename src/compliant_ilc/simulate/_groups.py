@@ -9,9 +9,8 @@ make the per-sample groups (:class:`LoopState`, :class:`SampleInputs`, :class:`S
 from their workspace. :func:`load_state`, :func:`perturb_state` and :func:`state_component` map
 a :class:`LoopState` to the sensitivities' state vector and back.
 
-The compiled functions here are compiled into the drivers of :mod:`.kernels` (numba's on-disk
-cache does not see edits here: after changing this file, delete the cache files of
-``kernels.py``; touching it is not enough, numba stamps its cache with a hash of its contents).
+The compiled functions here are compiled into the drivers of :mod:`.kernels` (an edit here drops
+the cached kernels: :func:`compliant_ilc._jit.drop_stale_kernels`).
 """
 
 from __future__ import annotations

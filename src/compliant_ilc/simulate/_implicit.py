@@ -1,8 +1,7 @@
 """The implicit feedback of the closed-loop sample: the algebraic loop of eq. (7) in model mode.
 
-A piece of :func:`.kernels.closed_loop_sample`, compiled into it (numba's on-disk cache does not
-see edits here: after changing this file, delete the cache files of ``kernels.py``; touching it
-is not enough, numba stamps its cache with a hash of its contents).
+A piece of :func:`.kernels.closed_loop_sample`, compiled into it (an edit here drops the cached
+kernels: :func:`compliant_ilc._jit.drop_stale_kernels`).
 """
 
 from __future__ import annotations

@@ -56,10 +56,12 @@ exceeded, 3 singular decoupling matrix, 4 mass matrix not positive definite,
 
 The loop compiles the dynamics of :mod:`compliant_ilc.model.kernels` and the pieces of
 :mod:`._implicit`, :mod:`._dense` and :mod:`._groups` into itself. numba's on-disk cache
-checks only the file that defines a cached function, so after editing those delete the
-``kernels.*.nbi``/``.nbc`` files under ``simulate/__pycache__``, or the trials keep running the
-old code. Touching this file is not enough: numba (0.68) stamps its cache with a hash of the
-file's contents, not its time. For the same reason every compiled caller of
+checks only the file that defines a cached function (a hash of its contents), so an edit of one
+of those alone would leave the cached loops with the old pieces, beside the new pieces compiled
+again: an edit of the mass solve in :mod:`compliant_ilc.model.kernels` made every 3-DoF
+closed-loop trial stop at t = 0 that way, while the same code ran on an empty cache. The package
+deletes its cached kernels when any of its compiled sources changed
+(:func:`compliant_ilc._jit.drop_stale_kernels`, at import). For the same reason every compiled caller of
 :func:`closed_loop_sample` lives in this file.
 """
 
