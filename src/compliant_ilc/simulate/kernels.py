@@ -59,10 +59,10 @@ The loop compiles the dynamics of :mod:`compliant_ilc.model.kernels` and the pie
 checks only the file that defines a cached function (a hash of its contents), so an edit of one
 of those alone would leave the cached loops with the old pieces, beside the new pieces compiled
 again: an edit of the mass solve in :mod:`compliant_ilc.model.kernels` made every 3-DoF
-closed-loop trial stop at t = 0 that way, while the same code ran on an empty cache. The package
-deletes its cached kernels when any of its compiled sources changed
-(:func:`compliant_ilc._jit.drop_stale_kernels`, at import). For the same reason every compiled caller of
-:func:`closed_loop_sample` lives in this file.
+closed-loop trial stop at t = 0 that way, while the same code ran on an empty cache. So the
+package deletes its cached kernels when any of its compiled sources changed
+(:func:`compliant_ilc._jit.drop_stale_kernels`, at import), and every compiled caller of
+:func:`closed_loop_sample` lives in this file, beside it.
 """
 
 from __future__ import annotations
