@@ -121,9 +121,9 @@ def test_campaign_rows_scores_and_resume(tmp_path):
     calls = []
     real = cp.run_one
 
-    def counted(spec):
+    def counted(spec, **kw):
         calls.append(spec.key)
-        return real(spec)
+        return real(spec, **kw)
 
     cp.run_one = counted
     try:
@@ -134,6 +134,33 @@ def test_campaign_rows_scores_and_resume(tmp_path):
     rows2 = _csv(os.path.join(out, "runs.csv"))
     assert len(rows2) == len(rows) and len(again.rows) == len(rows)
     assert rows2[-1]["final_rms"] == rows[-1]["final_rms"]
+
+
+def test_the_workers_share_their_designs_through_the_campaign_directory(tmp_path):
+    """A case whose feedback is designed (a delay) for two laws that design it alike: the design
+    is kept in ``out/designs`` and the second law's row is that of a run with a design of its own;
+    a campaign that is not resumed starts the folder empty of designs, and leaves other files alone."""
+    from compliant_ilc.ilc.designed import clear_design_cache
+
+    st = Study(
+        "designed",
+        (Case("delay", "delay", lab=dict(delay=0.005)),),
+        methods=("paper", "p-type"),
+        draws=1,
+        settings=dict(iterations=2, tf=2.0, hold=0.5, settle=0.5),
+    )
+    out = tmp_path / "c"
+    res = ci.run_campaign(st, out=str(out), jobs=1, quiet=True, plots=False)
+    kept = sorted(p.name for p in (out / cp.DESIGNS).iterdir())
+    assert any(k.startswith("output-") for k in kept) and any(k.startswith("run-") for k in kept)
+    clear_design_cache()
+    row = next(r for r in res.rows if r["method"] == "p-type")
+    alone = cp.run_one(next(r for r in cp.plan(st)[0] if r.method == "p-type"))  # no store: its own design
+    assert alone["final_rms"] == row["final_rms"] and alone["max_u"] == row["max_u"]
+    (out / cp.DESIGNS / "notes.txt").write_text("mine")
+    cheap = Study("cheap", (Case("nominal"),), methods=("paper",), draws=1, settings=SETTINGS)
+    ci.run_campaign(cheap, out=str(out), jobs=1, quiet=True, plots=False)
+    assert sorted(p.name for p in (out / cp.DESIGNS).iterdir()) == ["notes.txt"]
 
 
 @pytest.mark.parametrize("flaw", [None, "moving", "off the upright", "falls after the trials"])
@@ -188,11 +215,11 @@ def test_a_failing_run_is_a_row_and_interrupt_keeps_rows(tmp_path, monkeypatch):
     real = cp.run_one
     seen = []
 
-    def interrupted(spec):
+    def interrupted(spec, **kw):
         if seen:
             raise KeyboardInterrupt
         seen.append(spec)
-        return real(spec)
+        return real(spec, **kw)
 
     monkeypatch.setattr(cp, "run_one", interrupted)
     with pytest.raises(cp.CampaignInterrupted) as exc:

@@ -386,6 +386,71 @@ def test_a_design_is_reused_for_another_plant_with_the_same_nominal_and_settings
     assert other.design["fb_design"]["reused"] is False
 
 
+def test_laws_that_design_an_output_with_the_same_arguments_share_its_design():
+    """The paper's law and the P-type law design the same output with the same arguments: the
+    second takes the first's design of it (marked reused) and learns exactly as with its own."""
+    import compliant_ilc as ci
+    from compliant_ilc.ilc.designed import clear_design_cache
+
+    nom = ArmParams.paper(2)
+    kw = dict(nominal=nom, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=2)
+    paper = ci.swing_up(nom, **kw, method="paper")
+    phases = []
+    shared = ci.swing_up(nom, **kw, method="p-type", on_phase=phases.append)
+    assert paper.design["fb_design"]["reused"] is False and shared.design["fb_design"]["reused"] is True
+    assert any("reusing an earlier run's design for output" in p for p in phases)
+    clear_design_cache()
+    own = ci.swing_up(nom, **kw, method="p-type")
+    assert own.design["fb_design"]["reused"] is False
+    assert shared.design["fb_gains"] == own.design["fb_gains"] == paper.design["fb_gains"]
+    np.testing.assert_array_equal(shared.rms, own.rms)
+    np.testing.assert_array_equal(shared.trials[-1].u, own.trials[-1].u)
+
+
+def test_a_design_store_serves_other_processes_and_only_designs_of_the_same_code(tmp_path, monkeypatch):
+    """Designs kept in a directory serve a process that has none of its own (the memory is
+    cleared here), with the same numbers; a file that cannot be read, or one of other sources,
+    is not taken."""
+    import compliant_ilc as ci
+    from compliant_ilc.ilc import designed
+    from compliant_ilc.ilc.designed import clear_design_cache, design_store
+
+    nom = ArmParams.paper(2)
+    kw = dict(nominal=nom, fb_gains="design", output=[1.0, 0.3], tf=2.0, iterations=2, method="paper")
+    store = tmp_path / "designs"
+    with design_store(store):
+        first = ci.swing_up(nom, **kw)
+    files = sorted(p.name for p in store.iterdir())
+    assert [f.split("-")[0] for f in files] == ["output", "run"], files
+    clear_design_cache()
+    with design_store(store):
+        kept = ci.swing_up(nom, **kw)
+    assert first.design["fb_design"]["reused"] is False and kept.design["fb_design"]["reused"] is True
+    np.testing.assert_array_equal(first.rms, kept.rms)
+    np.testing.assert_array_equal(first.trials[-1].u, kept.trials[-1].u)
+    # an unreadable file is designed again, and written anew
+    for p in store.iterdir():
+        p.write_bytes(b"not a pickle")
+    clear_design_cache()
+    with design_store(store):
+        again = ci.swing_up(nom, **kw)
+    assert again.design["fb_design"]["reused"] is False
+    np.testing.assert_array_equal(first.rms, again.rms)
+    assert sorted(p.name for p in store.iterdir()) == files
+    # the designs of other sources are other files
+    clear_design_cache()
+    monkeypatch.setattr(designed, "_code", lambda: "other sources")
+    with design_store(store):
+        other = ci.swing_up(nom, **kw)
+    assert other.design["fb_design"]["reused"] is False
+    assert len(list(store.iterdir())) == 2 * len(files)
+    # without a store, the directory is neither read nor written
+    clear_design_cache()
+    before = sorted(p.name for p in store.iterdir())
+    assert ci.swing_up(nom, **kw).design["fb_design"]["reused"] is False
+    assert sorted(p.name for p in store.iterdir()) == before
+
+
 def test_window_growth_in_halves_on_threads_is_the_growth_of_the_whole(monkeypatch):
     """A long delay line (49 states): the windows' products and spectra taken in two halves on two
     threads give the growth of one pass, bit for bit, and so do one thread and any split."""

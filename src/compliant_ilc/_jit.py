@@ -87,6 +87,15 @@ def compiled_sources_digest(root: str | None = None) -> str:
     A module counts when its text names ``njit``; the kernels' options (this module) count too.
     ``root``: the package directory (default: this package's).
     """
+    return sources_digest(root)
+
+
+def sources_digest(root: str | None = None, *, compiled_only: bool = True) -> str:
+    """sha256 of the paths and contents of the package's modules: those whose text names ``njit``
+    (:func:`compiled_sources_digest`), or with ``compiled_only=False`` every one.
+
+    ``root``: the package directory (default: this package's).
+    """
     here = os.path.dirname(os.path.abspath(__file__)) if root is None else root
     h = hashlib.sha256()
     for root, dirs, files in os.walk(here):
@@ -97,7 +106,7 @@ def compiled_sources_digest(root: str | None = None) -> str:
             path = os.path.join(root, name)
             with open(path, "rb") as f:
                 text = f.read()
-            if b"njit" in text:
+            if not compiled_only or b"njit" in text:
                 h.update(os.path.relpath(path, here).encode() + b"\0" + text + b"\0")
     return h.hexdigest()
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import json
 import math
 import os
@@ -33,6 +34,7 @@ import numpy as np
 from .._files import DirectoryLock, atomic_json, check_directory
 from .._progress import ProgressLine
 from ..ilc import AssumptionWarning, SwingUpSpec, get_method, swing_up
+from ..ilc.designed import design_store
 from ..model import ArmParams
 from ..simulate.disturbance import InputDisturbance
 from .pool import cap_jobs, run_pool
@@ -49,6 +51,10 @@ __all__ = [
     "run_one",
     "scores",
 ]
+
+#: The folder of a campaign's directory where its local workers keep the feedback designs
+#: (:func:`~compliant_ilc.ilc.designed.design_store`).
+DESIGNS = "designs"
 
 #: Columns of ``runs.csv``, in order.
 COLUMNS = (
@@ -177,13 +183,17 @@ def _worker_name() -> str:
     return f"local:{os.getpid()}"
 
 
-def run_one(run: CampaignRun) -> dict:
-    """Run one (method, case, draw) and return its row (``COLUMNS``); never raises for a failed run."""
+def run_one(run: CampaignRun, designs: str | None = None) -> dict:
+    """Run one (method, case, draw) and return its row (``COLUMNS``); never raises for a failed run.
+
+    ``designs``: a directory where the feedback designs are kept for the other runs, and taken
+    from (:func:`~compliant_ilc.ilc.designed.design_store`; the same numbers as designing anew).
+    """
     t0 = time.perf_counter()
     row: dict[str, Any] = dict(method=run.method, case=run.case.name, category=run.case.category, draw=run.draw)
     try:
         spec = run.spec()
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), design_store(designs):
             warnings.simplefilter("ignore", AssumptionWarning)
             warnings.simplefilter("ignore", RuntimeWarning)
             res = swing_up(spec)
@@ -578,6 +588,11 @@ def run_campaign(
 ) -> CampaignResult:
     """Run a campaign and write ``runs.csv``, ``scores.json``, ``campaign.json`` and figures in ``out``.
 
+    The local workers keep their feedback designs in ``out/designs`` (:data:`DESIGNS`), where the
+    other workers find them: a design is made once for every run that needs it with the same
+    arguments, with the numbers it would have anew. A campaign that is not resumed starts that
+    folder empty.
+
     Parameters
     ----------
     study : Study or str
@@ -708,6 +723,9 @@ def _run(
             start = time.perf_counter()
             first = len(rows)
             writer = _RowWriter(csv_path, fresh=not resume)
+            designs = os.path.join(out, DESIGNS)
+            if not resume:
+                _clear_designs(designs)
 
             def on_row(row):
                 writer.write(row)
@@ -725,7 +743,8 @@ def _run(
                 if client is not None:
                     _on_dask(client, todo, on_row)
                 else:
-                    run_pool(run_one, todo, workers, on_row)
+                    # the workers share their designs through the campaign's directory
+                    run_pool(functools.partial(run_one, designs=designs), todo, workers, on_row)
             except KeyboardInterrupt:
                 line.done()
                 raise CampaignInterrupted(len(rows), total, out) from None
@@ -751,6 +770,16 @@ def _run(
     finally:
         if client is not None:
             client.close()
+
+
+def _clear_designs(path: str) -> None:
+    """Delete the designs kept in ``path`` by an earlier campaign (its ``*.pickle`` files only)."""
+    if not os.path.isdir(path):
+        return
+    for name in os.listdir(path):
+        if name.endswith(".pickle") and name.startswith(("run-", "output-")):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(os.path.join(path, name))
 
 
 def _write_figures(res: CampaignResult) -> None:

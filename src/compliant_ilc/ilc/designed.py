@@ -9,9 +9,14 @@ for each candidate, keeping the one whose swing-up came out best.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import copy
 import dataclasses
+import functools
+import hashlib
 import math
+import os
 import pickle
 import threading
 import time
@@ -19,6 +24,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .._files import atomic_write
+from .._jit import sources_digest
 from ..analysis.design.feedback import alpha_candidates, alpha_weights, design_feedback, qbmove_twin, scaled_feedback
 from ..analysis.linear import upright_zeros
 from ..simulate._parallel import in_threads
@@ -30,7 +37,14 @@ from .base import Problem, get_method
 from .guesses import initial_guess as make_initial_guess
 from .run import LearningRun
 
-__all__ = ["DESIGN_CACHE_SIZE", "DESIGN_MARGIN", "clear_design_cache", "designed_feedback", "learning_check"]
+__all__ = [
+    "DESIGN_CACHE_SIZE",
+    "DESIGN_MARGIN",
+    "clear_design_cache",
+    "design_store",
+    "designed_feedback",
+    "learning_check",
+]
 
 #: The share of beta that the designed feedback's mean stiffness change keeps on the design's models.
 #: On the emulated qbMove arms the plant's trial changed the stiffness by up to 3% more than the
@@ -39,16 +53,115 @@ __all__ = ["DESIGN_CACHE_SIZE", "DESIGN_MARGIN", "clear_design_cache", "designed
 DESIGN_MARGIN = 0.9
 
 
-#: Designs that :func:`designed_feedback` keeps in the process, the most recently used first out last.
+#: Designs that :func:`designed_feedback` keeps in the process, the most recently used first out
+#: last: this many of its results, and as many of the designs of one output that they are made of.
 DESIGN_CACHE_SIZE = 8
-_designs: OrderedDict[bytes, tuple] = OrderedDict()
 _designs_lock = threading.Lock()  # runs on several threads (a Dask worker's) share the kept designs
+#: The directory where designs are kept for other processes too (:func:`design_store`), or None.
+_store: contextvars.ContextVar[str | None] = contextvars.ContextVar("compliant_ilc_design_store", default=None)
+
+
+class _Kept:
+    """Results by key (pickled bytes): the last few in this process, and in the :func:`design_store`
+    directory when one is set; a copy goes in and a copy comes out."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+        self.items: OrderedDict[bytes, object] = OrderedDict()
+
+    def get(self, key: bytes | None):
+        if key is None:
+            return None
+        with _designs_lock:
+            found = self.items.get(key)
+            if found is not None:
+                self.items.move_to_end(key)
+        if found is None:
+            found = self._load(key)
+            if found is None:
+                return None
+            self._remember(key, found)
+        return copy.deepcopy(found)
+
+    def put(self, key: bytes | None, value) -> None:
+        if key is None:
+            return
+        value = copy.deepcopy(value)
+        self._remember(key, value)
+        path = self._path(key)
+        if path is not None:
+            # a cache: a store that cannot be written leaves the run as it is
+            with contextlib.suppress(OSError, pickle.PicklingError, TypeError, AttributeError):
+                atomic_write(path, pickle.dumps((key, value), protocol=pickle.HIGHEST_PROTOCOL))
+
+    def clear(self) -> None:
+        with _designs_lock:
+            self.items.clear()
+
+    def _remember(self, key: bytes, value) -> None:
+        with _designs_lock:
+            self.items[key] = value
+            while len(self.items) > DESIGN_CACHE_SIZE:
+                self.items.popitem(last=False)
+
+    def _path(self, key: bytes) -> str | None:
+        store = _store.get()
+        if store is None:
+            return None
+        return os.path.join(store, f"{self.kind}-{hashlib.sha256(key).hexdigest()[:40]}.pickle")
+
+    def _load(self, key: bytes):
+        path = self._path(key)
+        if path is None or not os.path.exists(path):
+            return None
+        try:
+            with open(path, "rb") as f:
+                stored_key, value = pickle.load(f)
+        except (OSError, EOFError, ValueError, TypeError, AttributeError, ImportError, pickle.UnpicklingError):
+            return None  # unreadable: designed again (and written anew)
+        return value if stored_key == key else None
+
+
+_designs = _Kept("run")  # designed_feedback's results
+_output_designs = _Kept("output")  # design_feedback's, one output each
 
 
 def clear_design_cache() -> None:
-    """Forget the designs :func:`designed_feedback` keeps (the next run with ``fb_gains="design"`` designs anew)."""
-    with _designs_lock:
-        _designs.clear()
+    """Forget the designs :func:`designed_feedback` keeps in the process (the next run with
+    ``fb_gains="design"`` designs anew, unless a :func:`design_store` holds its design)."""
+    _designs.clear()
+    _output_designs.clear()
+
+
+@contextlib.contextmanager
+def design_store(path: str | os.PathLike | None):
+    """Keep the designs of the runs in this context in the directory ``path`` as well, and take them from there.
+
+    Processes that share the directory share their designs: a campaign's workers design a case's
+    feedback once for every law that designs it with the same arguments (the paper's law, the P-
+    and PD-type laws on the designed output), and once for all the parameter cases of a law. A
+    design is a deterministic function of its arguments, so a run gets the same numbers from a
+    kept design as from its own. The files (``run-*.pickle``, ``output-*.pickle``, written
+    atomically) are named by the sha256 of the arguments and of the package's sources, so a
+    design of other code is not taken; a file that cannot be read is designed again. ``path``
+    None: the process's own designs only. The directory is made when missing.
+    """
+    if path is None:
+        yield
+        return
+    path = os.fspath(path)
+    os.makedirs(path, exist_ok=True)
+    token = _store.set(path)
+    try:
+        yield
+    finally:
+        _store.reset(token)
+
+
+@functools.lru_cache(maxsize=1)
+def _code() -> str:
+    """The package's sources, as a design depends on them (:func:`compliant_ilc._jit.sources_digest`)."""
+    return sources_digest(compiled_only=False)
 
 
 def designed_feedback(
@@ -88,6 +201,10 @@ def designed_feedback(
     designs the same feedback. The process keeps the last :data:`DESIGN_CACHE_SIZE` designs,
     keyed by all of the arguments above but ``phase`` (compared as their pickled bytes), and
     returns a copy of a kept one with ``reused=True`` (:func:`clear_design_cache` forgets them).
+    It keeps as many designs of one output, keyed by the arguments of
+    :func:`~compliant_ilc.analysis.design.feedback.design_feedback`, which do not name the law:
+    laws that design an output with the same arguments share its design, and run only their own
+    learning check. :func:`design_store` keeps both kinds for other processes too.
     """
     key = _design_key(
         nom,
@@ -98,9 +215,12 @@ def designed_feedback(
         method,
         options,
     )
-    kept = _kept_design(key, phase)
+    kept = _designs.get(key)
     if kept is not None:
-        return kept
+        if phase is not None:
+            phase("reusing the design of an earlier run (same nominal model and settings)")
+        d, *rest = kept
+        return (dataclasses.replace(d, reused=True), *rest)
     if isinstance(output, str) and output == "auto":
         outputs = []
         for a in alpha_candidates(nom):  # distinct weights only (one link has a single output)
@@ -123,8 +243,7 @@ def designed_feedback(
         sign = -1.0 if zeros.size and float(np.max(zeros.real)) > 1e-9 else 1.0
         yd = MinimumJerk(y_i=tuple(C @ np.zeros(arm.n)), y_f=tuple(C @ arm.upright()), tf=tf, hold=hold)(t, 2)
         u0 = make_initial_guess(initial_guess, nom, C, yd)
-        d = design_feedback(
-            nom,
+        arguments = dict(
             strategy="swing",
             yd=yd,
             u0=u0,
@@ -139,6 +258,17 @@ def designed_feedback(
             lab=lab,
             beta=beta * DESIGN_MARGIN,
         )
+        # the design of one output does not depend on the law but through these arguments: laws
+        # that design with the same ones share it
+        okey = _pickled((nom, sorted(arguments.items())))
+        d = _output_designs.get(okey)
+        if d is None:
+            d = design_feedback(nom, **arguments)
+            _output_designs.put(okey, d)
+        else:
+            d = dataclasses.replace(d, reused=True)
+            if phase is not None:
+                phase(f"reusing an earlier run's design for output {describe_output(C)} (same model and arguments)")
         found.append((d, C, yd, u0))
     ffs = (None,) if ff_choices is None else tuple(tuple(float(x) for x in g) for g in ff_choices)
     pairs = [(i, ff) for i in range(len(found)) for ff in ffs]
@@ -188,45 +318,33 @@ def designed_feedback(
             ff_gains=ff,
             evaluated=sum(f[0].evaluated for f in found),
             elapsed=time.perf_counter() - t_start,
+            reused=all(f[0].reused for f in found),
         )
     else:
         d = found[0][0]
     fb = d.feedback
     out = [float(x) for x in d.weights] if isinstance(output, str) and output == "auto" else output
     result = (d, fb.gains, fb_scale * fb.scale, out, _with_feedback(options, method, fb, fb_scale))
-    if key is not None:
-        kept = copy.deepcopy(result)
-        with _designs_lock:
-            _designs[key] = kept
-            while len(_designs) > DESIGN_CACHE_SIZE:
-                _designs.popitem(last=False)
+    _designs.put(key, result)
     return result
 
 
 def _design_key(nom, sizes, upright, output, settings, method, options) -> bytes | None:
     """The pickled bytes of what a design depends on; None when one of them cannot be pickled
     (that run is designed, not kept). The law enters by its registered object, so a law
-    registered anew under the same name is another key."""
+    registered anew under the same name is another key; in a :func:`design_store` by its name."""
+    law = get_method(method)
+    build = law.build
+    who = (method, getattr(build, "__module__", ""), getattr(build, "__qualname__", "")) if _store.get() else id(law)
+    return _pickled((nom, sizes, np.asarray(upright, dtype=float), output, settings, who, options))
+
+
+def _pickled(parts) -> bytes | None:
+    """``parts`` and the package's sources as pickled bytes (None when ``parts`` cannot be pickled)."""
     try:
-        parts = (nom, sizes, np.asarray(upright, dtype=float), output, settings, id(get_method(method)), options)
-        return pickle.dumps(parts, protocol=pickle.HIGHEST_PROTOCOL)
+        return pickle.dumps((_code(), parts), protocol=pickle.HIGHEST_PROTOCOL)
     except (pickle.PicklingError, TypeError, AttributeError):
         return None
-
-
-def _kept_design(key: bytes | None, phase) -> tuple | None:
-    """A copy of the kept design of ``key`` (its design marked ``reused``), or None."""
-    if key is None:
-        return None
-    with _designs_lock:
-        found = _designs.get(key)
-        if found is None:
-            return None
-        _designs.move_to_end(key)
-    if phase is not None:
-        phase("reusing the design of an earlier run in this process (same nominal model and settings)")
-    d, *rest = copy.deepcopy(found)
-    return (dataclasses.replace(d, reused=True), *rest)
 
 
 def _alpha(w) -> float:

@@ -139,10 +139,12 @@ class FeedbackDesign(Summarized):
     ff_gains : tuple of 3 floats or None
         The paper's feedforward gains the check chose (None when they were not among its candidates).
     reused : bool
-        "swing", through ``swing_up(..., fb_gains="design")``: the design is an earlier run's in
-        the same process, made for the same nominal model, output, reference, laboratory, noise,
-        seed and law (``compliant_ilc.ilc.designed`` keeps the last few);
-        ``elapsed`` is then that run's design time, not this one's.
+        "swing", through ``swing_up(..., fb_gains="design")``: the design is an earlier run's, made
+        for the same nominal model, output, reference, laboratory, noise, seed and law, or for
+        another law that designs the output with the same arguments (``compliant_ilc.ilc.designed``
+        keeps the last few in the process, and in a ``design_store`` directory for other
+        processes); ``elapsed`` is then that run's design time, not this one's, or with a
+        learning check among outputs whose designs were all reused, the time of this run's check.
     static_ok, theorem2_ok : bool or None
         Properties: the static gain is within its bound ("swing"); Theorem 2's choice stabilizes
         the upright within beta ("upright"); None where the strategy does not judge it.
