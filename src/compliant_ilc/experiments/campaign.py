@@ -588,7 +588,7 @@ def run_campaign(
 ) -> CampaignResult:
     """Run a campaign and write ``runs.csv``, ``scores.json``, ``campaign.json`` and figures in ``out``.
 
-    The local workers keep their feedback designs in ``out/designs`` (:data:`DESIGNS`), where the
+    The local workers keep their feedback designs in ``out/designs`` (``DESIGNS``), where the
     other workers find them: a design is made once for every run that needs it with the same
     arguments, with the numbers it would have anew. A campaign that is not resumed starts that
     folder empty.
