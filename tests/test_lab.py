@@ -294,6 +294,24 @@ def test_the_shifted_states_of_a_long_delay_line():
     for j in range(s0, s1):
         assert np.flatnonzero(ever[:, j]).tolist() == [j + 2]  # only the next slot's row
         assert np.flatnonzero(ever[j + 2]).tolist() == [j]  # and that row only this entry
+    # without the shift: the other rows and columns, and the shift's entries, bit for bit
+    Fc, V = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, shift=False)
+    nx, n = loop.nx, 2
+    rows = np.r_[0 : s0 + n, s1 + n : nx]
+    cols = np.r_[0:s0, s1:nx]
+    assert Fc.shape == (F.shape[0], nx - (s1 - s0), nx - (s1 - s0)) and V.shape == (F.shape[0], s1 - s0)
+    assert Fc.tobytes() == np.ascontiguousarray(F[:, rows][:, :, cols]).tobytes()
+    assert V.tobytes() == np.ascontiguousarray(F[:, np.arange(s0, s1) + n, np.arange(s0, s1)]).tobytes()
+    # into given arrays; the pair is checked
+    out = (np.full_like(Fc, np.nan), np.full_like(V, np.nan))
+    got = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, shift=False, out=out)
+    assert got[0] is out[0] and got[0].tobytes() == Fc.tobytes() and got[1].tobytes() == V.tobytes()
+    with pytest.raises(ValueError, match="out: V must be"):
+        loop.linearize(
+            tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, inputs=False, shift=False, out=(Fc, Fc)
+        )
+    with pytest.raises(ValueError, match="give inputs=False"):
+        loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state, shift=False)
 
 
 @pytest.mark.parametrize(
@@ -317,7 +335,8 @@ def test_columns_written_without_the_sample_are_the_samples_own(lab):
     F, G = loop.linearize(tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf, W=tr.lab_state)
     path = loop._path(tr.q, tr.qd, tr.y_measured, tr.lab_state, tr.u_ff, ydf)
     F1, G1 = np.full_like(F, np.nan), np.full_like(G, np.nan)
-    assert kernels.linearize_samples(loop.loop, path, 1e-6, _groups.Jacobians(F1, G1), 0, F.shape[0], True) == -1
+    jac = _groups.Jacobians(F1, G1, np.empty((0, 0)))
+    assert kernels.linearize_samples(loop.loop, path, 1e-6, jac, 0, F.shape[0], True) == -1
     assert F.tobytes() == F1.tobytes() and G.tobytes() == G1.tobytes()
     # and those columns are there: the filter held between ticks, its own entry 1
     z = slice(2 * loop.plant.n, 2 * loop.plant.n + 3)

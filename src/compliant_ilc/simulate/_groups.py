@@ -207,12 +207,20 @@ class Trajectory(NamedTuple):
 
 
 class Jacobians(NamedTuple):
-    """The linearization of the sampled loop (filled by the linearization driver)."""
+    """The linearization of the sampled loop (filled by the linearization driver).
+
+    Without the delay line's shift (``V`` with rows): ``F`` holds the rows and columns of the
+    states that are not shifted (:func:`shift_states`: rows ``[0, s0 + n)`` and ``[s1 + n, nx)``,
+    columns ``[0, s0)`` and ``[s1, nx)``, in order) and ``V`` the shifted states' single entries,
+    row ``j + n`` of column ``j``; the rest of the full ``F`` is zero.
+    """
 
     F: np.ndarray
-    """(K - 1, nx, nx): d x_{k+1} / d x_k."""
+    """(K - 1, nx, nx): d x_{k+1} / d x_k; without the shift (K - 1, nx - ns, nx - ns)."""
     G: np.ndarray
-    """(K - 1, nx, m): d x_{k+1} / d uff_k."""
+    """(K - 1, nx, m): d x_{k+1} / d uff_k; without the shift (K - 1, nx, 0)."""
+    V: np.ndarray
+    """(K - 1, ns): the shifted states' entries ``d x_{j+n} / d x_j``; (0, 0) with the full F."""
 
 
 class LawRecords(NamedTuple):

@@ -647,7 +647,7 @@ def feedback_samples(loop: LoopParams, path: Trajectory, h: float, law_out: LawR
 
     Called by :meth:`.sensitivity.SampledLoop.feedback_along`.
     """
-    none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)))
+    none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)), np.empty((0, 0)))
     _along(loop, path, h, none, law_out, 0, path.q.shape[0], False, False)
 
 
@@ -673,7 +673,7 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     npin = len(pins[0])
     mpin = len(pins[1])
     Q, QD, Z, W, UFF, YD = path.q, path.qd, path.z, path.w, path.uff, path.yd
-    F, G = jac.F, jac.G
+    F, G, VS = jac.F, jac.G, jac.V
     U, UFB, DUDQ, status = law_out.u, law_out.u_fb, law_out.du_fb_dq, law_out.status
     V, ZZ, SM, ym, WW = own
     C = loop.law.C
@@ -687,7 +687,10 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     uff, u, ufb, up, vk = SM[0], SM[1], SM[2], SM[3], SM[4]
     for r in range(m):
         vk[r] = 0.0
-    nx = F.shape[1]
+    # without the shift (VS with rows), F holds the states that are not shifted (Jacobians)
+    compact = lin and VS.shape[0] > 0
+    ns = VS.shape[1] if compact else 0
+    nx = F.shape[1] + ns
     nz = nx - 2 * n - (w.shape[0] - (1 if loop.lab.period > 1 else 0))
     # the input columns only when G has them (a Jacobian of the state alone skips them)
     evaluations = 2 * (nx + G.shape[2]) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
@@ -696,6 +699,11 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     # the sample's arithmetic, so the numbers are the same
     shift0, line1 = shift_states_leaf(loop.lab, n, m, nz)
     shift1 = shift0 if every else line1
+    if compact and (every or line1 - shift0 != ns):
+        return k0  # (the driver gives the shift's size; the check tells the compiler)
+    # F's row of state i and column of state j (-1: a shifted state, not in a compact F)
+    row_lo, row_hi = shift0 + n, line1 + n
+    nxr = F.shape[1]
     # between the controller's ticks the sample reads neither the filter nor the angles leaving
     # the delay line (the filter is held, the command too), and at a tick not the held command:
     # those columns are the sample's difference of equal numbers (zeros; the held filter's own
@@ -710,8 +718,8 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
         elif shift1 > shift0:
             # the shift columns' zeros in one pass over the sample's rows (the other columns are
             # written whole below)
-            for i in range(nx):
-                for j in range(nx):
+            for i in range(nxr):
+                for j in range(nxr):
                     F[k, i, j] = 0.0
         tick = period <= 1 or W[k, counter] < 0.5
         for jj in range(evaluations):
@@ -721,18 +729,26 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
                 d = h if sgn == 0 else -h
                 if shift0 <= j < shift1:
                     v = (W[k, j - 2 * n - nz] + d) * (0.5 / d)
-                    if sgn == 0:
+                    if compact:
+                        if sgn == 0:
+                            VS[k, j - shift0] = v
+                        else:
+                            VS[k, j - shift0] += v
+                    elif sgn == 0:
                         F[k, j + n, j] = v
                     else:
                         F[k, j + n, j] += v
                     continue
+                # column of state j in F (not a shifted one: those were written above)
+                cj = j - ns if j >= line1 else j
                 held_z = not tick and 2 * n <= j < 2 * n + nz
                 unread = (not tick and old0 <= j < held0) or (tick and period > 1 and held0 <= j < held0 + m)
                 if not every and (held_z or unread):
                     if sgn == 0:
-                        for i in range(nx):
-                            F[k, i, j] = 0.0
+                        for i in range(nxr):
+                            F[k, i, cj] = 0.0
                     if held_z:
+                        # a filter state: a row and a column before the delay line
                         jz = j - 2 * n
                         v = (Z[k, jz // m, jz % m] + d) * (0.5 / d)
                         if sgn == 0:
@@ -777,12 +793,16 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
             if lin:
                 hw = 0.5 / d
                 for i in range(nx):
+                    if compact and row_lo <= i < row_hi:
+                        continue  # a shifted state's row: its column's single entry, in VS
                     v = state_component(qn, qdn, zn, wn, nz, i) * hw
+                    ri = i - ns if i >= row_hi else i
                     if j < nx:
+                        cj = j - ns if j >= line1 else j
                         if sgn == 0:
-                            F[k, i, j] = v
+                            F[k, ri, cj] = v
                         else:
-                            F[k, i, j] += v
+                            F[k, ri, cj] += v
                     else:
                         if sgn == 0:
                             G[k, i, j - nx] = v

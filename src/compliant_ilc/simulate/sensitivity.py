@@ -121,7 +121,7 @@ class SampledLoop:
         W = self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W)
         return _g.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
 
-    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True, out=None):
+    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True, shift: bool = True, out=None):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
 
         Parameters
@@ -143,11 +143,19 @@ class SampledLoop:
             Also differentiate with respect to the feedforward (``G``); False skips those 2 m of
             the 2 (nx + m) evaluations per sample and returns ``G`` with no columns (``F`` is the
             same bit for bit).
+        shift : bool
+            Keep the rows and columns of the delay line's shifted states (:attr:`shift_block`)
+            in ``F``. False (with ``inputs=False``): ``F`` holds only the other states' rows and
+            columns, ``(K - 1, nx - ns, nx - ns)`` with ``ns`` the shifted states, and the second
+            array returned is ``V`` (K - 1, ns), the shifted states' single entries (column
+            ``j``'s at row ``j + n``); the same numbers as the full ``F``, whose other entries in
+            those rows and columns are zeros, without its size (a 40 ms delay line at 1 kHz has
+            87 states, of which 78 shifted: 79 MB instead of 303 MB for a 5 s trial).
         out : (ndarray, ndarray), optional
-            Arrays of the shapes of ``F`` and ``G`` (float, C-contiguous) to write them into, as a
-            caller that linearizes many trials of one length reuses them (a fresh array of a
-            long trial with a delay line is hundreds of MB, whose pages the system hands out
-            anew on every call).
+            Arrays of the shapes of ``F`` and ``G`` (``F`` and ``V`` with ``shift=False``;
+            float, C-contiguous) to write them into, as a caller that linearizes many trials of
+            one length reuses them (a fresh array of a long trial with a delay line is hundreds
+            of MB, whose pages the system hands out anew on every call).
 
         Returns
         -------
@@ -155,7 +163,7 @@ class SampledLoop:
             ``d x_{k+1} / d x_k`` with ``x = (q, qd)``, plus the filter state row by row in
             measured mode (``nx = 2 n + 3 m``), plus the laboratory's memory but its tick counter.
         G : ndarray, shape (K - 1, nx, m), or (K - 1, nx, 0) with ``inputs=False``
-            ``d x_{k+1} / d uff_k``.
+            ``d x_{k+1} / d uff_k``; ``V`` with ``shift=False``.
 
         Raises
         ------
@@ -171,14 +179,22 @@ class SampledLoop:
         Q = _array(Q)
         K = Q.shape[0]
         m = self.plant.m
-        shapes = ((K - 1, self.nx, self.nx), (K - 1, self.nx, m if inputs else 0))
+        if not shift and inputs:
+            raise ValueError("shift=False linearizes the state alone: give inputs=False with it")
+        ns = 0 if shift else self.shift_block[1] - self.shift_block[0]
+        names = ("F", "G") if shift else ("F", "V")
+        shapes = (
+            ((K - 1, self.nx, self.nx), (K - 1, self.nx, m if inputs else 0))
+            if shift
+            else ((K - 1, self.nx - ns, self.nx - ns), (K - 1, ns))
+        )
         if out is None:
             F, G = np.empty(shapes[0]), np.empty(shapes[1])
         else:
             if not (isinstance(out, tuple) and len(out) == 2):
-                raise ValueError(f"out must be a pair of arrays (F, G), got {type(out).__name__}")
+                raise ValueError(f"out must be a pair of arrays ({', '.join(names)}), got {type(out).__name__}")
             F, G = out
-            for name, a, shape in (("F", F, shapes[0]), ("G", G, shapes[1])):
+            for name, a, shape in zip(names, (F, G), shapes, strict=True):
                 if not (
                     isinstance(a, np.ndarray)
                     and a.shape == shape
@@ -190,7 +206,8 @@ class SampledLoop:
         # chunks of samples on the threads; a few per thread even out a thread that is slowed down
         steps = K - 1
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))
-        args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), _g.Jacobians(F, G))
+        jac = _g.Jacobians(F, G, np.empty((0, 0))) if shift else _g.Jacobians(F, np.empty((K - 1, self.nx, 0)), G)
+        args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), jac)
         chunks = [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk) for c in range(nchunk)]
         fail = np.array(in_parallel(_sk.linearize_samples, chunks))
         bad = fail[fail >= 0]

@@ -286,11 +286,19 @@ class _Evaluator:
     def _growth(self, lp, tr) -> np.ndarray:
         """ln rho(product of the sample Jacobians over each window) / window length, per window."""
         Z, YD = self._law_inputs(lp, tr)
-        shape = (tr.q.shape[0] - 1, lp.nx, lp.nx)
-        if self._jacobians is None or self._jacobians[0].shape != shape:
-            self._jacobians = (np.empty(shape), np.empty(shape[:2] + (0,)))
+        s0, s1 = lp.shift_block
+        # a long delay line: its shift is not written into F (its zeros are most of F)
+        compact = s1 - s0 >= _SHIFTED_MIN
+        K, ns = tr.q.shape[0], s1 - s0
+        shapes = (
+            ((K - 1, lp.nx - ns, lp.nx - ns), (K - 1, ns)) if compact else ((K - 1, lp.nx, lp.nx), (K - 1, lp.nx, 0))
+        )
+        if self._jacobians is None or tuple(a.shape for a in self._jacobians) != shapes:
+            self._jacobians = (np.empty(shapes[0]), np.empty(shapes[1]))
         try:
-            F, _ = lp.linearize(tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state, inputs=False, out=self._jacobians)
+            F, V = lp.linearize(
+                tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state, inputs=False, shift=not compact, out=self._jacobians
+            )
         except ValueError:
             return np.full(1, math.inf)
         nw = self.nw
@@ -298,12 +306,13 @@ class _Evaluator:
         if nwin == 0:
             return np.full(1, math.inf)
         Fw = F[: nwin * nw].reshape(nwin, nw, *F.shape[1:])
+        Vw = V[: nwin * nw].reshape(nwin, nw, ns) if compact else None
         # each window's product and spectrum on its own: large ones in two halves on two threads
         # (numpy leaves the GIL in them; the same numbers for any split)
         cut = [0, nwin // 2, nwin] if lp.nx >= _THREADED_NX and nwin >= 2 else [0, nwin]
-        halves = [(Fw[a:b],) for a, b in zip(cut[:-1], cut[1:], strict=True)]
+        halves = [(Fw[a:b], None if Vw is None else Vw[a:b]) for a, b in zip(cut[:-1], cut[1:], strict=True)]
         with one_blas_thread():  # in a pool worker (the same products on any number of threads)
-            parts = in_threads(lambda Fh: window_products(Fh, lp.shift_block, lp.plant.n), halves)
+            parts = in_threads(lambda Fh, Vh: window_products(Fh, (s0, s1), lp.plant.n, Vh), halves)
         P = [(Ph,) for Ph, _ in parts]
         logscale = np.concatenate([ls for _, ls in parts])
         rho = np.concatenate(in_threads(lambda Ph: np.max(np.abs(np.linalg.eigvals(Ph)), axis=1), P))
@@ -312,13 +321,19 @@ class _Evaluator:
         return np.where(np.isfinite(g), g, np.where(rho > 1, math.inf, -1e3))
 
 
-def window_products(Fw: np.ndarray, shift: tuple[int, int], n: int) -> tuple[np.ndarray, np.ndarray]:
+def window_products(
+    Fw: np.ndarray, shift: tuple[int, int], n: int, V: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The products ``F_{W-1} ... F_0`` of each window of sample Jacobians, rescaled.
 
     ``Fw`` (windows, W, nx, nx); ``shift = (s0, s1)``: the states of
     :attr:`~compliant_ilc.simulate.sensitivity.SampledLoop.shift_block`, whose columns hold a
-    single entry, at row ``j + n``. Returns the products scaled every 50 samples so that long
-    windows neither overflow nor underflow, and the log of the scale of each (windows,).
+    single entry, at row ``j + n``. With ``V`` (windows, W, s1 - s0), the shifted states'
+    entries, ``Fw`` holds only the other states' rows and columns (what
+    :meth:`~compliant_ilc.simulate.sensitivity.SampledLoop.linearize` gives with
+    ``shift=False``), the same numbers as the full matrices' without their zeros. Returns the
+    products scaled every 50 samples so that long windows neither overflow nor underflow, and
+    the log of the scale of each (windows,).
 
     The rows of the shifted states are their entry times a row of the product before; the other
     rows are the other rows' product with the other columns (the zeros left out). A product of
@@ -327,24 +342,29 @@ def window_products(Fw: np.ndarray, shift: tuple[int, int], n: int) -> tuple[np.
     machine the two gave the same products, bit for bit, on the Jacobians of delays of 5, 10 and
     40 ms and of the testbed; on some other laboratory layouts (controller periods, servo or not)
     they differed in the last bits, by at most 2e-15 relative (the BLAS library sums a smaller
-    product in another order). With fewer than :data:`_SHIFTED_MIN` shifted states the product
-    with every column is the faster one and is taken.
+    product in another order). With fewer than :data:`_SHIFTED_MIN` shifted states (and the
+    full matrices) the product with every column is the faster one and is taken.
     """
-    nwin, nw, nx, _ = Fw.shape
+    nwin, nw = Fw.shape[:2]
     s0, s1 = shift
+    nx = Fw.shape[2] + (0 if V is None else s1 - s0)
     P = np.broadcast_to(np.eye(nx), (nwin, nx, nx)).copy()
     logscale = np.zeros(nwin)
-    shifted = s1 - s0 >= _SHIFTED_MIN
+    shifted = V is not None or s1 - s0 >= _SHIFTED_MIN
     if shifted:
         cols = np.r_[0:s0, s1:nx]
         rows: slice | np.ndarray = slice(0, s0 + n) if s1 + n == nx else np.r_[0 : s0 + n, s1 + n : nx]
-        Fd = Fw[:, :, rows][:, :, :, cols]
-        V = Fw[:, :, np.arange(s0, s1) + n, np.arange(s0, s1)][..., None]  # the shifted states' entries
+        if V is None:
+            Fd = Fw[:, :, rows][:, :, :, cols]
+            V = Fw[:, :, np.arange(s0, s1) + n, np.arange(s0, s1)]
+        else:
+            Fd = Fw
+        Vs = V[..., None]  # the shifted states' entries
         Pn = np.empty_like(P)
     for i in range(nw):
         if shifted:
             Pn[:, rows] = Fd[:, i] @ P[:, cols]
-            np.multiply(V[:, i], P[:, s0:s1], out=Pn[:, s0 + n : s1 + n])
+            np.multiply(Vs[:, i], P[:, s0:s1], out=Pn[:, s0 + n : s1 + n])
             P, Pn = Pn, P
         else:
             P = Fw[:, i] @ P
