@@ -665,7 +665,8 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     or of the feedback law along recorded states: one loop, so the sample is compiled once per size.
 
     ``path``: the recorded states (:class:`Trajectory`); ``h``: the difference step; ``jac``
-    (:class:`Jacobians`) receives the linearization, ``law_out`` (:class:`LawRecords`) the law.
+    (:class:`Jacobians`) receives the linearization (without the delay line's shift when
+    ``jac.V`` has rows), ``law_out`` (:class:`LawRecords`) the law.
     Linearization: the state vector is ``(q, qd, z (measured mode), w without the tick counter)``;
     the measured positions are the state's, the noises zero; ``every``: no column written
     without running the sample. ``pins``: the sizes of
@@ -701,7 +702,7 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     shift1 = shift0 if every else line1
     if compact and (every or line1 - shift0 != ns):
         return k0  # (the driver gives the shift's size; the check tells the compiler)
-    # F's row of state i and column of state j (-1: a shifted state, not in a compact F)
+    # a compact F leaves out the shifted states' rows [row_lo, row_hi) and columns [shift0, line1)
     row_lo, row_hi = shift0 + n, line1 + n
     nxr = F.shape[1]
     # between the controller's ticks the sample reads neither the filter nor the angles leaving
