@@ -409,8 +409,8 @@ def test_laws_that_design_an_output_with_the_same_arguments_share_its_design():
 
 def test_a_design_store_serves_other_processes_and_only_designs_of_the_same_code(tmp_path, monkeypatch):
     """Designs kept in a directory serve a process that has none of its own (the memory is
-    cleared here), with the same numbers; a file that cannot be read, or one of other sources,
-    is not taken."""
+    cleared here), with the same numbers; a file that cannot be read, holds another key's design,
+    or one of other sources, is not taken."""
     import compliant_ilc as ci
     from compliant_ilc.ilc import designed
     from compliant_ilc.ilc.designed import clear_design_cache, design_store
@@ -428,6 +428,16 @@ def test_a_design_store_serves_other_processes_and_only_designs_of_the_same_code
     assert first.design["fb_design"]["reused"] is False and kept.design["fb_design"]["reused"] is True
     np.testing.assert_array_equal(first.rms, kept.rms)
     np.testing.assert_array_equal(first.trials[-1].u, kept.trials[-1].u)
+    # a file that holds another key's design (here: the two files' contents swapped) is not taken
+    a, b = sorted(store.iterdir())
+    ta, tb = a.read_bytes(), b.read_bytes()
+    a.write_bytes(tb)
+    b.write_bytes(ta)
+    clear_design_cache()
+    with design_store(store):
+        swapped = ci.swing_up(nom, **kw)
+    assert swapped.design["fb_design"]["reused"] is False
+    np.testing.assert_array_equal(first.rms, swapped.rms)
     # an unreadable file is designed again, and written anew
     for p in store.iterdir():
         p.write_bytes(b"not a pickle")

@@ -92,7 +92,7 @@ class _Kept:
         if path is not None:
             # a cache: a store that cannot be written leaves the run as it is
             with contextlib.suppress(OSError, pickle.PicklingError, TypeError, AttributeError):
-                atomic_write(path, pickle.dumps((key, value), protocol=pickle.HIGHEST_PROTOCOL))
+                atomic_write(path, pickle.dumps((_check(key), value), protocol=pickle.HIGHEST_PROTOCOL))
 
     def clear(self) -> None:
         with _designs_lock:
@@ -116,10 +116,16 @@ class _Kept:
             return None
         try:
             with open(path, "rb") as f:
-                stored_key, value = pickle.load(f)
+                check, value = pickle.load(f)
         except (OSError, EOFError, ValueError, TypeError, AttributeError, ImportError, pickle.UnpicklingError):
             return None  # unreadable: designed again (and written anew)
-        return value if stored_key == key else None
+        return value if check == _check(key) else None
+
+
+def _check(key: bytes) -> str:
+    """A second digest of a key, kept in its file (the name is the first): the file is that key's
+    (the key itself, with the reference and the first input, is most of a file's size)."""
+    return hashlib.sha512(key).hexdigest()
 
 
 _designs = _Kept("run")  # designed_feedback's results
@@ -143,7 +149,8 @@ def design_store(path: str | os.PathLike | None):
     design is a deterministic function of its arguments, so a run gets the same numbers from a
     kept design as from its own. The files (``run-*.pickle``, ``output-*.pickle``, written
     atomically) are named by the sha256 of the arguments and of the package's sources, so a
-    design of other code is not taken; a file that cannot be read is designed again. ``path``
+    design of other code is not taken, and hold their sha512, checked when read; a file that
+    cannot be read, or holds another key's design, is designed again. ``path``
     None: the process's own designs only. The directory is made when missing.
     """
     if path is None:
