@@ -150,7 +150,7 @@ class SampledLoop:
             array returned is ``V`` (K - 1, ns), the shifted states' single entries (column
             ``j``'s at row ``j + n``); the same numbers as the full ``F``, whose other entries in
             those rows and columns are zeros, without its size (a 40 ms delay line at 1 kHz has
-            87 states, of which 78 shifted: 79 MB instead of 303 MB for a 5 s trial).
+            87 states, of which 78 shifted: 6 MB instead of 303 MB for 5000 samples).
         out : (ndarray, ndarray), optional
             Arrays of the shapes of ``F`` and ``G`` (``F`` and ``V`` with ``shift=False``;
             float, C-contiguous) to write them into, as a caller that linearizes many trials of
