@@ -38,6 +38,8 @@ from typing import Any, NamedTuple
 
 from numba.core import event
 
+from ._files import atomic_write
+
 __all__ = ["cache_kernels", "compile_watch", "guard_compilation", "kernel_options"]
 
 # a file of each directory that holds compiled kernels (numba's in-tree cache is per directory)
@@ -145,10 +147,7 @@ def drop_stale_kernels(digest: str | None = None) -> int:
                         removed += 1
                     except FileNotFoundError:
                         pass
-            fd, tmp = tempfile.mkstemp(dir=path, prefix=".stamp-")
-            with os.fdopen(fd, "w") as f:
-                f.write(digest + "\n")
-            os.replace(tmp, stamp)
+            atomic_write(stamp, digest + "\n")
         except OSError:
             continue
     return removed

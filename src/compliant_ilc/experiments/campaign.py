@@ -34,7 +34,7 @@ import numpy as np
 from .._files import DirectoryLock, atomic_json, check_directory
 from .._progress import ProgressLine
 from ..ilc import AssumptionWarning, SwingUpSpec, get_method, swing_up
-from ..ilc.designed import design_store
+from ..ilc.designed import clear_design_store, design_store
 from ..model import ArmParams
 from ..simulate.disturbance import InputDisturbance
 from .pool import cap_jobs, run_pool
@@ -725,7 +725,7 @@ def _run(
             writer = _RowWriter(csv_path, fresh=not resume)
             designs = os.path.join(out, DESIGNS)
             if not resume:
-                _clear_designs(designs)
+                clear_design_store(designs)
 
             def on_row(row):
                 writer.write(row)
@@ -770,16 +770,6 @@ def _run(
     finally:
         if client is not None:
             client.close()
-
-
-def _clear_designs(path: str) -> None:
-    """Delete the designs kept in ``path`` by an earlier campaign (its ``*.pickle`` files only)."""
-    if not os.path.isdir(path):
-        return
-    for name in os.listdir(path):
-        if name.endswith(".pickle") and name.startswith(("run-", "output-")):
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(os.path.join(path, name))
 
 
 def _write_figures(res: CampaignResult) -> None:

@@ -41,6 +41,7 @@ __all__ = [
     "DESIGN_CACHE_SIZE",
     "DESIGN_MARGIN",
     "clear_design_cache",
+    "clear_design_store",
     "design_store",
     "designed_feedback",
     "learning_check",
@@ -163,6 +164,18 @@ def design_store(path: str | os.PathLike | None):
         yield
     finally:
         _store.reset(token)
+
+
+def clear_design_store(path: str | os.PathLike) -> None:
+    """Delete the designs a :func:`design_store` kept in ``path`` (its ``run-*.pickle`` and
+    ``output-*.pickle`` files; other files stay); nothing when ``path`` is not a directory."""
+    path = os.fspath(path)
+    if not os.path.isdir(path):
+        return
+    for name in os.listdir(path):
+        if name.endswith(".pickle") and name.startswith((f"{_designs.kind}-", f"{_output_designs.kind}-")):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(os.path.join(path, name))
 
 
 @functools.lru_cache(maxsize=1)

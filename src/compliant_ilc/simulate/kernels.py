@@ -799,7 +799,6 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
                     v = state_component(qn, qdn, zn, wn, nz, i) * hw
                     ri = i - ns if i >= row_hi else i
                     if j < nx:
-                        cj = j - ns if j >= line1 else j
                         if sgn == 0:
                             F[k, ri, cj] = v
                         else:

@@ -121,6 +121,16 @@ class SampledLoop:
         W = self.lab_history(Q, _array(UFF, (K, m))) if W is None else _array(W)
         return _g.Trajectory(Q, _array(QD), _array(Z, (K, 3, m)), W, _array(UFF, (K, m)), _array(YD, (K, 3, m)))
 
+    def linearization_shapes(self, K: int, *, inputs: bool = True, shift: bool = True) -> tuple[tuple, tuple]:
+        """The shapes of the two arrays :meth:`linearize` returns for K samples with these options
+        (``F`` and ``G``, or ``F`` and ``V`` with ``shift=False``), e.g. for its ``out``."""
+        if not shift and inputs:
+            raise ValueError("shift=False linearizes the state alone: give inputs=False with it")
+        if shift:
+            return (K - 1, self.nx, self.nx), (K - 1, self.nx, self.plant.m if inputs else 0)
+        ns = self.shift_block[1] - self.shift_block[0]
+        return (K - 1, self.nx - ns, self.nx - ns), (K - 1, ns)
+
     def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True, shift: bool = True, out=None):
         """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
 
@@ -178,16 +188,8 @@ class SampledLoop:
         """
         Q = _array(Q)
         K = Q.shape[0]
-        m = self.plant.m
-        if not shift and inputs:
-            raise ValueError("shift=False linearizes the state alone: give inputs=False with it")
-        ns = 0 if shift else self.shift_block[1] - self.shift_block[0]
         names = ("F", "G") if shift else ("F", "V")
-        shapes = (
-            ((K - 1, self.nx, self.nx), (K - 1, self.nx, m if inputs else 0))
-            if shift
-            else ((K - 1, self.nx - ns, self.nx - ns), (K - 1, ns))
-        )
+        shapes = self.linearization_shapes(K, inputs=inputs, shift=shift)
         if out is None:
             F, G = np.empty(shapes[0]), np.empty(shapes[1])
         else:

@@ -289,10 +289,8 @@ class _Evaluator:
         s0, s1 = lp.shift_block
         # a long delay line: its shift is not written into F (its zeros are most of F)
         compact = s1 - s0 >= _SHIFTED_MIN
-        K, ns = tr.q.shape[0], s1 - s0
-        shapes = (
-            ((K - 1, lp.nx - ns, lp.nx - ns), (K - 1, ns)) if compact else ((K - 1, lp.nx, lp.nx), (K - 1, lp.nx, 0))
-        )
+        ns = s1 - s0
+        shapes = lp.linearization_shapes(tr.q.shape[0], inputs=False, shift=not compact)
         if self._jacobians is None or tuple(a.shape for a in self._jacobians) != shapes:
             self._jacobians = (np.empty(shapes[0]), np.empty(shapes[1]))
         try:
