@@ -345,6 +345,60 @@ def test_columns_written_without_the_sample_are_the_samples_own(lab):
     np.testing.assert_allclose(F[held][:, z, z], np.broadcast_to(np.eye(3), (held.size, 3, 3)), rtol=0, atol=1e-8)
 
 
+@pytest.mark.parametrize(
+    "lab",
+    [None, Lab.testbed().scaled(delay=6), Lab(delay=3e-3, controller_period=3e-3)],
+    ids=["servo, delay 2, period 2", "testbed, delay 12", "delay 3, period 3"],
+)
+def test_forward_differences(lab):
+    """Forward differences: close to the central ones, the same columns written without the sample,
+    the same compact arrays, and they predict a perturbed trial as well."""
+    from compliant_ilc.simulate import _groups, kernels
+    from compliant_ilc.simulate.trial import filtered_reference
+
+    tr, loop, yd = _lab_trial(lab=lab)
+    ydf = filtered_reference(yd, loop.Ad, loop.Bd, tr.y_measured[0], 2)
+    args = (tr.q, tr.qd, tr.y_measured, tr.u_ff, ydf)
+    F, G = loop.linearize(*args, W=tr.lab_state)
+    Ff, Gf = loop.linearize(*args, 1e-7, W=tr.lab_state, differences="forward")
+    assert Ff.shape == F.shape and Gf.shape == G.shape
+    scale = np.abs(F).max(axis=(1, 2))[:, None, None]
+    err = np.abs(Ff - F) / scale
+    assert err.max() < 1e-5 and 0.0 < np.median(err.max(axis=(1, 2))) < 1e-7  # not the central numbers
+    np.testing.assert_allclose(Gf, G, rtol=0, atol=1e-5 * np.abs(G).max())
+    # running the sample for every column gives the same F, bit for bit
+    path = loop._path(tr.q, tr.qd, tr.y_measured, tr.lab_state, tr.u_ff, ydf)
+    F1, G1 = np.full_like(F, np.nan), np.full_like(G, np.nan)
+    jac = _groups.Jacobians(F1, G1, np.empty((0, 0)))
+    assert kernels.linearize_samples(loop.loop, path, 1e-7, jac, 0, F.shape[0], True, True) == -1
+    assert Ff.tobytes() == F1.tobytes() and Gf.tobytes() == G1.tobytes()
+    # the shifted states left out: the other rows and columns, and the shift's entries, bit for bit
+    s0, s1 = loop.shift_block
+    if s1 > s0:
+        Fc, V = loop.linearize(*args, 1e-7, W=tr.lab_state, inputs=False, shift=False, differences="forward")
+        nx, n = loop.nx, 2
+        rows = np.r_[0 : s0 + n, s1 + n : nx]
+        cols = np.r_[0:s0, s1:nx]
+        assert Fc.tobytes() == np.ascontiguousarray(Ff[:, rows][:, :, cols]).tobytes()
+        assert V.tobytes() == np.ascontiguousarray(Ff[:, np.arange(s0, s1) + n, np.arange(s0, s1)]).tobytes()
+    if lab is None:
+        # a feedforward change propagates through the forward Jacobians as through the trials
+        # (no encoder rounding in this laboratory)
+        du = 1e-4 * np.sin(20 * tr.t)[:, None]
+        tr2, _, _ = _lab_trial(du)
+        dx = np.zeros(loop.nx)
+        pred = [dx]
+        for k in range(tr.steps - 1):
+            dx = Ff[k] @ dx + Gf[k] @ du[k]
+            pred.append(dx)
+        pred = np.array(pred)[:, :4]
+        actual = np.concatenate([tr2.q - tr.q, tr2.qd - tr.qd], axis=1)
+        assert np.abs(actual).max() > 1e-6
+        assert np.abs(pred - actual).max() < 2e-3 * np.abs(actual).max()
+    with pytest.raises(ValueError, match="differences"):
+        loop.linearize(*args, W=tr.lab_state, differences="backward")
+
+
 def test_a_batch_on_the_testbed_is_a_loop_of_trials():
     """simulate_batch with a laboratory (noises included) equals simulate with the spawned generators."""
     arm = ArmParams.paper(2, elastic="qbmove")

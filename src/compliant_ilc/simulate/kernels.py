@@ -628,18 +628,27 @@ def _batch_loop(plants, nominals, law, lab, dt, inputs, outs, status, last, b0, 
 
 
 def linearize_samples(
-    loop: LoopParams, path: Trajectory, h: float, jac: Jacobians, k0: int, k1: int, every: bool = False
+    loop: LoopParams,
+    path: Trajectory,
+    h: float,
+    jac: Jacobians,
+    k0: int,
+    k1: int,
+    every: bool = False,
+    forward: bool = False,
 ) -> int:
     """Samples ``k0 <= k < k1`` of the linearization into ``jac``; the first that failed, or -1.
 
     Called by :meth:`.sensitivity.SampledLoop.linearize`, on threads (the loop releases the GIL).
     ``every``: run the sample for every column, also those written without it (the delay line's
     shift, the columns the sample does not read): the same numbers, bit for bit, at more cost.
+    ``forward``: forward differences ``(x_{k+1}(x_k + h e_j) - x_{k+1}(x_k)) / h``, one sample
+    per column and one unperturbed, instead of central differences (two per column).
     """
     m = path.uff.shape[1]
     n = path.q.shape[1]
     none = LawRecords(np.empty((0, m)), np.empty((0, m)), np.empty((0, m, n)), np.empty(0, dtype=np.int64))
-    return int(_along(loop, path, h, jac, none, k0, k1, True, bool(every)))
+    return int(_along(loop, path, h, jac, none, k0, k1, True, bool(every), bool(forward)))
 
 
 def feedback_samples(loop: LoopParams, path: Trajectory, h: float, law_out: LawRecords) -> None:
@@ -648,13 +657,15 @@ def feedback_samples(loop: LoopParams, path: Trajectory, h: float, law_out: LawR
     Called by :meth:`.sensitivity.SampledLoop.feedback_along`.
     """
     none = Jacobians(np.empty((0, 0, 0)), np.empty((0, 0, 0)), np.empty((0, 0)))
-    _along(loop, path, h, none, law_out, 0, path.q.shape[0], False, False)
+    _along(loop, path, h, none, law_out, 0, path.q.shape[0], False, False, False)
 
 
-def _along(loop, path, h, jac, law_out, k0, k1, lin, every):
+def _along(loop, path, h, jac, law_out, k0, k1, lin, every, forward):
     """:func:`_along_loop` with its workspace: one compiled loop (per pinned size) for both uses."""
-    n, m = path.q.shape[1], path.uff.shape[1]
-    own = (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)), np.empty((3, m)), np.empty((2, path.w.shape[1])))
+    n, m, nw = path.q.shape[1], path.uff.shape[1], path.w.shape[1]
+    # the unperturbed next state of a forward difference: (q, qd, z, w) at most
+    base = np.empty(2 * n + 3 * m + nw if lin and forward else 0)
+    own = (np.empty((7, n)), np.empty((2, 3, m)), np.empty((5, m)), np.empty((3, m)), np.empty((2, nw)), base)
     work, pins = sample_work(n, m), size_pins(n, m)
     return _along_loop(loop, path, h, jac, law_out, int(k0), int(k1), bool(lin), bool(every), own, work, pins)
 
@@ -669,14 +680,15 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     ``jac.V`` has rows), ``law_out`` (:class:`LawRecords`) the law.
     Linearization: the state vector is ``(q, qd, z (measured mode), w without the tick counter)``;
     the measured positions are the state's, the noises zero; ``every``: no column written
-    without running the sample. ``pins``: the sizes of
+    without running the sample; forward differences when ``own[5]`` (the unperturbed next state)
+    has entries, else central ones. ``pins``: the sizes of
     :func:`compliant_ilc.model.kernels.size_pins`."""
     npin = len(pins[0])
     mpin = len(pins[1])
     Q, QD, Z, W, UFF, YD = path.q, path.qd, path.z, path.w, path.uff, path.yd
     F, G, VS = jac.F, jac.G, jac.V
     U, UFB, DUDQ, status = law_out.u, law_out.u_fb, law_out.du_fb_dq, law_out.status
-    V, ZZ, SM, ym, WW = own
+    V, ZZ, SM, ym, WW, base = own
     C = loop.law.C
     n = V.shape[1]
     m = SM.shape[1]
@@ -693,8 +705,15 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
     ns = VS.shape[1] if compact else 0
     nx = F.shape[1] + ns
     nz = nx - 2 * n - (w.shape[0] - (1 if loop.lab.period > 1 else 0))
-    # the input columns only when G has them (a Jacobian of the state alone skips them)
-    evaluations = 2 * (nx + G.shape[2]) if lin else (1 + 2 * n if DUDQ.shape[0] > 0 else 1)
+    # the input columns only when G has them (a Jacobian of the state alone skips them);
+    # forward differences: the unperturbed sample first (into base), then one per column
+    fwd = lin and base.shape[0] > 0
+    if fwd and base.shape[0] < nx:
+        return k0
+    if lin:
+        evaluations = 1 + nx + G.shape[2] if fwd else 2 * (nx + G.shape[2])
+    else:
+        evaluations = 1 + 2 * n if DUDQ.shape[0] > 0 else 1
     # the delay line but its oldest angles is a shift register (closed_loop_sample copies entry
     # j - 1 to j): the difference of such a column is written without running the sample, with
     # the sample's arithmetic, so the numbers are the same
@@ -723,13 +742,18 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
                 for j in range(nxr):
                     F[k, i, j] = 0.0
         tick = period <= 1 or W[k, counter] < 0.5
+        j, sgn, d, cj = 0, 0, h, 0
         for jj in range(evaluations):
-            if lin:
-                j = jj // 2
-                sgn = jj % 2
+            unperturbed = fwd and jj == 0
+            if lin and not unperturbed:
+                # central: columns j = jj // 2 at +h then -h, each half the difference; forward:
+                # j = jj - 1 at +h, the difference with the unperturbed sample
+                j = jj - 1 if fwd else jj // 2
+                sgn = 0 if fwd else jj % 2
                 d = h if sgn == 0 else -h
                 if shift0 <= j < shift1:
-                    v = (W[k, j - 2 * n - nz] + d) * (0.5 / d)
+                    wj = W[k, j - 2 * n - nz]
+                    v = ((wj + d) - wj) / d if fwd else (wj + d) * (0.5 / d)
                     if compact:
                         if sgn == 0:
                             VS[k, j - shift0] = v
@@ -751,7 +775,8 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
                     if held_z:
                         # a filter state: a row and a column before the delay line
                         jz = j - 2 * n
-                        v = (Z[k, jz // m, jz % m] + d) * (0.5 / d)
+                        zj = Z[k, jz // m, jz % m]
+                        v = ((zj + d) - zj) / d if fwd else (zj + d) * (0.5 / d)
                         if sgn == 0:
                             F[k, j, j] = v
                         else:
@@ -761,7 +786,9 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
             for r in range(m):
                 uff[r] = UFF[k, r]
             if lin:
-                if j < nx:
+                if unperturbed:
+                    pass
+                elif j < nx:
                     perturb_state(q, qd, z, w, nz, j, d)
                 else:
                     uff[j - nx] += d
@@ -791,12 +818,16 @@ def _along_loop(loop, path, h, jac, law_out, k0, k1, lin, every, own, work, pins
                     return k
                 status[k] = st
                 break
-            if lin:
+            if unperturbed:
+                for i in range(nx):
+                    base[i] = state_component(qn, qdn, zn, wn, nz, i)
+            elif lin:
                 hw = 0.5 / d
                 for i in range(nx):
                     if compact and row_lo <= i < row_hi:
                         continue  # a shifted state's row: its column's single entry, in VS
-                    v = state_component(qn, qdn, zn, wn, nz, i) * hw
+                    xi = state_component(qn, qdn, zn, wn, nz, i)
+                    v = (xi - base[i]) / d if fwd else xi * hw
                     ri = i - ns if i >= row_hi else i
                     if j < nx:
                         if sgn == 0:

@@ -15,6 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
+from .._checks import choice
 from ..model import elastic as _el
 from ..model.kernels import pack
 from ..model.params import ArmParams
@@ -131,8 +132,22 @@ class SampledLoop:
         ns = self.shift_block[1] - self.shift_block[0]
         return (K - 1, self.nx - ns, self.nx - ns), (K - 1, ns)
 
-    def linearize(self, Q, QD, Z, UFF, YD, h=1e-6, *, W=None, inputs: bool = True, shift: bool = True, out=None):
-        """Jacobians of the sampled closed loop along a trajectory, by central differences of one sample.
+    def linearize(
+        self,
+        Q,
+        QD,
+        Z,
+        UFF,
+        YD,
+        h=1e-6,
+        *,
+        W=None,
+        inputs: bool = True,
+        shift: bool = True,
+        out=None,
+        differences: str = "central",
+    ):
+        """Jacobians of the sampled closed loop along a trajectory, by finite differences of one sample.
 
         Parameters
         ----------
@@ -166,6 +181,13 @@ class SampledLoop:
             float, C-contiguous) to write them into, as a caller that linearizes many trials of
             one length reuses them (a fresh array of a long trial with a delay line is hundreds
             of MB, whose pages the system hands out anew on every call).
+        differences : {"central", "forward"}
+            ``"central"``: ``(x_{k+1}(x_k + h e_j) - x_{k+1}(x_k - h e_j)) / (2 h)``, two samples
+            per column, truncation error O(h^2). ``"forward"``: ``(x_{k+1}(x_k + h e_j) -
+            x_{k+1}(x_k)) / h``, one sample per column and one unperturbed, so about half the
+            cost, truncation error O(h) (about 1e-6 relative with the default step; the swing
+            design's growth along a trial takes it, see
+            :func:`compliant_ilc.analysis.design.feedback.design_feedback`).
 
         Returns
         -------
@@ -186,6 +208,7 @@ class SampledLoop:
         The samples are independent and run in chunks on ``numba.get_num_threads()`` threads;
         the result does not depend on their number.
         """
+        choice("differences", differences, ("central", "forward"))
         Q = _array(Q)
         K = Q.shape[0]
         names = ("F", "G") if shift else ("F", "V")
@@ -210,7 +233,8 @@ class SampledLoop:
         nchunk = max(1, min(steps, 4 * nb.get_num_threads()))
         jac = _g.Jacobians(F, G, np.empty((0, 0))) if shift else _g.Jacobians(F, np.empty((K - 1, self.nx, 0)), G)
         args = (self.loop, self._path(Q, QD, Z, W, UFF, YD), float(h), jac)
-        chunks = [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk) for c in range(nchunk)]
+        forward = differences == "forward"
+        chunks = [args + ((c * steps) // nchunk, ((c + 1) * steps) // nchunk, False, forward) for c in range(nchunk)]
         fail = np.array(in_parallel(_sk.linearize_samples, chunks))
         bad = fail[fail >= 0]
         if bad.size:

@@ -54,6 +54,12 @@ _SHIFTED_MIN = 16
 _THREADED_NX = 32
 #: How many of the best screened candidates get the full evaluation before the local refinement.
 _FULL = 3
+#: Step of the forward differences of the growth's linearization along a first trial. Against
+#: central differences (step 1e-6, truncation O(h^2)), the Jacobians of the testbed's first
+#: trials differed by at most 3e-7 of each sample's largest entry (median 2e-9), those of the
+#: laboratory-free 2-DoF qbMove design by 1.5e-7 (median 5e-8): smaller steps gain little
+#: and amplify the implicit feedback's round-off (steps of 1e-6 to 1e-8 compared).
+_GROWTH_STEP = 1e-7
 
 
 def qbmove_twin(nominal: ArmParams) -> ArmParams | None:
@@ -294,8 +300,20 @@ class _Evaluator:
         if self._jacobians is None or tuple(a.shape for a in self._jacobians) != shapes:
             self._jacobians = (np.empty(shapes[0]), np.empty(shapes[1]))
         try:
+            # forward differences: half the samples of central ones, precise far beyond what the
+            # windows' spectral radii need (_GROWTH_STEP)
             F, V = lp.linearize(
-                tr.q, tr.qd, Z, tr.u - tr.u_fb, YD, W=tr.lab_state, inputs=False, shift=not compact, out=self._jacobians
+                tr.q,
+                tr.qd,
+                Z,
+                tr.u - tr.u_fb,
+                YD,
+                _GROWTH_STEP,
+                W=tr.lab_state,
+                inputs=False,
+                shift=not compact,
+                out=self._jacobians,
+                differences="forward",
             )
         except ValueError:
             return np.full(1, math.inf)
