@@ -11,7 +11,6 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -19,13 +18,11 @@ from scipy.signal import savgol_filter
 
 from ...model.kernels import PackedArm, pack_batch
 from ...model.params import ArmParams
-from ...simulate import _groups as _g
-from ...simulate import _lab
 from ...simulate import kernels as _k
 from ...simulate.record import Record
-from ...simulate.trial import _outputs, trial_setup
 
 _BLOWN = 10.0  # residual [rad] of a sample after a segment's simulation left its bounds
+_QMAX, _QDMAX = 50.0, 500.0  # the bounds [rad, rad/s] beyond which a segment's simulation stops
 
 
 @dataclass
@@ -84,33 +81,26 @@ def _shoot(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop trials of ``arm`` under ``U`` (B, L, m) from the states ``X0`` (B, 2n), in one compiled batch.
 
-    The trials of :func:`~compliant_ilc.simulate.trial.simulate` (RK4, the input held over each
-    sample, stopped beyond 50 rad or 500 rad/s), run by the batch kernel
-    (:func:`compliant_ilc.simulate.kernels.run_batch`, numba's threads) without a Python-side
-    call per trial. ``models``: one packed model per trial (stacked as
+    The trials of :func:`~compliant_ilc.simulate.trial.simulate` without feedback (RK4, the
+    input held over each sample, stopped beyond 50 rad or 500 rad/s), run by the open-loop
+    kernel (:func:`compliant_ilc.simulate.kernels.run_open_loop`, numba's threads; the same
+    numbers as the closed-loop batch without feedback) without a Python-side call per trial.
+    ``models``: one packed model per trial (stacked as
     :func:`~compliant_ilc.model.kernels.pack_batch` stacks them) of arms like ``arm`` (default
     ``arm`` for every trial). Returns the joint angles (B, L, n) and the samples each trial
     completed (B,).
     """
     B, L, m = U.shape
     n = arm.n
-    setup = _setup(arm, L, dt)
-    q0 = np.ascontiguousarray(X0[:, :n])
-    qd0 = np.ascontiguousarray(X0[:, n:])
-    z0 = np.zeros((B, 3, m))
-    z0[:, 0] = q0 @ setup.C.T
-    z0[:, 1] = qd0 @ setup.C.T
-    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
-    outs = _outputs((B,), L, n, m, w0.shape[1])
-    status = np.zeros(B, dtype=np.int64)
+    q0 = np.ascontiguousarray(X0[:, :n], dtype=float)
+    qd0 = np.ascontiguousarray(X0[:, n:], dtype=float)
+    Q = np.zeros((B, L, n))
     last = np.zeros(B, dtype=np.int64)
-    zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
-    inputs = _g.trial_inputs(q0, qd0, z0, w0, U, setup.yd, *zeros, setup.qmax, setup.qdmax)
     stacked = _stacked(arm, B) if models is None else models
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
-    return outs.q, last + 1
+        _k.run_open_loop(stacked, np.ascontiguousarray(U, dtype=float), q0, qd0, dt, _QMAX, _QDMAX, Q, last)
+    return Q, last + 1
 
 
 _STACKED: list[tuple[ArmParams, int, PackedArm]] = []
@@ -128,26 +118,6 @@ def _stacked(arm: ArmParams, B: int) -> PackedArm:
     stacked = _members([arm], B)
     _STACKED[:] = [(arm, B, stacked)]
     return stacked
-
-
-_SETUPS: dict[tuple, Any] = {}
-
-
-def _setup(arm: ArmParams, L: int, dt: float):
-    """The open-loop :class:`~compliant_ilc.simulate.trial.TrialSetup` of L samples (output ``"tip"``, no feedback).
-
-    Kept per joints, inputs, input kind, length and sample time, the only properties of the
-    arm it depends on (a fit shoots the same segments hundreds of times).
-    """
-    key = (arm.n, arm.m, arm.input, int(L), float(dt))
-    setup = _SETUPS.get(key)
-    if setup is None:
-        if len(_SETUPS) >= 64:
-            _SETUPS.clear()
-        setup = _SETUPS[key] = trial_setup(
-            arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
-        )
-    return setup
 
 
 def _residuals(arm: ArmParams, segs: list[_Segment], X0: np.ndarray) -> np.ndarray:
