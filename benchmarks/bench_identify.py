@@ -13,6 +13,12 @@ Run ``python benchmarks/bench_identify.py --part PART`` with PART one of:
   whether the RMS reaches 1e-2 rad and the run ends upright (``swung_up()``), with
   ``--refine`` auto (default), on or off.
 - ``study2``: the same on the 2-DoF arm: iterations to 1e-3 rad with and without refinement.
+- ``shoot``: the fits' shootings, 468 segments of 501 samples of the 2-DoF paper arm (a
+  Jacobian's batch of a refit with 36 segments), random held inputs and initial states, on one
+  thread: the open-loop kernel (``simulate.kernels.run_open_loop``, what the fits run) side by
+  side with the closed-loop batch without feedback (``run_batch``, what they ran before, with its
+  records and set-up); the cost per sample of each, their ratio, and whether the angles are the
+  same bit for bit.
 - ``qbmove``: the emulated experiments' plants (qbMove Advanced, presets 16 and 20 degrees,
   payloads 0.25 and 0.35 kg): three designed 6 s recordings with encoder noise 0.002 rad,
   ``identify`` from a qbMove model with the paper's masses and a preset of 18 degrees; the
@@ -128,10 +134,64 @@ def part_qbmove():
     print("fit times [s]: " + ", ".join(f"{f['seconds']:.1f}" for f in fits))
 
 
+def _closed_loop_batch(arm, U, X0, dt):
+    """The segments' trials as the closed-loop batch runs them without feedback (the fits' former path)."""
+    from compliant_ilc.analysis.identification._shooting import _stacked
+    from compliant_ilc.simulate import _groups, _lab
+    from compliant_ilc.simulate import kernels as sk
+    from compliant_ilc.simulate.trial import _outputs, trial_setup
+
+    B, L, m = U.shape
+    n = arm.n
+    setup = trial_setup(
+        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
+    )
+    q0, qd0 = np.ascontiguousarray(X0[:, :n]), np.ascontiguousarray(X0[:, n:])
+    z0 = np.zeros((B, 3, m))
+    z0[:, 0], z0[:, 1] = q0 @ setup.C.T, qd0 @ setup.C.T
+    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
+    outs = _outputs((B,), L, n, m, w0.shape[1])
+    status, last = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+    inputs = _groups.trial_inputs(q0, qd0, z0, w0, U, setup.yd, np.zeros((B, L, n)), np.zeros((B, L, m)), 50.0, 500.0)
+    stacked = _stacked(arm, B)
+    sk.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
+    return outs.q, last + 1
+
+
+def part_shoot(repeats=5):
+    import numba
+
+    from compliant_ilc.analysis.identification._shooting import _shoot
+
+    numba.set_num_threads(1)
+    arm = ci.ArmParams.paper(2)
+    rng = np.random.default_rng(0)
+    B, L, dt = 468, 501, 1e-3
+    U = rng.normal(0.0, 1.0, (B, L, 1))
+    X0 = rng.normal(0.0, 0.3, (B, 4))
+    times = {}
+    results = {}
+    for name, fn in (("open-loop kernel", _shoot), ("closed-loop batch", _closed_loop_batch)):
+        results[name] = fn(arm, U, X0, dt)  # warm-up (compiles on an empty cache)
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn(arm, U, X0, dt)
+            best = min(best, time.perf_counter() - t0)
+        times[name] = best
+    (Qa, da), (Qb, db) = results.values()
+    same = bool(np.array_equal(da, db) and all(Qa[b, : da[b]].tobytes() == Qb[b, : db[b]].tobytes() for b in range(B)))
+    print(f"{B} segments of {L} samples, 2-DoF paper arm, 1 thread, best of {repeats}:")
+    for name, t in times.items():
+        print(f"  {name:18s} {1e3 * t:8.1f} ms  {1e6 * t / (B * L):.3f} us/sample")
+    ratio = times["closed-loop batch"] / times["open-loop kernel"]
+    print(f"  closed-loop batch / open-loop kernel: {ratio:.2f}x; the same angles bit for bit: {same}")
+
+
 def main(argv=None):
     warnings.filterwarnings("ignore")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=("ident", "study3", "study2", "qbmove"), required=True)
+    ap.add_argument("--part", choices=("ident", "study3", "study2", "qbmove", "shoot"), required=True)
     ap.add_argument("--seeds", default="0:5", help="a:b, the seeds a .. b-1")
     ap.add_argument("--dofs", type=int, default=2, help="links of the ident part")
     ap.add_argument("--refine", choices=("auto", "on", "off"), default="auto")
@@ -150,6 +210,8 @@ def main(argv=None):
         part_study(seeds, 3, refine)
     elif args.part == "study2":
         part_study(seeds, 2, refine)
+    elif args.part == "shoot":
+        part_shoot()
     else:
         part_qbmove()
 
