@@ -56,9 +56,11 @@ _THREADED_NX = 32
 _FULL = 3
 #: Step of the forward differences of the growth's linearization along a first trial. Against
 #: central differences (step 1e-6, truncation O(h^2)), the Jacobians of the testbed's first
-#: trials differed by at most 3e-7 of each sample's largest entry (median 2e-9), those of the
-#: laboratory-free 2-DoF qbMove design by 1.5e-7 (median 5e-8): smaller steps gain little
-#: and amplify the implicit feedback's round-off (steps of 1e-6 to 1e-8 compared).
+#: trials differed by at most 3e-7 of each sample's largest entry (median over the samples 2e-9),
+#: those of the laboratory-free 2-DoF qbMove design by 1.5e-7 (median 5e-8). Of the steps
+#: compared (1e-6, 3e-7, 1e-7, 3e-8, 1e-8), 3e-8 had the smallest largest differences (9e-8 and
+#: 5e-8) and 1e-7 the smallest median on the testbed (6e-9 at 3e-8, 1.5e-8 at 1e-8: round-off
+#: grows as the step shrinks). Either is far below what the windows' spectral radii need.
 _GROWTH_STEP = 1e-7
 
 
