@@ -134,34 +134,10 @@ def part_qbmove():
     print("fit times [s]: " + ", ".join(f"{f['seconds']:.1f}" for f in fits))
 
 
-def _closed_loop_batch(arm, U, X0, dt):
-    """The segments' trials as the closed-loop batch runs them without feedback (the fits' former path)."""
-    from compliant_ilc.analysis.identification._shooting import _stacked
-    from compliant_ilc.simulate import _groups, _lab
-    from compliant_ilc.simulate import kernels as sk
-    from compliant_ilc.simulate.trial import _outputs, trial_setup
-
-    B, L, m = U.shape
-    n = arm.n
-    setup = trial_setup(
-        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
-    )
-    q0, qd0 = np.ascontiguousarray(X0[:, :n]), np.ascontiguousarray(X0[:, n:])
-    z0 = np.zeros((B, 3, m))
-    z0[:, 0], z0[:, 1] = q0 @ setup.C.T, qd0 @ setup.C.T
-    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
-    outs = _outputs((B,), L, n, m, w0.shape[1])
-    status, last = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
-    inputs = _groups.trial_inputs(q0, qd0, z0, w0, U, setup.yd, np.zeros((B, L, n)), np.zeros((B, L, m)), 50.0, 500.0)
-    stacked = _stacked(arm, B)
-    sk.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
-    return outs.q, last + 1
-
-
 def part_shoot(repeats=5):
     import numba
 
-    from compliant_ilc.analysis.identification._shooting import _shoot
+    from compliant_ilc.analysis.identification._shooting import _shoot, _shoot_closed_loop
 
     numba.set_num_threads(1)
     arm = ci.ArmParams.paper(2)
@@ -171,7 +147,7 @@ def part_shoot(repeats=5):
     X0 = rng.normal(0.0, 0.3, (B, 4))
     times = {}
     results = {}
-    for name, fn in (("open-loop kernel", _shoot), ("closed-loop batch", _closed_loop_batch)):
+    for name, fn in (("open-loop kernel", _shoot), ("closed-loop batch", _shoot_closed_loop)):
         results[name] = fn(arm, U, X0, dt)  # warm-up (compiles on an empty cache)
         best = np.inf
         for _ in range(repeats):
@@ -179,7 +155,7 @@ def part_shoot(repeats=5):
             fn(arm, U, X0, dt)
             best = min(best, time.perf_counter() - t0)
         times[name] = best
-    (Qa, da), (Qb, db) = results.values()
+    (Qa, da), (Qb, db, _) = results.values()
     same = bool(np.array_equal(da, db) and all(Qa[b, : da[b]].tobytes() == Qb[b, : db[b]].tobytes() for b in range(B)))
     print(f"{B} segments of {L} samples, 2-DoF paper arm, 1 thread, best of {repeats}:")
     for name, t in times.items():

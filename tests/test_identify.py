@@ -42,31 +42,6 @@ def _recordings(plant, nominal, seeds=(0, 1, 2), max_angle=0.8, duration=6.0):
 # ------------------------------------------------------------------------- the shootings
 
 
-def _closed_loop_shots(arm, U, X0, dt, arms):
-    """The segments' trials as the closed-loop batch runs them, without feedback or laboratory."""
-    from compliant_ilc.model.kernels import pack_batch
-    from compliant_ilc.simulate import _groups, _lab
-    from compliant_ilc.simulate import kernels as sk
-    from compliant_ilc.simulate.trial import _outputs, trial_setup
-
-    B, L, m = U.shape
-    n = arm.n
-    setup = trial_setup(
-        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=50.0, qdmax=500.0
-    )
-    q0, qd0 = np.ascontiguousarray(X0[:, :n]), np.ascontiguousarray(X0[:, n:])
-    z0 = np.zeros((B, 3, m))
-    z0[:, 0], z0[:, 1] = q0 @ setup.C.T, qd0 @ setup.C.T
-    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
-    outs = _outputs((B,), L, n, m, w0.shape[1])
-    status, last = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
-    inputs = _groups.trial_inputs(q0, qd0, z0, w0, U, setup.yd, np.zeros((B, L, n)), np.zeros((B, L, m)), 50.0, 500.0)
-    stacked = sk.PackedArm._make(np.ascontiguousarray(a) for a in pack_batch(arms))
-    with np.errstate(all="ignore"):
-        sk.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
-    return outs.q, last + 1, status
-
-
 @pytest.mark.parametrize(
     "arm",
     [ci.ArmParams.paper(2), ci.ArmParams.paper(2, elastic="qbmove"), ci.ArmParams.paper(3)],
@@ -74,7 +49,7 @@ def _closed_loop_shots(arm, U, X0, dt, arms):
 )
 def test_shootings_are_the_closed_loop_trials_without_feedback(arm):
     """The open-loop kernel of the fits gives the closed-loop batch's trials bit for bit, blow-ups included."""
-    from compliant_ilc.analysis.identification._shooting import _members, _shoot
+    from compliant_ilc.analysis.identification._shooting import _members, _shoot, _shoot_closed_loop
 
     rng = np.random.default_rng(3)
     B, L = 7, 400
@@ -83,14 +58,14 @@ def test_shootings_are_the_closed_loop_trials_without_feedback(arm):
     X0 = rng.normal(0.0, 0.3, (B, 2 * arm.n))
     arms = [arm.replace(damping=tuple(d * (1.0 + 0.1 * b) for d in arm.damping)) for b in range(B)]
     Q, done = _shoot(arm, U, X0, 1e-3, _members(arms, 1))
-    Qr, doner, status = _closed_loop_shots(arm, U, X0, 1e-3, arms)
+    Qr, doner, status = _shoot_closed_loop(arm, U, X0, 1e-3, _members(arms, 1))
     assert done.tolist() == doner.tolist()
     assert status[-1] in (1, 2) and done[-1] < L and done.max() == L  # blown up and completed trials
     for b in range(B):
         assert Q[b, : done[b]].tobytes() == Qr[b, : done[b]].tobytes()
     # one model for every trial (the default)
     Q1, done1 = _shoot(arm, U[:3], X0[:3], 1e-3)
-    Qr1, doner1, _ = _closed_loop_shots(arm, U[:3], X0[:3], 1e-3, [arm] * 3)
+    Qr1, doner1, _ = _shoot_closed_loop(arm, U[:3], X0[:3], 1e-3)
     assert done1.tolist() == doner1.tolist() and Q1.tobytes() == Qr1.tobytes()
 
 

@@ -103,6 +103,41 @@ def _shoot(
     return Q, last + 1
 
 
+def _shoot_closed_loop(
+    arm: ArmParams, U: np.ndarray, X0: np.ndarray, dt: float, models: PackedArm | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_shoot` by the closed-loop batch without feedback or laboratory: the reference it is held to.
+
+    The trials of :func:`compliant_ilc.simulate.kernels.run_batch` (what the fits ran before the
+    open-loop kernel), with its controller, filter and records; the test of the shootings and
+    ``benchmarks/bench_identify.py --part shoot`` compare :func:`_shoot` with it. Returns the
+    joint angles (B, L, n), the samples each trial completed (B,) and its status (B,).
+    """
+    from ...simulate import _groups, _lab
+    from ...simulate.trial import _outputs, trial_setup
+
+    B, L, m = U.shape
+    n = arm.n
+    setup = trial_setup(
+        arm, L, dt=dt, output="tip", reference=None, feedback=None, q0=None, qd0=None, qmax=_QMAX, qdmax=_QDMAX
+    )
+    q0, qd0 = np.ascontiguousarray(X0[:, :n], dtype=float), np.ascontiguousarray(X0[:, n:], dtype=float)
+    z0 = np.zeros((B, 3, m))
+    z0[:, 0], z0[:, 1] = q0 @ setup.C.T, qd0 @ setup.C.T
+    w0 = np.stack([_lab.lab_initial(setup.lab_params, q0[b], U[b, 0]) for b in range(B)])
+    outs = _outputs((B,), L, n, m, w0.shape[1])
+    status, last = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+    zeros = np.zeros((B, L, n)), np.zeros((B, L, m))
+    inputs = _groups.trial_inputs(
+        q0, qd0, z0, w0, np.ascontiguousarray(U, dtype=float), setup.yd, *zeros, _QMAX, _QDMAX
+    )
+    stacked = _stacked(arm, B) if models is None else models
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        _k.run_batch(stacked, stacked, setup.law, setup.lab_params, setup.dt, inputs, outs, status, last)
+    return outs.q, last + 1, status
+
+
 _STACKED: list[tuple[ArmParams, int, PackedArm]] = []
 
 
