@@ -15,7 +15,7 @@ Run ``python benchmarks/bench_identify.py --part PART`` with PART one of:
 - ``study2``: the same on the 2-DoF arm: iterations to 1e-3 rad with and without refinement.
 - ``shoot``: the fits' shootings, 468 segments of 501 samples of the 2-DoF paper arm (a
   Jacobian's batch of a refit with 36 segments), random held inputs and initial states, on one
-  thread: the open-loop kernel (``simulate.kernels.run_open_loop``, what the fits run) side by
+  thread: the open-loop kernel (``simulate._open_loop.run_open_loop``, what the fits run) side by
   side with the closed-loop batch without feedback (``run_batch``, what they ran before, with its
   records and set-up); the cost per sample of each, their ratio, and whether the angles are the
   same bit for bit.

@@ -19,6 +19,7 @@ from scipy.signal import savgol_filter
 from ...model.kernels import PackedArm, pack_batch
 from ...model.params import ArmParams
 from ...simulate import kernels as _k
+from ...simulate._open_loop import run_open_loop
 from ...simulate.record import Record
 
 _BLOWN = 10.0  # residual [rad] of a sample after a segment's simulation left its bounds
@@ -83,7 +84,7 @@ def _shoot(
 
     The trials of :func:`~compliant_ilc.simulate.trial.simulate` without feedback (RK4, the
     input held over each sample, stopped beyond 50 rad or 500 rad/s), run by the open-loop
-    kernel (:func:`compliant_ilc.simulate.kernels.run_open_loop`, numba's threads; the same
+    kernel (:func:`compliant_ilc.simulate._open_loop.run_open_loop`, numba's threads; the same
     numbers as the closed-loop batch without feedback) without a Python-side call per trial.
     ``models``: one packed model per trial (stacked as
     :func:`~compliant_ilc.model.kernels.pack_batch` stacks them) of arms like ``arm`` (default
@@ -99,7 +100,7 @@ def _shoot(
     stacked = _stacked(arm, B) if models is None else models
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        _k.run_open_loop(stacked, np.ascontiguousarray(U, dtype=float), q0, qd0, dt, _QMAX, _QDMAX, Q, last)
+        run_open_loop(stacked, np.ascontiguousarray(U, dtype=float), q0, qd0, dt, _QMAX, _QDMAX, Q, last)
     return Q, last + 1
 
 
