@@ -399,6 +399,34 @@ def test_forward_differences(lab):
         loop.linearize(*args, W=tr.lab_state, differences="backward")
 
 
+def test_forward_differences_in_model_mode():
+    """Without a laboratory, in model mode (the implicit feedback): forward differences close to the
+    central ones, not their numbers, and the same with the sample run for every column."""
+    from compliant_ilc.simulate import _groups, kernels
+
+    plant = ArmParams.paper(2)
+    nominal = plant.replace(masses=(0.6, 0.5))
+    fb = Feedback(gains=(200.0, 40.0, 0.5))
+    t = np.arange(301) * DT
+    yd = MinimumJerk(y_i=0.0, y_f=0.5, tf=0.3)(t, 2)
+    uff = (0.5 + 0.2 * np.sin(7 * t))[:, None]
+    tr = simulate(plant, uff, dt=DT, output=[1.0, 0.5], reference=yd, feedback=fb, nominal=nominal)
+    assert tr.ok
+    loop = SampledLoop(plant, nominal, output_matrix(plant, [1.0, 0.5]), fb, DT)
+    assert not loop.measured and loop.nx == 4
+    args = (tr.q, tr.qd, np.zeros((tr.steps, 3, 1)), tr.u_ff, yd)
+    F, G = loop.linearize(*args)
+    Ff, Gf = loop.linearize(*args, 1e-7, differences="forward")
+    err = np.abs(Ff - F) / np.abs(F).max(axis=(1, 2))[:, None, None]
+    assert err.max() < 1e-5 and 0.0 < np.median(err.max(axis=(1, 2))) < 1e-6
+    np.testing.assert_allclose(Gf, G, rtol=0, atol=1e-5 * np.abs(G).max())
+    path = loop._path(*args[:3], None, tr.u_ff, yd)
+    F1, G1 = np.full_like(F, np.nan), np.full_like(G, np.nan)
+    jac = _groups.Jacobians(F1, G1, np.empty((0, 0)))
+    assert kernels.linearize_samples(loop.loop, path, 1e-7, jac, 0, F.shape[0], True, True) == -1
+    assert Ff.tobytes() == F1.tobytes() and Gf.tobytes() == G1.tobytes()
+
+
 def test_a_batch_on_the_testbed_is_a_loop_of_trials():
     """simulate_batch with a laboratory (noises included) equals simulate with the spawned generators."""
     arm = ArmParams.paper(2, elastic="qbmove")

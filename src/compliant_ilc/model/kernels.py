@@ -31,8 +31,9 @@ that returns arrays (views) must keep the runtime: its caller owns what it retur
 Every compiled function called by another is compiled, optimized and translated to machine code
 on its own and again inside each caller, so the loops are called from Python, which allocates
 their scratch (:func:`decoupling_many`), with no compiled entry point above them: each level
-above the trial loop cost another 2 s of compiling. The one exception is a batch's loop over its
-trials (:func:`compliant_ilc.simulate.kernels.run_batch`): a call from Python per trial costs
+above the trial loop cost another 2 s of compiling. The exceptions are a batch's loops over its
+trials (:func:`compliant_ilc.simulate.kernels.run_batch`, and the open-loop batch of
+:func:`compliant_ilc.simulate._open_loop.run_open_loop`): a call from Python per trial costs
 more than a short trial.
 The kernels called only from compiled code are compiled without numba's Python and C wrappers
 (``no_cpython_wrapper``, ``no_cfunc_wrapper``), which are machine code too; calling one of them

@@ -54,9 +54,11 @@ def run_open_loop(
 
     The trials of :func:`.kernels.run_batch` with neither feedback nor laboratory, bit for bit (the same
     accelerations, RK4 step and bounds: a test holds them equal), without the controller, the
-    filter and the other records: about a fifth less time per sample for the identification's
-    shootings (:mod:`compliant_ilc.analysis.identification`). The trials run in chunks on the
-    threads of :func:`in_parallel`.
+    filter and the other records, for the identification's shootings
+    (:mod:`compliant_ilc.analysis.identification`): 6 to 16 % less time per sample
+    (``benchmarks/bench_identify.py --part shoot``), and about a fifth less time for a norm-optimal
+    run with model refits, which no longer allocates those records on every call. The trials run
+    in chunks on the threads of :func:`in_parallel`.
     """
     arms, dt = read_only(arms), float(dt)
     B, L, m = U.shape
@@ -67,23 +69,30 @@ def run_open_loop(
     tasks = []
     for c in range(chunks):
         b0, b1 = (c * B) // chunks, ((c + 1) * B) // chunks
-        space = (np.empty((17, n)), np.empty((2, n, n)))
+        space = (np.empty((17, n)), np.empty((2, n, n)), np.empty(m))
         tasks.append((arms, U, q0, qd0, dt, float(qmax), float(qdmax), q_out, last, b0, b1, fric, space, pins))
     in_parallel(_open_loop, tasks)
 
 
 @nb.njit(**dict(_JIT, no_cfunc_wrapper=True))
 def _open_loop(arms, U, Q0, QD0, dt, qmax, qdmax, Q, last, b0, b1, fric, space, pins):
-    """Trials ``b0 <= b < b1`` of :func:`run_open_loop` on the scratch ``space`` (vectors, matrices).
+    """Trials ``b0 <= b < b1`` of :func:`run_open_loop` on the scratch ``space`` (vectors, matrices, input).
 
     Per sample the operations of :func:`.kernels.closed_loop_sample` without feedback and laboratory:
-    the plant's terms and factor at the state, the accelerations under the input, the RK4 step.
+    the plant's terms and factor at the state, the input ``uff + 0.0`` (its feedback, zero), the
+    accelerations under it, the RK4 step.
     """
-    V, MM = space
+    V, MM, u = space
     n = Q0.shape[1]
+    m = U.shape[2]
     npin = len(pins[0])
-    if npin != 0 and (n != npin or V.shape[1] != npin or MM.shape[1] != npin or MM.shape[2] != npin):
-        return  # (the driver gives the sizes; the check tells the compiler)
+    mpin = len(pins[1])
+    if (npin != 0 and (n != npin or V.shape[1] != npin or MM.shape[1] != npin or MM.shape[2] != npin)) or (
+        mpin != 0 and (m != mpin or u.shape[0] != mpin)
+    ):
+        for b in range(b0, b1):
+            last[b] = -1  # (the driver gives the sizes; the check tells the compiler)
+        return
     q, qd, qn, qdn, qdd, c, s, w2, N, f, qt = V[0], V[1], V[2], V[3], V[4], V[5], V[6], V[7], V[8], V[9], V[10]
     Vs, As = V[11:14], V[14:17]
     M, Lf = MM[0], MM[1]
@@ -95,7 +104,8 @@ def _open_loop(arms, U, Q0, QD0, dt, qmax, qdmax, Q, last, b0, b1, fric, space, 
             qd[i] = QD0[b, i]
         done = -1
         for k in range(K):
-            u = U[b, k]
+            for r in range(m):
+                u[r] = U[b, k, r] + 0.0  # the closed loop's u_ff + u_fb (a -0.0 input becomes 0.0 there too)
             link_angles(q, c, s)
             link_speeds(qd, w2)
             mass_bias(q, qd, arm, c, s, w2, M, N, True)

@@ -26,9 +26,12 @@ The closed-loop sample
 ----------------------
 :func:`closed_loop_sample` is the only place where this loop is written. Its compiled drivers,
 all in this file, add only what is theirs: :func:`run_trial` and :func:`run_batch` (noise,
-records, state bounds), :func:`_along_loop` (central differences of one sample, behind
-:meth:`.sensitivity.SampledLoop.linearize`, or the law at recorded states and its
-q-derivative, Proposition 1). The arguments travel in the named groups of :mod:`._groups`:
+records, state bounds), :func:`_along_loop` (central or forward differences of one sample,
+behind :meth:`.sensitivity.SampledLoop.linearize`, or the law at recorded states and its
+q-derivative, Proposition 1). The open-loop trials of the arm alone that the identification
+shoots (:func:`._open_loop.run_open_loop`, no controller) repeat only the sample's plant part,
+the same operations, which a test holds to :func:`run_batch` without feedback, bit for bit.
+The arguments travel in the named groups of :mod:`._groups`:
 
 * :class:`._groups.LoopParams`, what stays fixed over a trial: the packed plant and nominal
   models, the controller's law (:class:`._groups.LawParams`), the laboratory

@@ -165,9 +165,10 @@ class SampledLoop:
             The laboratory's memory along the trajectory (a trial's ``lab_state``); default
             :meth:`lab_history` of ``Q`` and ``UFF``.
         inputs : bool
-            Also differentiate with respect to the feedforward (``G``); False skips those 2 m of
-            the 2 (nx + m) evaluations per sample and returns ``G`` with no columns (``F`` is the
-            same bit for bit).
+            Also differentiate with respect to the feedforward (``G``); False skips those m
+            columns (2 m of the 2 (nx + m) samples per sample with central differences, m of the
+            1 + nx + m with forward ones) and returns ``G`` with no columns (``F`` is the same bit
+            for bit).
         shift : bool
             Keep the rows and columns of the delay line's shifted states (:attr:`shift_block`)
             in ``F``. False (with ``inputs=False``): ``F`` holds only the other states' rows and
@@ -185,9 +186,9 @@ class SampledLoop:
             ``"central"``: ``(x_{k+1}(x_k + h e_j) - x_{k+1}(x_k - h e_j)) / (2 h)``, two samples
             per column, truncation error O(h^2). ``"forward"``: ``(x_{k+1}(x_k + h e_j) -
             x_{k+1}(x_k)) / h``, one sample per column and one unperturbed, so about half the
-            cost, truncation error O(h) (about 1e-6 relative with the default step; the swing
-            design's growth along a trial takes it, see
-            :func:`compliant_ilc.analysis.design.feedback.design_feedback`).
+            cost, truncation error O(h). The swing design's growth along a trial takes it with
+            h = 1e-7, within 3e-7 of each sample's largest entry of the central differences on
+            the testbed (:func:`compliant_ilc.analysis.design.feedback.design_feedback`).
 
         Returns
         -------

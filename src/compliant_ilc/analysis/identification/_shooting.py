@@ -1,7 +1,7 @@
 """The multiple-shooting residuals of the fit: segments of the records, their compiled shootings, state fits.
 
 Each record is cut into segments; a segment is simulated open loop from its own initial state
-under the recorded input (:func:`_shoot`, the batch kernel), and its residual is the
+under the recorded input (:func:`_shoot`, the open-loop batch kernel), and its residual is the
 simulated minus the measured joint angles at every ``stride``-th sample.
 """
 
