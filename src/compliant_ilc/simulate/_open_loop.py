@@ -14,8 +14,8 @@ import numpy as np
 from .._jit import kernel_options
 from ..model.kernels import (
     DynamicsScratch,
-    Friction,
     PackedArm,
+    _no_friction,
     apply_friction,
     link_angles,
     link_speeds,
@@ -55,7 +55,7 @@ def run_open_loop(
     The trials of :func:`.kernels.run_batch` with neither feedback nor laboratory, bit for bit (the same
     accelerations, RK4 step and bounds: a test holds them equal), without the controller, the
     filter and the other records, for the identification's shootings
-    (:mod:`compliant_ilc.analysis.identification`): 6 to 16 % less time per sample
+    (:mod:`compliant_ilc.analysis.identification`): a fifth to a third less time per sample
     (``benchmarks/bench_identify.py --part shoot``), and about a fifth less time for a norm-optimal
     run with model refits, which no longer allocates those records on every call. The trials run
     in chunks on the threads of :func:`in_parallel`.
@@ -64,18 +64,17 @@ def run_open_loop(
     B, L, m = U.shape
     n = q0.shape[1]
     pins = size_pins(n, m)
-    fric = Friction(np.empty(0), np.empty(0), 1.0)
     chunks = max(1, min(B, 2 * nb.get_num_threads()))
     tasks = []
     for c in range(chunks):
         b0, b1 = (c * B) // chunks, ((c + 1) * B) // chunks
         space = (np.empty((17, n)), np.empty((2, n, n)), np.empty(m))
-        tasks.append((arms, U, q0, qd0, dt, float(qmax), float(qdmax), q_out, last, b0, b1, fric, space, pins))
+        tasks.append((arms, U, q0, qd0, dt, float(qmax), float(qdmax), q_out, last, b0, b1, space, pins))
     in_parallel(_open_loop, tasks)
 
 
 @nb.njit(**dict(_JIT, no_cfunc_wrapper=True))
-def _open_loop(arms, U, Q0, QD0, dt, qmax, qdmax, Q, last, b0, b1, fric, space, pins):
+def _open_loop(arms, U, Q0, QD0, dt, qmax, qdmax, Q, last, b0, b1, space, pins):
     """Trials ``b0 <= b < b1`` of :func:`run_open_loop` on the scratch ``space`` (vectors, matrices, input).
 
     Per sample the operations of :func:`.kernels.closed_loop_sample` without feedback and laboratory:
@@ -96,6 +95,8 @@ def _open_loop(arms, U, Q0, QD0, dt, qmax, qdmax, Q, last, b0, b1, fric, space, 
     q, qd, qn, qdn, qdd, c, s, w2, N, f, qt = V[0], V[1], V[2], V[3], V[4], V[5], V[6], V[7], V[8], V[9], V[10]
     Vs, As = V[11:14], V[14:17]
     M, Lf = MM[0], MM[1]
+    ws = DynamicsScratch(M, Lf, c, s, w2, N, f, qt, Vs, As)  # the RK4 stages' scratch
+    fric = _no_friction()  # the joints' own damping only, as without a laboratory
     K = U.shape[1]
     for b in range(b0, b1):
         arm = _member(arms, b)
@@ -119,7 +120,6 @@ def _open_loop(arms, U, Q0, QD0, dt, qmax, qdmax, Q, last, b0, b1, fric, space, 
             done = k
             if k == K - 1:
                 break
-            ws = DynamicsScratch(M, Lf, c, s, w2, N, f, qt, Vs, As)
             if not rk4_step_ws(q, qd, qdd, u, dt, arm, fric, qn, qdn, ws):
                 break
             out = False
