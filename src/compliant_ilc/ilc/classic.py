@@ -42,9 +42,10 @@ from typing import Any
 
 import numba as nb
 import numpy as np
-import scipy.signal
 import scipy.sparse.linalg
 
+# scipy.signal is imported where it is used: importing it (with scipy.stats) takes about
+# a second, which a run whose law filters nothing would spend for nothing
 from .._checks import choice, finite_float, positive_int
 from .._jit import cache_kernels
 from ..model.kernels import decoupling_many, pack
@@ -103,6 +104,8 @@ def zero_phase_lowpass(x: np.ndarray, cutoff: float | None, dt: float) -> np.nda
     x = np.asarray(x, dtype=float)
     if cutoff is None:
         return x.copy()
+    import scipy.signal  # where it is used (see the module's imports)
+
     b, a = scipy.signal.butter(2, cutoff, fs=1.0 / dt)
     K = x.shape[0]
     return scipy.signal.filtfilt(b, a, x, axis=0, padtype="odd", padlen=min(K - 1, 3 * int(1.0 / (cutoff * dt))))

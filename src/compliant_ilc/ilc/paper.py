@@ -19,8 +19,9 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
+# scipy.signal is imported where it is used: importing it (with scipy.stats) takes about
+# a second, which a run whose law filters nothing would spend for nothing
 from .._checks import choice, finite_float, float_tuple
 from ..model.kernels import decoupling_many, pack
 from ..model.params import ArmParams
@@ -44,6 +45,8 @@ def smoothed_derivatives(y: np.ndarray, dt: float, *, window: float = 0.05) -> n
     w = max(5, int(round(window / dt)) | 1)
     if w >= K:
         w = K - 1 if (K - 1) % 2 == 1 else K - 2
+    import scipy.signal  # where it is used (see the module's imports)
+
     out = np.empty((K, 3, y.shape[1]))
     for d in range(3):
         out[:, d, :] = scipy.signal.savgol_filter(y, w, 3, deriv=d, delta=dt, axis=0, mode="interp")
@@ -175,6 +178,8 @@ class PaperLearner:
                 f"q_filter must be below the Nyquist frequency {0.5 / self.dt:g} Hz, got {self.q_filter!r}"
             )
         # the Q filter's coefficients, designed once for the run
+        if q_filter is not None:
+            import scipy.signal
         self._q_ba = None if q_filter is None else scipy.signal.butter(2, q_filter, fs=1.0 / self.dt)
         self.limits = input_limits
         self.u_ff, frac = clip_input(u0.copy(), self.limits, self.dt)
@@ -260,6 +265,8 @@ class PaperLearner:
         G = self.gamma_ff(q_measured, record.applied)
         u_next = record.u + np.einsum("kij,kj->ki", G, e)
         if self.q_filter is not None and self._q_ba is not None:
+            import scipy.signal
+
             b, a = self._q_ba
             u_next = scipy.signal.filtfilt(
                 b, a, u_next, axis=0, padtype="odd", padlen=min(K - 1, 3 * int(1.0 / (self.q_filter * self.dt)))

@@ -27,29 +27,77 @@ caller; none of them changes matplotlib's backend.
   emulated experiment in every configuration. They draw the reproduction's result dicts.
 """
 
-from ._analysis import (
-    plot_alpha_interval,
-    plot_convergence_check,
-    plot_decoupling_path,
-    plot_eigenvalues,
-    plot_growth,
-    plot_stiffness_check,
-)
-from ._animate import animate_swing_up
-from ._campaign import plot_campaign_scores, plot_gain_grid
-from ._compare import COMPARE_KINDS, compare_runs
-from ._identify import plot_estimates, plot_identification
-from ._learning import KINDS, SAVED_KINDS, plot_learning, save_figures
-from ._record import plot_record
-from ._reproduction import (
-    Panel,
-    plot_reproduction_experiment,
-    plot_reproduction_guesses,
-    plot_reproduction_input,
-    plot_reproduction_joints,
-    plot_reproduction_rms,
-    plot_reproduction_tracking,
-)
+import importlib
+from typing import TYPE_CHECKING
+
+# the names are imported on first use: matplotlib takes about half a second to import, which
+# a run that draws nothing would spend for nothing (the modules that draw import this package)
+_WHERE = {
+    "plot_alpha_interval": "._analysis",
+    "plot_convergence_check": "._analysis",
+    "plot_decoupling_path": "._analysis",
+    "plot_eigenvalues": "._analysis",
+    "plot_growth": "._analysis",
+    "plot_stiffness_check": "._analysis",
+    "animate_swing_up": "._animate",
+    "plot_campaign_scores": "._campaign",
+    "plot_gain_grid": "._campaign",
+    "COMPARE_KINDS": "._compare",
+    "compare_runs": "._compare",
+    "plot_estimates": "._identify",
+    "plot_identification": "._identify",
+    "KINDS": "._learning",
+    "SAVED_KINDS": "._learning",
+    "plot_learning": "._learning",
+    "save_figures": "._learning",
+    "plot_record": "._record",
+    "Panel": "._reproduction",
+    "plot_reproduction_experiment": "._reproduction",
+    "plot_reproduction_guesses": "._reproduction",
+    "plot_reproduction_input": "._reproduction",
+    "plot_reproduction_joints": "._reproduction",
+    "plot_reproduction_rms": "._reproduction",
+    "plot_reproduction_tracking": "._reproduction",
+}
+
+
+def __getattr__(name: str):
+    where = _WHERE.get(name)
+    if where is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(where, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+if TYPE_CHECKING:  # the names as type checkers see them
+    from ._analysis import (
+        plot_alpha_interval,
+        plot_convergence_check,
+        plot_decoupling_path,
+        plot_eigenvalues,
+        plot_growth,
+        plot_stiffness_check,
+    )
+    from ._animate import animate_swing_up
+    from ._campaign import plot_campaign_scores, plot_gain_grid
+    from ._compare import COMPARE_KINDS, compare_runs
+    from ._identify import plot_estimates, plot_identification
+    from ._learning import KINDS, SAVED_KINDS, plot_learning, save_figures
+    from ._record import plot_record
+    from ._reproduction import (
+        Panel,
+        plot_reproduction_experiment,
+        plot_reproduction_guesses,
+        plot_reproduction_input,
+        plot_reproduction_joints,
+        plot_reproduction_rms,
+        plot_reproduction_tracking,
+    )
 
 __all__ = [
     "COMPARE_KINDS",

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import savgol_filter
 
 from ...model.kernels import PackedArm, pack_batch
 from ...model.params import ArmParams
@@ -60,6 +59,8 @@ def _initial_states(logs: list[Record], segs: list[_Segment], skip=()) -> np.nda
 
     The records numbered in ``skip`` are not smoothed: their segments' rows are left zero.
     """
+    from scipy.signal import savgol_filter  # imported here: scipy.signal takes about a second
+
     smooth = {}
     for r, rec in enumerate(logs):
         if r in skip:
