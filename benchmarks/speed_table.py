@@ -36,7 +36,7 @@ RUNS = (
     ("bench_learning.py", []),
     ("bench_sensitivity.py", ["--quick"]),
     ("bench_design.py", ["--repeats", "3"]),
-    ("bench_startup.py", ["--runs", "5"]),
+    ("bench_startup.py", ["--runs", "5", "--swingup", "2"]),
     ("bench_campaign.py", ["--methods", "paper,p-type", "--draws", "2", "--cases", "8"]),
 )
 
