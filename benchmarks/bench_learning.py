@@ -10,6 +10,11 @@ inverted in closed form, scalar input, no generality, no checks, no records but 
 update needs). A plain Python/numpy loop of the same computation (the reference dynamics of
 :mod:`compliant_ilc.model.dynamics`) is timed on one trial and scaled to the run.
 
+Where the library's time goes: the run's trials are run again alone, one after the other, by
+the plant the run calls (``SimulatedArm.run``), with their records kept and dropped (taken in
+turns); the rest of the run is its set-up, its updates, the Python around the trials, and the
+trials' slowdown between the updates.
+
 Run: ``python benchmarks/bench_learning.py`` (``--quick`` for fewer repeats). Not a test.
 """
 
@@ -157,6 +162,33 @@ def python_trial(arm, C, yd, uff, dt, ups):
     return q
 
 
+def trials_alone(res, J, repeats):
+    """Best times of the run's ``J`` trials on the run's kind of plant: records dropped, records kept.
+
+    The trials are the learning run's own feedforwards (``res.trials``), run by a
+    :class:`~compliant_ilc.SimulatedArm` with the run's reference and feedback, the object the
+    learning run calls; the two ways are taken in turns. With the records dropped, each trial's
+    arrays are freed before the next trial allocates its own, which then come from memory already
+    mapped and in cache; kept, every trial's arrays are new memory (the operating system maps and
+    zeroes each page on its first write), as in the learning run, which keeps its trials.
+    """
+    uffs = [np.ascontiguousarray(tr.u - tr.u_fb) for tr in res.trials[:J]]
+    plant = ci.SimulatedArm(res.plant, reference=res.yd, dt=res.t[1] - res.t[0], output=res.C[0], feedback=res.feedback)
+    # u - u_fb is the feedforward to its last bit or so: the same trial to round-off
+    if np.max(np.abs(plant.run(uffs[-1]).y - res.trials[J - 1].y)) > 1e-9:
+        raise SystemExit("the plant does not repeat the run's last trial: the breakdown would time other trials")
+
+    def dropped():
+        for u in uffs:
+            plant.run(u)
+
+    def kept():
+        return [plant.run(u) for u in uffs]
+
+    dropped()
+    return best_of_pair(dropped, kept, repeats)[:2]
+
+
 def best_of_pair(fn_a, fn_b, repeats):
     """Best times of ``fn_a`` and ``fn_b`` run in turns (a, b, a, b, ...), and ``fn_a``'s last result.
 
@@ -223,6 +255,7 @@ def main(argv=None):
     lib()
     hand()  # compile
     t_lib, t_hand, res = best_of_pair(lib, hand, reps)
+    t_dropped, t_kept = trials_alone(res, J, reps)
     steps = 500
     t0 = time.perf_counter()
     python_trial(arm, C, yd[:steps], np.zeros((steps, 1)), dt, ups)
@@ -240,6 +273,13 @@ def main(argv=None):
     print(f"| hand-written numba loop (this case only) | {t_hand:.3f} | 1.00 |")
     print(f"| plain Python/numpy loop (scaled from {steps} steps, trials only) | {t_py:.1f} | {t_py / t_hand:.0f} |")
     print(f"\nRMS per iteration, library vs hand-written: max relative difference {agree:.1e}")
+    print(
+        f"\nwhere the library's time goes: the run's {J} trials, run alone one after the other by "
+        f"`SimulatedArm.run` (the plant the run calls), take {t_kept * 1e3:.1f} ms with their records kept, as the "
+        f"run keeps them, and {t_dropped * 1e3:.1f} ms with each trial's records dropped before the next; the other "
+        f"{(t_lib - t_kept) * 1e3:.1f} ms of the run are its set-up (spec, design, checks), the {J - 1} updates, the "
+        "Python around the trials, and the trials' own slowdown between the updates (their arrays out of the cache)"
+    )
     what = f"{J}-iteration swing-up, 2-DoF, paper's law (`swing_up`)"
     _figures.write(
         args.json,
