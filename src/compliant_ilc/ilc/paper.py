@@ -178,9 +178,11 @@ class PaperLearner:
                 f"q_filter must be below the Nyquist frequency {0.5 / self.dt:g} Hz, got {self.q_filter!r}"
             )
         # the Q filter's coefficients, designed once for the run
+        self._q_ba = None
         if q_filter is not None:
-            import scipy.signal
-        self._q_ba = None if q_filter is None else scipy.signal.butter(2, q_filter, fs=1.0 / self.dt)
+            import scipy.signal  # where it is used (see the module's imports)
+
+            self._q_ba = scipy.signal.butter(2, q_filter, fs=1.0 / self.dt)
         self.limits = input_limits
         self.u_ff, frac = clip_input(u0.copy(), self.limits, self.dt)
         self.clipped: list[float] = [frac] if self.limits is not None else []
@@ -265,7 +267,7 @@ class PaperLearner:
         G = self.gamma_ff(q_measured, record.applied)
         u_next = record.u + np.einsum("kij,kj->ki", G, e)
         if self.q_filter is not None and self._q_ba is not None:
-            import scipy.signal
+            import scipy.signal  # where it is used (see the module's imports)
 
             b, a = self._q_ba
             u_next = scipy.signal.filtfilt(
