@@ -74,8 +74,9 @@ def table(docs: list[dict]) -> str:
         f"Measured {' to '.join(dates[:: max(len(dates) - 1, 1)])} by `python benchmarks/speed_table.py` on "
         f"{m['cpu']} ({m['cores']} logical CPUs, {m['usable']} usable; {m['system']}), Python {m['python']}, "
         f"numpy {m['numpy']}, numba {m['numba']}{load}. Each time is the best of a few repeats after a "
-        "warm-up (the design phase and the campaign: one timed run); the ratio is to the floor it is "
-        "compared with, timed in the same process.",
+        "warm-up (the design phase and the campaign: one timed run; the commands: medians of whole "
+        "processes, as their rows say); the ratio is to the floor it is compared with, timed in the "
+        "same run of the benchmark.",
         "",
         "| what | time | compared with | its time | ratio |",
         "|---|---|---|---|---|",

@@ -184,7 +184,7 @@ print(sorted({m.partition(".")[0] for m in sys.modules} & {"numpy", "numba", "sc
     assert p.returncode == 0 and names in p.stdout and "exit status" in p.stdout
 
 
-def test_a_run_that_draws_nothing_imports_neither_matplotlib_nor_scipy_signal():
+def test_a_run_that_draws_nothing_imports_neither_matplotlib_nor_scipy_signal(tmp_path):
     """``swing_up`` from Python imports matplotlib and scipy.signal only when a figure or a filter needs them.
 
     Importing them took 1.3 s of the 3.5 s of a default run from a fresh interpreter (the speed
@@ -194,12 +194,13 @@ def test_a_run_that_draws_nothing_imports_neither_matplotlib_nor_scipy_signal():
 import sys
 import compliant_ilc as ci
 r = ci.swing_up(ci.ArmParams.paper(2), output=[1.0, 0.5], iterations=2, tf=1.0)
+ci.RunDirectory(sys.argv[1])  # lists the figures' files by name
 print(sorted(m for m in ("matplotlib", "scipy.signal", "scipy.stats") if m in sys.modules))
 r.plot("rms")
 from compliant_ilc.ilc.paper import smoothed_derivatives
 smoothed_derivatives(r.trials[-1].y[:, 0, :], 1e-3)
 print(sorted(m for m in ("matplotlib", "scipy.signal") if m in sys.modules))
 """
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV)
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "run")], capture_output=True, text=True, env=ENV)
     assert p.returncode == 0, p.stderr
     assert p.stdout.split("\n")[:2] == ["[]", "['matplotlib', 'scipy.signal']"], p.stdout + p.stderr

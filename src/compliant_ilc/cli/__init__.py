@@ -70,12 +70,16 @@ def main(argv=None, *, out=None, err=None) -> int:
 
 
 #: The library's parts the commands use, imported by :func:`_load_libraries` before a command runs.
+#: The plots package imports matplotlib on first use, which every command's figures make: pyplot
+#: is named here so that it, too, loads inside the hold. scipy.signal is not: only a run that
+#: filters or smooths imports it (about a second), later, outside the hold.
 _LIBRARIES = (
     "compliant_ilc.ilc",
     "compliant_ilc.simulate",
     "compliant_ilc.analysis",
     "compliant_ilc.experiments",
     "compliant_ilc.plots",
+    "matplotlib.pyplot",
 )
 
 

@@ -4,7 +4,7 @@ The tables they come from are the source of truth and check a value when a run i
 registry of learning laws (:func:`compliant_ilc.ilc.method_names`), the engines
 (:data:`compliant_ilc.simulate.engines.ENGINES`) and the laboratories
 (:data:`compliant_ilc.system.lab.LABS`, ``EFFECTS``, ``SCALABLE``). Importing those takes
-seconds (numba, scipy.signal, matplotlib), so the parser takes any string for these options and
+about a second (numba, scipy), so the parser takes any string for these options and
 leaves the refusal to them; the copies below only write the names into the help, and a test
 (``tests/test_cli.py``) holds them equal to the tables.
 """

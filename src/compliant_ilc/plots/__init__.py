@@ -30,8 +30,11 @@ caller; none of them changes matplotlib's backend.
 import importlib
 from typing import TYPE_CHECKING
 
-# the names are imported on first use: matplotlib takes about half a second to import, which
-# a run that draws nothing would spend for nothing (the modules that draw import this package)
+from ._kinds import COMPARE_KINDS, KINDS, SAVED_KINDS
+
+# the functions are imported on first use: matplotlib takes about half a second to import, which
+# a run that draws nothing would spend for nothing (the modules that draw import this package);
+# the figures' names (_kinds) need no matplotlib
 _WHERE = {
     "plot_alpha_interval": "._analysis",
     "plot_convergence_check": "._analysis",
@@ -42,12 +45,9 @@ _WHERE = {
     "animate_swing_up": "._animate",
     "plot_campaign_scores": "._campaign",
     "plot_gain_grid": "._campaign",
-    "COMPARE_KINDS": "._compare",
     "compare_runs": "._compare",
     "plot_estimates": "._identify",
     "plot_identification": "._identify",
-    "KINDS": "._learning",
-    "SAVED_KINDS": "._learning",
     "plot_learning": "._learning",
     "save_figures": "._learning",
     "plot_record": "._record",
@@ -61,17 +61,18 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str):
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(where, __name__), name)
-    globals()[name] = value
-    return value
+if not TYPE_CHECKING:  # hidden from type checkers, which then still refuse a misspelt name
 
+    def __getattr__(name: str):
+        where = _WHERE.get(name)
+        if where is None:
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(where, __name__), name)
+        globals()[name] = value
+        return value
 
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+    def __dir__():
+        return sorted(set(globals()) | set(__all__))
 
 
 if TYPE_CHECKING:  # the names as type checkers see them
@@ -85,9 +86,9 @@ if TYPE_CHECKING:  # the names as type checkers see them
     )
     from ._animate import animate_swing_up
     from ._campaign import plot_campaign_scores, plot_gain_grid
-    from ._compare import COMPARE_KINDS, compare_runs
+    from ._compare import compare_runs
     from ._identify import plot_estimates, plot_identification
-    from ._learning import KINDS, SAVED_KINDS, plot_learning, save_figures
+    from ._learning import plot_learning, save_figures
     from ._record import plot_record
     from ._reproduction import (
         Panel,

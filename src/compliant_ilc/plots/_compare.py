@@ -13,14 +13,12 @@ from matplotlib.ticker import MaxNLocator
 
 from .._checks import choice
 from . import _common as cm
+from ._kinds import COMPARE_KINDS
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure, SubFigure
 
     from ..ilc.loop import LearningResult
-
-#: The figures :func:`compare_runs` draws.
-COMPARE_KINDS = ("rms", "tracking", "input", "guesses")
 
 _SIZES = {"rms": (6.5, 4.2), "tracking": (7.5, 5.2), "input": (7.5, 4.2), "guesses": (7.5, 4.2)}
 

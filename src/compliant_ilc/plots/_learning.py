@@ -16,15 +16,10 @@ from matplotlib.ticker import MaxNLocator
 from .._checks import choice, finite_float
 from ..system.output import describe_output
 from . import _common as cm
+from ._kinds import KINDS, SAVED_KINDS
 
 if TYPE_CHECKING:
     from ..ilc.loop import LearningResult
-
-#: The figures :func:`plot_learning` draws.
-KINDS = ("summary", "rms", "tracking", "joints", "input", "guesses")
-
-#: The figures :func:`save_figures` writes by default.
-SAVED_KINDS = ("rms", "tracking", "joints", "input")
 
 _SIZES = {
     "summary": (11.0, 7.5),
