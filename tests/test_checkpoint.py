@@ -270,3 +270,28 @@ def test_a_designed_run_extended_is_rebuilt_with_the_design_of_its_first_length(
     assert untimed[0] == untimed[1] == untimed[2]
     np.testing.assert_allclose(longer.rms[:2], short.rms, rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.result().rms, longer.rms, rtol=0, atol=0)
+
+
+def test_a_new_run_replaces_an_earlier_record_only_when_it_records_and_load_needs_resume(tmp_path):
+    """Opening a run directory for a new run leaves an earlier run's record until the new run writes.
+
+    ``RunDirectory(path).load()`` is refused with a message naming ``resume=True``, and the record
+    is still there afterwards: opening a directory to read it must not delete it.
+    """
+    interrupted(tmp_path, 3, output=[1.0, 0.5], tf=1.0, iterations=4)
+    before = sorted(p.name for p in (tmp_path / "run").iterdir())
+    assert "checkpoint.npz" in before and "summary.json" in before
+    with RunDirectory(tmp_path / "run") as rd:
+        assert not rd.recorded
+        with pytest.raises(ValueError, match=r"resume=True"):
+            rd.load()
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == before
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        assert rd.recorded
+        assert rd.load().done == 2
+    with RunDirectory(tmp_path / "run") as rd:  # a new run: its first checkpoint replaces the record
+        res = ci.swing_up(2, output=[1.0, 0.5], tf=1.0, iterations=1, on_trial=rd.checkpoint)
+        assert rd.recorded
+    with RunDirectory(tmp_path / "run", resume=True) as rd:
+        run = rd.load()
+    assert run.done == 1 and run.rms == res.rms

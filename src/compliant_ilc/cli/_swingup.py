@@ -561,16 +561,17 @@ def _cmd_swingup(args, out, err):
             # outside the trials: before the first (nothing recorded), or after the last one
             # while the result is put together (the checkpoint holds the run)
             progress.done()
-            if spec is None or os.path.exists(rd.file(CHECKPOINT)):
+            if spec is None or rd.recorded:
                 err.write(
                     f"{PROG}: interrupted; the record is in {directory} (continue with: {PROG} swingup "
                     f"--resume {directory})\n"
                 )
                 return 130
             during = f" ({progress.last_phase})" if progress.last_phase else ""
+            earlier = " (an earlier run's record there is as it was)" if os.path.exists(rd.file(CHECKPOINT)) else ""
             err.write(
                 f"{PROG}: interrupted before the first trial{during}; no trial was recorded in {directory}, "
-                "so there is nothing to resume: run the command again\n"
+                f"so there is nothing to resume: run the command again{earlier}\n"
             )
             return 130
         progress.done()

@@ -83,8 +83,10 @@ class RunDirectory:
     path : str or path-like
         The directory (created; must be writable).
     resume : bool
-        Open the directory of an earlier run to continue it (:meth:`load`); otherwise the
-        record files of an earlier run there are removed once the lock is held.
+        Open the directory of an earlier run to continue it (:meth:`load`). Otherwise the
+        directory is for a new run: the record files of an earlier run there are removed when
+        this run writes its first record (:meth:`checkpoint` or :meth:`write`), and not before,
+        so that a run refused or interrupted before its first trial leaves them as they were.
     name : str
         How the directory is named in messages (the command-line option, e.g. ``"--out"``).
 
@@ -110,13 +112,23 @@ class RunDirectory:
         self._summary_cost = 0.0
         self._logged = 0  # trials in the log
         self._config_text: str | None = None  # config.json as last written (a resumed run may extend it)
-        if not self.resume:
-            self._clear()
+        self._pending_clear = not self.resume  # an earlier run's record, removed at the first write
 
     # ------------------------------------------------------------------ files
     def file(self, name: str) -> str:
         """Path of ``name`` in the directory."""
         return os.path.join(self.path, name)
+
+    @property
+    def recorded(self) -> bool:
+        """True when the directory holds a checkpoint of this run (a resumed run's included)."""
+        return not self._pending_clear and os.path.exists(self.file(CHECKPOINT))
+
+    def _begin(self) -> None:
+        """Before this run's first record: remove an earlier run's record (a new run only)."""
+        if self._pending_clear:
+            self._clear()
+            self._pending_clear = False
 
     def _clear(self) -> None:
         for f in _RECORD_FILES + tuple(f"{k}.png" for k in _plots.SAVED_KINDS):
@@ -151,6 +163,7 @@ class RunDirectory:
         """
         with deferred_interrupt():
             doc, arrays = _run_state(run, self.run_id)
+            self._begin()
             tdir = self.file(TRIALS)
             os.makedirs(tdir, exist_ok=True)
             names = []
@@ -200,6 +213,7 @@ class RunDirectory:
             return self._write(res, plots=plots)
 
     def _write(self, res: LearningResult, *, plots: bool, data: bool = True, summary: bool = True) -> list[str]:
+        self._begin()
         written = []
         text = json_text(res.config)
         if text != self._config_text or not os.path.exists(self.file("config.json")):
@@ -285,13 +299,19 @@ class RunDirectory:
         Raises
         ------
         ValueError
-            When there is no checkpoint, it cannot be read or holds anything but a checkpoint's
-            state (a damaged or foreign file, pickled data, objects), it was written by another
-            version of the package, the directory's ``config.json`` is not the checkpoint's
-            configuration, or the run was built by hand (:func:`~compliant_ilc.ilc.loop.run_learning`)
-            and cannot be rebuilt.
+            When the directory was opened for a new run (not ``resume=True``) that has not
+            recorded yet (what is there is an earlier run's), there is no checkpoint, it
+            cannot be read or holds anything but a checkpoint's state (a damaged or foreign file,
+            pickled data, objects), it was written by another version of the package, the
+            directory's ``config.json`` is not the checkpoint's configuration, or the run was built
+            by hand (:func:`~compliant_ilc.ilc.loop.run_learning`) and cannot be rebuilt.
         """
         where = f"{self.name} {self.path!r}"
+        if self._pending_clear:
+            raise ValueError(
+                f"{where} is open for a new run, which would replace the record there: open it with "
+                "RunDirectory(path, resume=True) to load the run it holds"
+            )
         doc, arrays, config = self._read_checkpoint(where)
         run = _rebuild(doc, config, f"the checkpoint in {where}", on_phase)
         trials = [self._read_trial(name, run, where) for name in doc["trial_files"]]
