@@ -339,6 +339,10 @@ def test_runs_csv_damage_and_a_missing_campaign_json_are_refused_on_resume(tmp_p
         cp.read_rows(str(path))
     with pytest.raises(ValueError, match="no campaign.json"):
         ci.run_campaign(_study(), out=str(tmp_path), jobs=1, quiet=True, resume=True, plots=False)
+    empty = tmp_path / "none"
+    with pytest.raises(ValueError, match="holds no campaign to resume"):
+        ci.run_campaign(_study(), out=str(empty), jobs=1, quiet=True, resume=True, plots=False)
+    assert not empty.exists()  # refused before anything is made
 
 
 def test_repeated_case_names_are_named():

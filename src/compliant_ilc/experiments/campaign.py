@@ -621,7 +621,8 @@ def run_campaign(
     ------
     ValueError
         Before any run: an unknown method or study, a study file that does not parse, an
-        unreachable scheduler, a directory in use, ``resume`` of another study.
+        unreachable scheduler, a directory in use, ``resume`` of another study or of a directory
+        that holds no campaign.
     CampaignInterrupted
         On Ctrl-C, after the finished rows were written.
     SchedulerLost
@@ -632,6 +633,8 @@ def run_campaign(
     if not isinstance(study, Study):
         study = get_study(study)
     specs, skipped = plan(study, methods, draws)
+    if resume and not any(os.path.exists(os.path.join(out, f)) for f in ("campaign.json", "runs.csv")):
+        raise ValueError(f"out {os.fspath(out)!r} holds no campaign to resume (no campaign.json or runs.csv there)")
     out = check_directory(out, "out")
     csv_path = os.path.join(out, "runs.csv")
     meta_path = os.path.join(out, "campaign.json")
