@@ -536,3 +536,34 @@ def test_pool_workers_run_the_design_products_on_one_blas_thread():
         run_pool(_blas_threads, [0, 1], 2, out.append)
     assert alone == (2, 2)
     assert out == [(1, 2), (1, 2)]
+
+
+def test_interrupted_local_workers_end_without_a_traceback():
+    """Ctrl-C in a campaign terminates its local workers without a traceback from any of them.
+
+    The command line's SIGTERM handler raises KeyboardInterrupt; a forked worker inherited it,
+    so the SIGTERM of ``Pool.terminate`` ended each busy worker with a traceback on stderr.
+    """
+    code = """
+import os, signal, threading, time
+from compliant_ilc.experiments.pool import run_pool
+
+def ended(signum, frame):
+    raise KeyboardInterrupt  # the command line's SIGTERM handler
+
+def slow(i):
+    time.sleep(30)
+    return i
+
+signal.signal(signal.SIGTERM, ended)
+threading.Timer(2.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+try:
+    run_pool(slow, range(4), 2, lambda r: None)
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+    src = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert p.stdout.strip() == "interrupted", p.stdout + p.stderr
+    assert "Traceback" not in p.stderr, p.stderr

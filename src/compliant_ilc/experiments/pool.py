@@ -2,9 +2,10 @@
 
 :func:`run_pool` maps a function over work items in worker processes and hands each result to
 a callback as it arrives. The workers ignore Ctrl-C (the parent handles it and terminates
-them); on Linux each asks the kernel to send it SIGTERM when its parent dies
-(``prctl(PR_SET_PDEATHSIG)``), so a parent killed outright leaves no orphans. An interrupt,
-an error in a worker or in the callback terminates the pool before it is raised again.
+them) and end on SIGTERM without a word, whatever handler the parent had; on Linux each asks
+the kernel to send it SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``), so a parent
+killed outright leaves no orphans. An interrupt, an error in a worker or in the callback
+terminates the pool before it is raised again.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ def _parent_death_signal() -> None:
 
 def _worker_init(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the parent's handlers: the command line's SIGTERM handler raises
+    # KeyboardInterrupt, which would end the worker that terminate() stops with a traceback
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     share_cores()
     _parent_death_signal()
     if os.getppid() != parent:  # the parent died before the signal was armed
