@@ -700,3 +700,17 @@ def test_output_with_vanishing_decoupling_is_reported():
     with pytest.raises(ValueError, match="singular"):
         closed_loop(rep.linearization)
     json.dumps(rep.to_dict())
+
+
+def test_the_stiffness_bound_has_one_verdict_and_shows_its_digits():
+    """Proposition 1's bound: one tolerance for every report, and the digits that place the value.
+
+    A feedback design stops at the bound, which it meets to about 1e-4 of beta: its report and
+    the run's analysis once said "2 N m/rad <= beta = 2" and "2 N m/rad, above beta = 2" of the
+    same feedback (2.00015).
+    """
+    from compliant_ilc.analysis._results import BETA_RTOL, _fmt_stiffness, _fmt_within, within_beta
+
+    assert within_beta(2.0, 2.0) and within_beta(2.00015, 2.0) and not within_beta(2.0 * (1 + 2 * BETA_RTOL), 2.0)
+    assert _fmt_stiffness(2.00015, 2.0) == "2.00015" and _fmt_stiffness(5.394, 2.0) == "5.39"
+    assert _fmt_within(1.5, 2.0) == "<= beta = 2" and "tolerance" in _fmt_within(2.00015, 2.0)

@@ -66,6 +66,30 @@ def _fmt_gains(g) -> str:
     return "(" + ", ".join(f"{x:.4g}" for x in g) + ")"
 
 
+#: Relative tolerance of the stiffness bound of Proposition 1: a feedback whose stiffness change
+#: |S d tau_fb/dq| exceeds beta by less than this share of beta counts as within it (the feedback
+#: design's search stops at the bound, which it meets to about this accuracy).
+BETA_RTOL = 1e-4
+
+
+def within_beta(stiffness: float, beta: float) -> bool:
+    """``stiffness <= beta`` to :data:`BETA_RTOL`: the verdict every report of Proposition 1 gives."""
+    return bool(stiffness <= beta * (1.0 + BETA_RTOL))
+
+
+def _fmt_stiffness(stiffness: float, beta: float) -> str:
+    """The stiffness change with the digits that show its place against beta (``"2.00015"`` next to 2)."""
+    close = abs(stiffness - beta) <= 0.01 * abs(beta)
+    return f"{stiffness:.6g}" if close else f"{stiffness:.3g}"
+
+
+def _fmt_within(stiffness: float, beta: float) -> str:
+    """``"<= beta = 2"``; for a stiffness change above beta by less than :data:`BETA_RTOL`, that it is within it."""
+    if stiffness <= beta:
+        return f"<= beta = {beta:g}"
+    return f"within beta = {beta:g} to its tolerance ({BETA_RTOL:g} of beta)"
+
+
 def _fmt_spans(spans) -> str:
     """``"[-0.672, 0.771] or [1.2, 1.5]"``."""
     return " or ".join(f"[{lo:.3g}, {hi:.3g}]" for lo, hi in spans)

@@ -13,7 +13,18 @@ from ..model.params import ArmParams
 from ..system.feedback import Feedback
 from ..system.output import output_matrix
 from ..system.reference import MinimumJerk
-from ._results import Summarized, _floats, _fmt_ev, _fmt_evs, _fmt_gains, _num, _pairs
+from ._results import (
+    Summarized,
+    _floats,
+    _fmt_ev,
+    _fmt_evs,
+    _fmt_gains,
+    _fmt_stiffness,
+    _fmt_within,
+    _num,
+    _pairs,
+    within_beta,
+)
 from .assumptions import Assumption6, Gershgorin, check_assumption6, gershgorin
 from .conditions import decoupling_along
 from .design.feedback import FeedbackDesign, design_feedback
@@ -233,15 +244,15 @@ def _closed_loop_sentences(cl: ClosedLoop | None, error: str, beta: float, where
     else:
         out = [f"{head}, {where} is unstable: closed-loop eigenvalue {_fmt_ev(cl.eigenvalues[0])}."]
     s = cl.stiffness_norm
-    if s <= beta:
+    if within_beta(s, beta):
         out.append(
-            f"It changes the joint stiffness by |S d tau_fb/dq| = {s:.3g} N m/rad at {where}, within "
-            f"beta = {beta:g} (Proposition 1)."
+            f"It changes the joint stiffness by |S d tau_fb/dq| = {_fmt_stiffness(s, beta)} N m/rad at {where}, "
+            f"{_fmt_within(s, beta).replace('<=', 'within', 1)} (Proposition 1)."
         )
     else:
         out.append(
-            f"It changes the joint stiffness by |S d tau_fb/dq| = {s:.3g} N m/rad at {where}, above "
-            f"beta = {beta:g} (Proposition 1 not met)."
+            f"It changes the joint stiffness by |S d tau_fb/dq| = {_fmt_stiffness(s, beta)} N m/rad at {where}, "
+            f"above beta = {beta:g} (Proposition 1 not met)."
         )
     return out
 
@@ -455,7 +466,7 @@ class AnalysisReport(Summarized):
     @property
     def within_beta(self) -> bool | None:
         """The feedback's stiffness change at the equilibrium is within beta; None without a closed loop."""
-        return None if self.closed_loop is None else bool(self.closed_loop.stiffness_norm <= self.beta)
+        return None if self.closed_loop is None else within_beta(self.closed_loop.stiffness_norm, self.beta)
 
     def problems(self) -> list[Finding]:
         """The problems found, as findings with stable codes (empty when every check passes).
@@ -551,7 +562,7 @@ class AnalysisReport(Summarized):
                 stable=cl.stable,
                 margin=_num(cl.margin),
                 stiffness=cl.stiffness_norm,
-                within_beta=bool(cl.stiffness_norm <= self.beta),
+                within_beta=within_beta(cl.stiffness_norm, self.beta),
                 rho_fb=cl.rho_fb,
             ),
             beta=self.beta,

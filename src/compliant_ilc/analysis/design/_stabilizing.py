@@ -24,6 +24,7 @@ from ...model.params import ArmParams
 from ...simulate.sensitivity import SampledLoop
 from ...system.feedback import Feedback
 from ...system.output import output_matrix
+from .._results import _fmt_stiffness, _fmt_within, within_beta
 from ..linear import _upright_poles, upright_zeros
 
 
@@ -147,7 +148,7 @@ def design(nominal: ArmParams, output, beta: float, options) -> dict:
 
     def pick():
         ev = list(seen.values())
-        ok = [e for e in ev if e[0] < -margin and e[2] <= beta * (1.0 + 1e-4)]
+        ok = [e for e in ev if e[0] < -margin and within_beta(e[2], beta)]
         if ok:
             return min(ok, key=lambda e: e[0]), True
         ok = [e for e in ev if e[0] < -margin]
@@ -216,7 +217,7 @@ def design(nominal: ArmParams, output, beta: float, options) -> dict:
     return dict(
         feedback=fb,
         stable=bool(nom_a < 0.0),
-        within_beta=bool(st <= beta * (1.0 + 1e-4)),
+        within_beta=within_beta(st, beta),
         margin=-float(worst),
         stiffness=float(st),
         beta=beta,
@@ -242,10 +243,10 @@ def summary(d) -> str:
         f"Stabilizing output feedback of the paper's form with the opposite sign: {gam}, "
         f"Ups = [{g}] (effective gains [{k}]); closed-loop abscissa at the upright {d.abscissa:.3g} 1/s, "
         f"worst over the design's perturbed models {d.robust_abscissa:.3g} 1/s; "
-        f"|S d tau_fb/dq| = {d.stiffness:.3g} N m/rad at the upright"
+        f"|S d tau_fb/dq| = {_fmt_stiffness(d.stiffness, d.beta)} N m/rad at the upright"
     )
     return s + (
-        f" <= beta = {d.beta:g}."
+        f" {_fmt_within(d.stiffness, d.beta)}."
         if d.within_beta
         else f" > beta = {d.beta:g}: no robustly stabilizing gains within beta were found."
     )
