@@ -34,7 +34,10 @@ def choose_feedback(
     ``"none"``, ``"paper"`` (Theorem 2), ``"stabilizing"`` or ``"auto"``: the stabilizing design for
     a non-minimum-phase output, Theorem 2's otherwise); the choice is added to ``notes``."""
     if isinstance(option, Feedback):
-        notes.append(f"{law} feedback: user-supplied")
+        # given in the law's options: by the caller, or by the run's own feedback design
+        gains = ", ".join(f"{g:.4g}" for g in option.gains)
+        gamma = f"Gamma = {option.scale:.4g} D^-1(x)" if isinstance(option.gamma, str) else "a constant Gamma"
+        notes.append(f"{law} feedback: Ups = ({gains}), {gamma}, as given in its options")
         return option
     if fb_scale == 0.0 or option == "none":
         notes.append(f"{law}: no in-trial feedback")
