@@ -271,3 +271,24 @@ def test_a_learning_lead_longer_than_the_trial_is_refused_before_any_work(tmp_pa
     code, out, err = run_cli(["swingup", "--method", "p-type", "--lead", "1e6", "--out", str(tmp_path / "o")])
     assert code == 2 and err.count("\n") == 1 and err.startswith("compliant-ilc: error: --lead = 1e+06 s"), err
     assert not (tmp_path / "o").exists()
+
+
+def test_no_q_filter_is_0_or_none_and_survives_toml(tmp_path):
+    """A classic law's Q filter switched off: None or 0 in Python, 0 on the command line and in TOML.
+
+    TOML has no null: the spec once refused to be written as TOML with the filter off, and the
+    command line took a negative corner as "off" where Python refused it.
+    """
+    from compliant_ilc.ilc.spec import SwingUpSpec
+
+    assert ci.PTypeOptions(q_filter=0).q_filter is None and ci.PTypeOptions(q_filter=None).q_filter is None
+    spec = SwingUpSpec.from_keywords(2, method="p-type", q_filter=0)
+    assert spec.learning.options == {"q_filter": None}
+    path = tmp_path / "spec.toml"
+    path.write_text(spec.to_toml())
+    assert "q_filter = 0.0" in path.read_text()
+    assert SwingUpSpec.from_file(path).learning.options == {"q_filter": None}
+    with pytest.raises(ValueError, match="q_filter must be non-negative"):
+        SwingUpSpec.from_keywords(2, method="p-type", q_filter=-1.0)
+    code, _, err = run_cli(["swingup", "--method", "p-type", "--q-filter", "-1", "--print-config"])
+    assert code == 2 and "--q-filter must be non-negative" in err

@@ -341,8 +341,6 @@ def _method_options(args, method: str) -> dict:
             raise UsageError(
                 f"--{attr.replace('_', '-')} is an option of --method {' or '.join(owners)}, not of {method}"
             )
-        if attr == "q_filter" and v <= 0:
-            v = None  # 0 switches the Q filter off
         if name == "refine":
             v = {"on": True, "off": False}.get(v, v)
         if name == "ff_gains":

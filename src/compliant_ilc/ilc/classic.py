@@ -271,9 +271,15 @@ def _check_feedback(opts) -> None:
         choice("feedback", opts.feedback, FEEDBACK_CHOICES)
 
 
+#: Options whose None (off) a TOML spec writes as 0 (TOML has no null): ``q_filter = 0`` is no filter.
+ZERO_IS_NONE = ("q_filter",)
+
+
 def _check_q_filter(opts) -> None:
+    """``q_filter``: a positive corner [Hz], or None or 0 for no filter."""
     if opts.q_filter is not None:
-        object.__setattr__(opts, "q_filter", finite_float("q_filter", opts.q_filter, positive=True))
+        v = finite_float("q_filter", opts.q_filter, nonnegative=True)
+        object.__setattr__(opts, "q_filter", None if v == 0.0 else v)
 
 
 @dataclass(frozen=True)
@@ -288,7 +294,7 @@ class PTypeOptions:
         Learning-step lead delta [s]: the update at t uses the error at t + delta (the phase
         lead a relative-degree-two loop needs).
     q_filter : float or None
-        Corner [Hz] of the zero-phase Q filter (``zero_phase_lowpass``); None: no filter.
+        Corner [Hz] of the zero-phase Q filter (``zero_phase_lowpass``); None or 0: no filter.
     base : {"applied", "feedforward"}
         What the update adds to: the whole input of the last trial as commanded (eq. 7's ``u_j``,
         the record's ``u``; the feedback's share is learned into the feedforward) or its
@@ -356,7 +362,7 @@ class GradientOptions:
         decreases ``||e||^2`` (``e_{j+1} = (I - gamma G G^T) e_j`` and ``0 < gamma ||G||^2 < 2``);
         1 is the step that removes the error along G's largest singular direction in one trial.
     q_filter : float or None
-        Corner [Hz] of the zero-phase Q filter applied to the new feedforward; None: none (the
+        Corner [Hz] of the zero-phase Q filter applied to the new feedforward; None or 0: none (the
         monotone decrease above holds without it).
     base : {"applied", "feedforward"}
         What the step adds to (see :class:`PTypeOptions`); with ``"applied"`` the step is taken
@@ -395,7 +401,7 @@ class InversionOptions:
         ``lambda / ||G||_2^2`` of the Tikhonov term: the correction solves
         ``min ||G du - e||^2 + lambda ||du||^2`` (``scipy.sparse.linalg.lsqr`` with damping).
     q_filter : float or None
-        Corner [Hz] of the zero-phase Q filter applied to the new feedforward; None: none.
+        Corner [Hz] of the zero-phase Q filter applied to the new feedforward; None or 0: none.
     max_iter : int
         Iterations of LSQR per update.
     feedback, fd_step

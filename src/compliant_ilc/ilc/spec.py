@@ -638,10 +638,14 @@ class SwingUpSpec:
 
     def to_toml(self) -> str:
         """The spec as TOML (:meth:`from_file` reads it back; None values are left out as defaults)."""
+        from .classic import ZERO_IS_NONE
+
         d = self.to_dict()
         for k in [k for k, v in d["learning"]["options"].items() if v is None]:
             default = getattr(self.law.options(), k)
-            if default is not None:
+            if default is not None and k in ZERO_IS_NONE:
+                d["learning"]["options"][k] = 0.0  # the option's own spelling of none
+            elif default is not None:
                 raise ValueError(
                     f"learning.options.{k} is None, which TOML cannot hold (left out it means its default "
                     f"{default!r}): write the spec as JSON"
