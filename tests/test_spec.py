@@ -292,3 +292,18 @@ def test_no_q_filter_is_0_or_none_and_survives_toml(tmp_path):
         SwingUpSpec.from_keywords(2, method="p-type", q_filter=-1.0)
     code, _, err = run_cli(["swingup", "--method", "p-type", "--q-filter", "-1", "--print-config"])
     assert code == 2 and "--q-filter must be non-negative" in err
+
+
+def test_an_output_without_weight_on_the_driven_joint_is_refused_before_any_work():
+    """``output=(0, 1)`` on the paper's arm (joint 1 driven): refused by the spec as the analysis refuses it.
+
+    It ran 15 trials that did nothing: its reference is 0 hanging and upright (q2 = 0 both), so
+    every RMS was 0 while the arm hung.
+    """
+    from compliant_ilc.ilc.spec import SwingUpSpec
+
+    with pytest.raises(ValueError, match="weights on the actuated joints are singular"):
+        SwingUpSpec.from_keywords(2, output=[0.0, 1.0])
+    with pytest.raises(ValueError, match="weights on the actuated joints are singular"):
+        ci.analyze(ci.ArmParams.paper(2), output=[0.0, 1.0])
+    SwingUpSpec.from_keywords(2, output=[1.0, 0.0])  # the driven joint alone is an output

@@ -454,7 +454,14 @@ class SwingUpSpec:
                 return
             output_matrix(self.arm, out)  # "tip" for one input, else ValueError naming it
             return
-        output_matrix(self.arm, out)  # ValueError for the wrong shape, a zero row, non-numbers
+        C = output_matrix(self.arm, out)  # ValueError for the wrong shape, a zero row, non-numbers
+        if np.linalg.matrix_rank(C[:, list(self.arm.actuated)]) < self.arm.m:
+            # as the analysis refuses it (straight_path): the reference has no path with the passive
+            # joints at 0, and an output without weight on the driven joint may not even move
+            raise ValueError(
+                f"output {out!r}: its weights on the actuated joints are singular, so no configuration "
+                "with the passive joints at 0 produces the reference (give the driven joints a weight)"
+            )
         w = np.asarray(out, dtype=float)
         object.__setattr__(
             self, "output", tuple(float(x) for x in w) if w.ndim == 1 else tuple(tuple(map(float, r)) for r in w)
