@@ -204,3 +204,11 @@ print(sorted(m for m in ("matplotlib", "scipy.signal") if m in sys.modules))
     p = subprocess.run([sys.executable, "-c", code, str(tmp_path / "run")], capture_output=True, text=True, env=ENV)
     assert p.returncode == 0, p.stderr
     assert p.stdout.split("\n")[:2] == ["[]", "['matplotlib', 'scipy.signal']"], p.stdout + p.stderr
+
+
+def test_a_list_of_numbers_that_starts_negative_is_a_value():
+    """``--output -1,-0.4`` is the option's value, as ``--output=-1,-0.4`` (argparse took it for an option)."""
+    code, out, err = run_cli(["swingup", "--output", "-1,-0.4", "--print-config"])
+    assert code == 0 and "output = [-1.0, -0.4]" in out, err
+    code, out, err = run_cli(["swingup", "--fb-gains", "-1e2,4e1,1", "--print-config"])
+    assert code == 2 and "fb-gains" in err and "expected one argument" not in err, err

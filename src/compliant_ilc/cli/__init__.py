@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import signal
 import sys
 import threading
@@ -110,10 +111,26 @@ def _load_libraries() -> None:
         raise KeyboardInterrupt
 
 
+#: A comma-separated list of numbers whose first is negative (``-1,-0.4``): argparse takes a token
+#: that starts with "-" for an option unless it is one negative number.
+_NEGATIVE_LIST = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)+$")
+
+
+def _negative_lists(argv: list[str]) -> list[str]:
+    """``--opt -1,-0.4`` written as ``--opt=-1,-0.4``, which argparse takes as the option's value."""
+    out: list[str] = []
+    for a in argv:
+        if out and _NEGATIVE_LIST.match(a) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def _main(argv, out, err) -> int:
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_negative_lists(list(sys.argv[1:] if argv is None else argv)))
         if args.command is None:
             parser.print_help(out)
             return 0
