@@ -35,7 +35,7 @@ def float_tuple(
     if isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be a sequence of numbers, got {value!r}")
     try:
-        items = list(np.asarray(value, dtype=float).ravel()) if not np.isscalar(value) else None
+        items = np.asarray(value, dtype=float).ravel().tolist() if not np.isscalar(value) else None
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a sequence of numbers, got {value!r}") from None
     if items is None:
