@@ -57,14 +57,16 @@ def elastic_torque(delta, coeff, kappa):
     delta = np.asarray(delta, dtype=float)
     lin = kappa == 0.0
     safe = np.where(lin, 1.0, kappa)
-    return np.where(lin, coeff * delta, coeff * np.sinh(safe * delta))
+    with np.errstate(over="ignore"):  # a deflection far beyond the spring's range: inf, as IEEE says
+        return np.where(lin, coeff * delta, coeff * np.sinh(safe * delta))
 
 
 def elastic_stiffness(delta, coeff, kappa):
     """Elastic stiffness d tau_e / d delta [N m/rad] at deflection ``delta`` [rad]."""
     delta = np.asarray(delta, dtype=float)
     lin = kappa == 0.0
-    return np.where(lin, coeff, coeff * kappa * np.cosh(kappa * delta))
+    with np.errstate(over="ignore"):  # a deflection far beyond the spring's range: inf, as IEEE says
+        return np.where(lin, coeff, coeff * kappa * np.cosh(kappa * delta))
 
 
 def elastic_energy(delta, coeff, kappa):

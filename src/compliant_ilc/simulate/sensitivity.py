@@ -292,7 +292,8 @@ class SampledLoop:
             coeff, kappa = p.elastic_coefficients
             a = list(p.actuated)
             sig = _el.elastic_stiffness(_array(Q)[:, a] - U, coeff[a], kappa[a])
-            D = sig[:, :, None] * D
+            with np.errstate(over="ignore"):  # inf far beyond the spring's range (elastic_stiffness)
+                D = sig[:, :, None] * D
         return D, status
 
     def _equilibrium(self):
