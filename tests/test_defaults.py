@@ -125,3 +125,18 @@ def test_a_transition_too_short_for_the_designed_output_to_end_at_rest_takes_the
     assert ci.SwingUpSpec.from_keywords(2, tf=2.0, method="paper").resolved().output == "auto"
     assert ci.SwingUpSpec.from_keywords(2, tf=2.0, epsilon=0.8).resolved().learning.method == "paper"
     assert ci.SwingUpSpec.from_keywords(2, warm_start=1).resolved().learning.method == "norm-optimal"
+
+
+def test_linear_springs_of_an_arm_with_linear_springs_is_the_plant():
+    """``nominal="linear-springs"`` on the paper's linear-spring arm is the plant, and resolves as the plant does.
+
+    The defaults once called it "not the plant" and chose the norm-optimal law on the tip output,
+    three identification trials and a designed feedback for it.
+    """
+    from compliant_ilc.ilc.spec import SwingUpSpec
+
+    arm = ci.ArmParams.paper(2)
+    assert arm.linearized_springs() == arm
+    a = SwingUpSpec.from_keywords(arm, nominal="linear-springs").resolved()
+    b = SwingUpSpec.from_keywords(arm).resolved()
+    assert (a.learning.method, a.output, a.identify) == (b.learning.method, b.output, b.identify)

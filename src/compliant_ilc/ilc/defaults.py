@@ -108,7 +108,7 @@ class Resolution:
 def _differs(spec: SwingUpSpec) -> str:
     """Why the plant's trials differ from the nominal model's ideal ones ("" when they do not)."""
     why = []
-    if spec.nominal != "plant" and not (not isinstance(spec.nominal, str) and spec.nominal == spec.arm):
+    if spec.nominal_model() != spec.arm:  # "linear-springs" of an arm with linear springs is the plant
         why.append("the nominal model is not the plant")
     if spec.lab is not None and not spec.lab.ideal:
         why.append("the laboratory has effects")
