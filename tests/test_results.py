@@ -363,3 +363,15 @@ def test_alpha_plot(tip_report):
     # one axes: the stiffness goes on a twin axis
     fig, ax = plt.subplots()
     assert al.plot(ax=ax) is fig and len(fig.axes) == 2
+
+
+def test_a_refit_that_changed_nothing_is_not_called_a_refinement():
+    """The summary's refit line says the model was kept when no fit was accepted ("refined ... 0 fits kept" before)."""
+    import compliant_ilc as ci
+
+    res = ci.swing_up(2, output=[1.0, 0.5], iterations=2, tf=1.0)
+    e = dict(trial=1, accepted=False, residual_rms=1.78e-11, previous_rms=1.78e-11)
+    kept = dataclasses.replace(res, model_estimates=[e, dict(e, trial=2)]).summary().splitlines()[-1]
+    assert kept.startswith("model kept as it was: 2 refits, none accepted"), kept
+    moved = dataclasses.replace(res, model_estimates=[dict(e, accepted=True), dict(e, trial=2)]).summary()
+    assert "model refined after 2 trials (1 fits kept)" in moved

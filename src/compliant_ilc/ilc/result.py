@@ -230,10 +230,11 @@ class LearningResult:
         if self.model_estimates:
             kept = sum(bool(e["accepted"]) for e in self.model_estimates)
             last = self.model_estimates[-1]
-            lines.append(
-                f"model refined after {len(self.model_estimates)} trials ({kept} fits kept); last fit's "
-                f"residual {last['residual_rms']:.3g} rad against {last['previous_rms']:.3g} rad before"
-            )
+            fits = f"last fit's residual {last['residual_rms']:.3g} rad against {last['previous_rms']:.3g} rad before"
+            if kept:
+                lines.append(f"model refined after {len(self.model_estimates)} trials ({kept} fits kept); {fits}")
+            else:
+                lines.append(f"model kept as it was: {len(self.model_estimates)} refits, none accepted; {fits}")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:

@@ -449,7 +449,7 @@ class LearningRun:
         if clipped and max(clipped) > 0.0:
             diag.append(
                 f"The learner projected its feedforward onto the input range and rate at up to "
-                f"{100 * max(clipped):.1f}% of the samples of a trial ({sum(c > 0 for c in clipped)} of "
+                f"{100 * max(clipped):.3g}% of the samples of a trial ({sum(c > 0 for c in clipped)} of "
                 f"{len(clipped)} inputs)."
             )
         sat = getattr(self, "saturation", [])
