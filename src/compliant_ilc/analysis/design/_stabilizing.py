@@ -23,7 +23,7 @@ from ...model.kernels import decoupling, pack
 from ...model.params import ArmParams
 from ...simulate.sensitivity import SampledLoop
 from ...system.feedback import Feedback
-from ...system.output import output_matrix
+from ...system.output import describe_output, output_matrix
 from .._results import _fmt_stiffness, _fmt_within, within_beta
 from ..linear import _upright_poles, upright_zeros
 
@@ -209,7 +209,8 @@ def design(nominal: ArmParams, output, beta: float, options) -> dict:
     if best is None or not best[1] < 0.0:
         raise ValueError(
             "no output feedback of the form s D^-1 sum Ups_i e^(i) with s < 0 stabilizes the upright "
-            "of the nominal arm for this output"
+            f"of the nominal {nominal.n}-link arm for the output {describe_output(C)}: choose another "
+            "output (output=...) or another learning law (method=...)"
         )
     worst, nom_a, st, fb, k = best
     if gamma == "constant":
