@@ -443,3 +443,16 @@ def test_a_batch_on_the_testbed_is_a_loop_of_trials():
         one = simulate(p, uff, seed=gens[b], **kw)
         for f in ("q", "u", "u_fb", "u_applied", "q_measured", "lab_state"):
             np.testing.assert_array_equal(getattr(batch[b], f), getattr(one, f))
+
+
+def test_the_laboratory_line_of_a_run_lists_only_the_range_that_acts_on_its_input():
+    """``servo_range`` bounds theta_e, ``torque_limit`` a torque: a run's "Lab:" line leaves out the other one.
+
+    A torque-input run under the testbed listed servo_range=(-4, 4), which does not act on a torque.
+    """
+    from compliant_ilc import Lab
+
+    lab = dataclasses.replace(Lab.testbed(), torque_limit=3.0)
+    assert "servo_range" in lab.summary() and "torque_limit" in lab.summary()
+    assert "servo_range" not in lab.summary("torque") and "torque_limit=3" in lab.summary("torque")
+    assert "servo_range=(-4, 4)" in lab.summary("equilibrium") and "torque_limit" not in lab.summary("equilibrium")

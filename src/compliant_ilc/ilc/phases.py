@@ -311,7 +311,7 @@ def _design_sentences(spec: SwingUpSpec, C, fb_design, fit: ExcitedFit | None) -
     if engine_note:
         out.append(engine_note)
     if spec.lab is not None:
-        out.append(f"{spec.lab.summary()} (the trials' laboratory; {spec.feedback.mode}-mode feedback).")
+        out.append(f"{spec.lab.summary(spec.arm.input)} (the trials' laboratory; {spec.feedback.mode}-mode feedback).")
     if fb_design is not None:
         out += [line.strip() for line in fb_design.summary().split("\n")]
     return out

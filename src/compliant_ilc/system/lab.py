@@ -322,9 +322,15 @@ class Lab:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{name}: {exc}") from None
 
-    def summary(self) -> str:
-        """One line: the effects that are on, with their values."""
+    def summary(self, input_kind: str | None = None) -> str:
+        """One line: the effects that are on, with their values.
+
+        With ``input_kind`` (``"torque"`` or ``"equilibrium"``), the range that does not act on
+        that input is left out: ``servo_range`` bounds a motor equilibrium theta_e, ``torque_limit``
+        a torque (:meth:`input_range`).
+        """
         ideal = Lab()
+        idle = {"torque": "servo_range", "equilibrium": "torque_limit"}.get(input_kind or "")
 
         def fmt(v):
             return "(" + ", ".join(fmt(x) for x in v) + ")" if isinstance(v, tuple) else f"{v:.4g}"
@@ -332,7 +338,7 @@ class Lab:
         on = [
             f"{f.name}={fmt(getattr(self, f.name))}"
             for f in dataclasses.fields(self)
-            if f.name != "friction_velocity" and getattr(self, f.name) != getattr(ideal, f.name)
+            if f.name not in ("friction_velocity", idle) and getattr(self, f.name) != getattr(ideal, f.name)
         ]
         return "Lab: " + (", ".join(on) if on else "ideal (no effect)")
 
