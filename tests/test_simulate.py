@@ -449,3 +449,12 @@ def test_tasks_on_threads_keep_their_order_and_raise_the_first_error(monkeypatch
     # one thread: a plain loop
     monkeypatch.setattr(numba, "get_num_threads", lambda: 1)
     assert _parallel.in_threads(lambda i: -i, [(1,), (2,)], done.append) == [-1, -2] and done[-2:] == [1, 2]
+
+
+def test_a_seed_that_is_not_one_is_refused_naming_seed():
+    """A string, a negative number or a bool as the noise seed: ValueError naming ``seed``, not numpy's message."""
+    arm = ArmParams.paper(2)
+    for bad in ("a", -1, True):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+            simulate(arm, np.zeros((3, 1)), noise=0.1, seed=bad)
+    simulate(arm, np.zeros((3, 1)), noise=0.1, seed=np.random.default_rng(1))

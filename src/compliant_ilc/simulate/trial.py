@@ -343,10 +343,11 @@ def _rng(seed, noise):
     """The noise generator; none is made for noise-free trials unless ``seed`` needs checking."""
     if isinstance(seed, np.random.Generator):
         return seed
-    if noise == 0.0 and (
-        seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0)
-    ):
+    plain = seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0)
+    if noise == 0.0 and plain:
         return None  # default_rng would accept this seed, and no number is drawn
+    if not plain and not isinstance(seed, (np.random.SeedSequence, np.random.BitGenerator)):
+        raise ValueError(f"seed must be a non-negative integer, a numpy Generator or None, got {seed!r}")
     return np.random.default_rng(seed)
 
 
