@@ -274,6 +274,7 @@ def test_cli_campaign(tmp_path):
     assert "pd-type" in out.getvalue() and len(_csv(tmp_path / "o" / "runs.csv")) == 1
     for argv, word in (
         (["campaign", "--methods", "paper,nope"], "'nope'"),
+        (["campaign", "--methods", "paper,"], "empty name"),
         (["campaign", "--study", "sturdy"], "sturdy"),
         (["campaign", "--study", str(tmp_path / "missing.toml")], "missing.toml"),
         (["campaign", "--draws", "0"], "--draws"),

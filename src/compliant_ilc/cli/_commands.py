@@ -149,7 +149,10 @@ def _cmd_campaign(args, out, err):
 
     methods = None
     if args.methods is not None:
-        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        names = [m.strip() for m in args.methods.split(",")]
+        if "" in names and any(names):
+            raise UsageError(f"--methods: an empty name in {args.methods!r} (comma-separated names, no empty ones)")
+        methods = [m for m in names if m]
         known = method_names()
         bad = [m for m in methods if m not in known]
         if bad or not methods:
