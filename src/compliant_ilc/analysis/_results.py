@@ -83,10 +83,10 @@ def _fmt_stiffness(stiffness: float, beta: float) -> str:
     return f"{stiffness:.6g}" if close else f"{stiffness:.3g}"
 
 
-def _fmt_within(stiffness: float, beta: float) -> str:
-    """``"<= beta = 2"``; for a stiffness change above beta by less than :data:`BETA_RTOL`, that it is within it."""
+def _fmt_within(stiffness: float, beta: float, relation: str = "<=") -> str:
+    """``"<= beta = 2"`` (``relation``: its word); above beta by less than :data:`BETA_RTOL`, that it is within it."""
     if stiffness <= beta:
-        return f"<= beta = {beta:g}"
+        return f"{relation} beta = {beta:g}"
     return f"within beta = {beta:g} to its tolerance ({BETA_RTOL:g} of beta)"
 
 

@@ -247,7 +247,7 @@ def _closed_loop_sentences(cl: ClosedLoop | None, error: str, beta: float, where
     if within_beta(s, beta):
         out.append(
             f"It changes the joint stiffness by |S d tau_fb/dq| = {_fmt_stiffness(s, beta)} N m/rad at {where}, "
-            f"{_fmt_within(s, beta).replace('<=', 'within', 1)} (Proposition 1)."
+            f"{_fmt_within(s, beta, 'within')} (Proposition 1)."
         )
     else:
         out.append(

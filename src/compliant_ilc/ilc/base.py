@@ -20,7 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .._checks import options_from
+from .._checks import finite_float, options_from
 from ..model.params import ArmParams
 from ..simulate.record import Record
 from ..system.feedback import Feedback
@@ -288,6 +288,18 @@ def method_options(name: str, **options) -> Any:
         For an option value that is not acceptable.
     """
     return options_from(get_method(name).options, f"method {name!r}", options)
+
+
+#: Options whose off (None) a TOML spec writes as 0, TOML having no null: ``q_filter = 0`` is no Q filter.
+ZERO_IS_NONE = ("q_filter",)
+
+
+def q_filter_corner(value) -> float | None:
+    """A law's Q-filter corner [Hz]: a positive number, or None or 0 for no filter (ValueError otherwise)."""
+    if value is None:
+        return None
+    v = finite_float("q_filter", value, nonnegative=True)
+    return None if v == 0.0 else v
 
 
 def feedback_dict(fb: Feedback | None) -> dict | None:

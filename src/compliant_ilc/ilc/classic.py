@@ -56,7 +56,7 @@ from ..simulate.trial import filtered_reference
 from ..system.feedback import Feedback
 from . import _state
 from ._feedback_choice import choose_feedback
-from .base import Problem, Setup, register
+from .base import Problem, Setup, q_filter_corner, register
 from .lifted import clip_input
 from .norm_optimal import FEEDBACK_CHOICES, NormOptimalOptions
 from .paper import smoothed_derivatives
@@ -271,15 +271,8 @@ def _check_feedback(opts) -> None:
         choice("feedback", opts.feedback, FEEDBACK_CHOICES)
 
 
-#: Options whose None (off) a TOML spec writes as 0 (TOML has no null): ``q_filter = 0`` is no filter.
-ZERO_IS_NONE = ("q_filter",)
-
-
 def _check_q_filter(opts) -> None:
-    """``q_filter``: a positive corner [Hz], or None or 0 for no filter."""
-    if opts.q_filter is not None:
-        v = finite_float("q_filter", opts.q_filter, nonnegative=True)
-        object.__setattr__(opts, "q_filter", None if v == 0.0 else v)
+    object.__setattr__(opts, "q_filter", q_filter_corner(opts.q_filter))
 
 
 @dataclass(frozen=True)

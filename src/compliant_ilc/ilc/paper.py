@@ -28,7 +28,7 @@ from ..model.params import ArmParams
 from ..simulate.record import Record, as_record
 from ..system.feedback import GAIN_RULES, paper_feedback
 from . import _state
-from .base import Problem, Setup, options_from, register
+from .base import Problem, Setup, options_from, q_filter_corner, register
 from .lifted import clip_input
 
 
@@ -77,7 +77,7 @@ class PaperOptions:
         ``u_ff,j+1 = Q(u_j + Gamma_ff,j e_j)``: the usual robustness filter of ILC practice, not
         part of the paper's law. It keeps learning from amplifying frequencies where the
         convergence condition (9) fails, e.g. around the corner of the measured-mode filter.
-        ``None`` is the paper's law; ``"auto"``: 2 Hz with the measured-mode feedback, else None.
+        ``None`` (or 0) is the paper's law; ``"auto"``: 2 Hz with the measured-mode feedback, else None.
     """
 
     ff_gains: tuple = (50.0, 5.0, 1.0)
@@ -98,8 +98,8 @@ class PaperOptions:
         choice("derivatives", self.derivatives, ("auto", "recorded", "smoothed"))
         if isinstance(self.q_filter, str):
             choice("q_filter", self.q_filter, ("auto",))
-        elif self.q_filter is not None:
-            set_("q_filter", finite_float("q_filter", self.q_filter, positive=True))
+        else:
+            set_("q_filter", q_filter_corner(self.q_filter))
 
     def resolved(self, mode: str) -> PaperOptions:
         """These options with ``"auto"`` replaced by the choice for the feedback ``mode``."""

@@ -33,7 +33,7 @@ from ..simulate.engines import get_engine
 from ..system.feedback import FEEDBACK_MODES, Feedback
 from ..system.lab import Lab, as_lab
 from ..system.output import output_matrix
-from .base import Method, _jsonable, get_method, method_names, method_options
+from .base import ZERO_IS_NONE, Method, _jsonable, get_method, method_names, method_options
 from .defaults import Resolution, is_auto, resolve
 from .guesses import INITIAL_GUESSES
 from .run import KEEP_TRIALS
@@ -645,8 +645,6 @@ class SwingUpSpec:
 
     def to_toml(self) -> str:
         """The spec as TOML (:meth:`from_file` reads it back; None values are left out as defaults)."""
-        from .classic import ZERO_IS_NONE
-
         d = self.to_dict()
         for k in [k for k, v in d["learning"]["options"].items() if v is None]:
             default = getattr(self.law.options(), k)
