@@ -418,3 +418,12 @@ def test_reproduction_experiment_panels_and_limits():
     np.testing.assert_allclose(a_defl.get_ylim(), (defl.min() - 0.1 * np.ptp(defl), defl.max() + 0.1 * np.ptp(defl)))
     free = plot_reproduction_experiment(runs, colors=colors, title="exp").axes[1]
     assert free.get_ylim()[1] > 100  # without limits_from, matplotlib's own limits over every line
+
+
+def test_the_lazy_plots_package_offers_every_name_of_its_all():
+    """Every name of ``compliant_ilc.plots.__all__`` is in its lazy map or its figure names, and resolves."""
+    import compliant_ilc.plots as P
+
+    assert set(P._WHERE) | {"KINDS", "SAVED_KINDS", "COMPARE_KINDS"} == set(P.__all__)
+    for name in P.__all__:
+        assert getattr(P, name) is not None, name
